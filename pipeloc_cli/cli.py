@@ -1,0 +1,61 @@
+"""The ``pipeloc`` command: a click group whose subcommands live in ``pipeloc_cli/commands``.
+
+Commands parse options, call the library and print; no algorithm lives here.
+Every :class:`PipelocError` becomes ``error: MESSAGE`` on stderr and exit
+status 2, with no traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from . import __version__
+from .errors import PipelocError
+
+
+class PipelocGroup(click.Group):
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except PipelocError as e:
+            click.echo(f"error: {e.message}", err=True)
+            sys.exit(e.exit_code)
+        except BrokenPipeError:
+            # A reader such as `head` closed the pipe: not an error of ours.
+            sys.stderr.close()
+            sys.exit(0)
+
+
+@click.group(cls=PipelocGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="pipeloc")
+def main():
+    """Localize robots in buried pipe networks.
+
+    \b
+    A pipeline of subcommands, each working on files or on - (stdin/stdout):
+      pipeloc import-map pipes.csv -o town.map
+      pipeloc simulate --map town.map --seed 1 -o run.mcap
+      pipeloc localize run.mcap --filter hybrid -o run.est.mcap
+      pipeloc score run.est.mcap
+    """
+
+
+def _register():
+    from .commands import maps as maps_cmds
+
+    for cmd in maps_cmds.COMMANDS:
+        main.add_command(cmd)
+    for modname in ("simulate", "localize", "score", "plot", "sweep", "demo"):
+        try:
+            mod = __import__(f"pipeloc_cli.commands.{modname}", fromlist=["COMMANDS"])
+        except ModuleNotFoundError as e:
+            if e.name != f"pipeloc_cli.commands.{modname}":
+                raise
+            continue
+        for cmd in mod.COMMANDS:
+            main.add_command(cmd)
+
+
+_register()

@@ -1,0 +1,50 @@
+"""User-facing errors.
+
+Every mistake a user can make (a missing file, a bad row, an unknown scenario
+key) raises a :class:`PipelocError`. The CLI prints its one-line message as
+``error: ...`` and exits with status 2, without a traceback. Internal bugs
+raise ordinary exceptions.
+"""
+
+from __future__ import annotations
+
+import os
+
+
+class PipelocError(Exception):
+    """An error in the user's input, reported as one line.
+
+    ``where`` is a file name (and optionally a row), a scenario key, or
+    empty; the message reads ``WHERE: WHAT`` when it is set.
+    """
+
+    exit_code = 2
+
+    def __init__(self, what: str, where: str | os.PathLike | None = None, row: int | None = None):
+        self.what = what
+        self.where = None if where is None else os.fspath(where)
+        self.row = row
+        super().__init__(self.message)
+
+    @property
+    def message(self) -> str:
+        if self.where is None:
+            return self.what
+        loc = self.where if self.row is None else f"{self.where}:{self.row}"
+        return f"{loc}: {self.what}"
+
+
+class InputError(PipelocError):
+    """A file that cannot be read or does not hold what it should."""
+
+
+class ScenarioError(PipelocError):
+    """A scenario key that is unknown, of the wrong type or out of range."""
+
+
+class TruncatedLogError(InputError):
+    """A log that ends before its last record (a copy cut short, a killed writer)."""
+
+    def __init__(self, what: str, where=None, complete_steps: int = 0):
+        self.complete_steps = complete_steps
+        super().__init__(what, where)

@@ -1,0 +1,101 @@
+r"""Resampling schemes, one signature for all: ``A = scheme(W, M, rng)``.
+
+Given normalised weights ``W`` (shape ``(N,)``, summing to 1) a resampling
+scheme draws ``M`` ancestor indices ``A`` so that particle ``n`` is copied
+``N_n`` times with ``E[N_n] = M W_n``. The schemes differ in how the
+uniforms that invert the cumulative weights are drawn:
+
+- ``multinomial``: ``M`` independent uniforms, sorted. Plain sequential
+  importance resampling, eq. 17 (the continuous filter, paper III-3).
+- ``stratified``: one uniform in each stratum ``[m/M, (m+1)/M)``. Lower
+  variance than multinomial.
+- ``systematic`` (the "low variance" sampler of Thrun et al., Probabilistic
+  Robotics, table 4.4): one uniform shifted by ``m/M``.
+- ``stratified_systematic``: the hybrid filter's combination of stratified
+  and low-variance resampling (paper IV-A-2). The deterministic part of each
+  count, ``floor(M W_n)`` copies, is taken as in residual resampling, and the
+  residual ``M W_n - floor(M W_n)`` is shared out with stratified uniforms.
+  Every particle with ``M W_n >= 1`` survives, as with the low-variance
+  sampler, and the remainder has stratified variance.
+
+All run in O(N + M) after the cumulative sum (``searchsorted`` on sorted
+uniforms) and are vectorized. Inputs are weights, not log-weights: use
+:func:`normalise_log_weights` first.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def normalise_log_weights(logw: np.ndarray) -> tuple[np.ndarray, float]:
+    """exp-normalise log-weights; returns (W, log of the mean unnormalised weight).
+
+    A vector of all ``-inf`` (every particle impossible) returns uniform
+    weights and ``-inf``, so the caller can detect the collapse.
+    """
+    logw = np.asarray(logw, dtype=np.float64)
+    m = np.max(logw) if len(logw) else -np.inf
+    if not np.isfinite(m):
+        return np.full(len(logw), 1.0 / max(len(logw), 1)), -np.inf
+    w = np.exp(logw - m)
+    s = w.sum()
+    return w / s, float(m + np.log(s / len(logw)))
+
+
+def ess(W: np.ndarray) -> float:
+    """Effective sample size 1 / sum W^2."""
+    return float(1.0 / np.sum(np.square(W)))
+
+
+def _inverse_cdf(su: np.ndarray, W: np.ndarray) -> np.ndarray:
+    c = np.cumsum(W)
+    c[-1] = 1.0  # guard against rounding: every uniform lands in range
+    return np.searchsorted(c, su, side="right").astype(np.int64)
+
+
+def multinomial(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
+    """Sequential importance resampling (eq. 17): M iid draws from W."""
+    return _inverse_cdf(np.sort(rng.random(M)), W)
+
+
+def stratified(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
+    return _inverse_cdf((np.arange(M) + rng.random(M)) / M, W)
+
+
+def systematic(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
+    """Low-variance resampling: one uniform, M evenly spaced pointers."""
+    return _inverse_cdf((np.arange(M) + rng.random()) / M, W)
+
+
+def stratified_systematic(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
+    """Deterministic floor(M W) copies, then stratified draws on the residual weights."""
+    mw = M * np.asarray(W, dtype=np.float64)
+    counts = np.floor(mw).astype(np.int64)
+    rest = M - int(counts.sum())
+    fixed = np.repeat(np.arange(len(W)), counts)
+    if rest <= 0:
+        return fixed[:M]
+    r = mw - counts
+    r_sum = r.sum()
+    if r_sum <= 0:  # rounding left a copy over: fill from the largest weights
+        extra = np.argsort(-mw, kind="stable")[:rest]
+    else:
+        extra = _inverse_cdf((np.arange(rest) + rng.random(rest)) / rest, r / r_sum)
+    return np.sort(np.concatenate([fixed, extra]))
+
+
+SCHEMES = {
+    "multinomial": multinomial,
+    "stratified": stratified,
+    "systematic": systematic,
+    "stratified_systematic": stratified_systematic,
+}
+
+
+def resample(scheme: str, W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
+    try:
+        fn = SCHEMES[scheme]
+    except KeyError:
+        raise ValueError(f"unknown resampling scheme {scheme!r}; one of {', '.join(SCHEMES)}") from None
+    return fn(W, M, rng)

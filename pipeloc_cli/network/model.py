@@ -1,0 +1,358 @@
+"""The hybrid metric-topological map (paper II-D, II-E) as immutable numpy arrays.
+
+A map is a multigraph of nodes (junctions, corners, dead ends) and links
+(pipes). Every link has a polyline geometry in metres and an along-pipe
+length ``x^L_i``; a position in a link is the distance ``x`` from its start
+node ``u`` (``0 <= x <= x^L_i``), measured along the pipe. Where the length
+differs from the polyline's (a length column in the source), positions are
+scaled uniformly along the polyline.
+
+Hybrid pose (eq. 1): ``(i, x, d)``. In a link, ``d = +1`` moves from ``u``
+towards ``v`` (increasing ``x``) and ``d = -1`` back. At a node ``n`` with
+``D^n`` incidences, ``d = +k`` is leaving by incidence ``k`` and ``d = -k``
+arriving by incidence ``k`` (``k = 1..D^n``), ``d = 0`` an unknown direction.
+Incidences are the node's rows of the CSR adjacency below, in order; a
+self-loop has two incidences at its node, one per end.
+
+In arrays an element is a pair ``(kind, index)`` with ``kind`` 0 for a link
+and 1 for a node, written ``is_node`` (bool) beside ``index``.
+
+Headings are radians, counter-clockwise from the +x axis. ``heading_start[l]``
+is the direction of travel leaving ``u`` into link ``l`` and ``heading_end[l]``
+the direction of travel arriving at ``v`` (both for ``d = +1``); they are the
+tangents of the polyline at its ends (decision 9 in DESIGN.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+TWO_PI = 2.0 * np.pi
+
+
+def wrap_angle(a):
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % TWO_PI - np.pi
+
+
+@dataclass(frozen=True, eq=False)
+class HybridMap:
+    """An immutable pipe network.
+
+    Constructed from node positions, link end nodes, link lengths and link
+    polylines; everything the filters need (CSR adjacency, end headings,
+    cumulative arc lengths) is derived once here.
+    """
+
+    node_xy: np.ndarray  # (N, 2) float64, metres
+    link_u: np.ndarray  # (L,) int64, start node (x = 0)
+    link_v: np.ndarray  # (L,) int64, end node (x = length)
+    link_length: np.ndarray  # (L,) float64, along-pipe length x^L_i
+    geom_ptr: np.ndarray  # (L+1,) int64, link l's vertices are geom_xy[geom_ptr[l]:geom_ptr[l+1]]
+    geom_xy: np.ndarray  # (V, 2) float64, polyline vertices, first/last at the end nodes
+    node_id: tuple = field(default=())  # source ids, str
+    link_id: tuple = field(default=())
+
+    # ------------------------------------------------------------------ build
+    @classmethod
+    def from_parts(cls, node_xy, link_u, link_v, link_length=None, geometries=None, node_id=None, link_id=None):
+        """Build a map, checking the arrays.
+
+        ``geometries`` is a list of (k, 2) arrays, one per link, or None for
+        straight links. The first and last vertex are replaced by the end
+        nodes' positions so geometry and topology always agree; repeated
+        consecutive vertices are dropped. ``link_length`` defaults to the
+        polyline length.
+        """
+        node_xy = np.ascontiguousarray(np.asarray(node_xy, dtype=np.float64).reshape(-1, 2))
+        link_u = np.ascontiguousarray(np.asarray(link_u, dtype=np.int64).reshape(-1))
+        link_v = np.ascontiguousarray(np.asarray(link_v, dtype=np.int64).reshape(-1))
+        n_nodes, n_links = len(node_xy), len(link_u)
+        if len(link_v) != n_links:
+            raise ValueError("link_u and link_v differ in length")
+        if n_links and (min(link_u.min(), link_v.min()) < 0 or max(link_u.max(), link_v.max()) >= n_nodes):
+            raise ValueError("link end node out of range")
+        if not np.all(np.isfinite(node_xy)):
+            raise ValueError("non-finite node position")
+        parts, ptr = [], [0]
+        for l in range(n_links):
+            a, b = node_xy[link_u[l]], node_xy[link_v[l]]
+            g = None if geometries is None else geometries[l]
+            if g is None or len(g) < 2:
+                pts = np.array([a, b])
+            else:
+                pts = np.asarray(g, dtype=np.float64).reshape(-1, 2).copy()
+                pts[0], pts[-1] = a, b
+            keep = np.ones(len(pts), dtype=bool)
+            keep[1:] = np.any(np.diff(pts, axis=0) != 0.0, axis=1)
+            pts = pts[keep]
+            if len(pts) < 2:  # a zero-length self-loop, kept as a degenerate segment
+                pts = np.array([a, b])
+            parts.append(pts)
+            ptr.append(ptr[-1] + len(pts))
+        geom_xy = np.concatenate(parts) if parts else np.zeros((0, 2))
+        geom_ptr = np.asarray(ptr, dtype=np.int64)
+        m = cls(
+            node_xy=node_xy,
+            link_u=link_u,
+            link_v=link_v,
+            link_length=np.zeros(n_links),
+            geom_ptr=geom_ptr,
+            geom_xy=np.ascontiguousarray(geom_xy),
+            node_id=tuple(str(i) for i in (node_id if node_id is not None else range(n_nodes))),
+            link_id=tuple(str(i) for i in (link_id if link_id is not None else range(n_links))),
+        )
+        length = m.poly_length if link_length is None else np.asarray(link_length, dtype=np.float64).reshape(-1)
+        if len(length) != n_links or not np.all(np.isfinite(length)) or np.any(length < 0):
+            raise ValueError("link lengths must be finite and non-negative, one per link")
+        object.__setattr__(m, "link_length", np.ascontiguousarray(length))
+        if len(m.node_id) != n_nodes or len(m.link_id) != n_links:
+            raise ValueError("one id per node and per link")
+        m._freeze()
+        return m
+
+    def _freeze(self):
+        for name in ("node_xy", "link_u", "link_v", "link_length", "geom_ptr", "geom_xy"):
+            getattr(self, name).setflags(write=False)
+
+    # ------------------------------------------------------------- basic sizes
+    @property
+    def n_nodes(self) -> int:
+        return len(self.node_xy)
+
+    @property
+    def n_links(self) -> int:
+        return len(self.link_u)
+
+    @property
+    def total_length(self) -> float:
+        return float(self.link_length.sum())
+
+    # ---------------------------------------------------------- polyline data
+    @cached_property
+    def seg_link(self) -> np.ndarray:
+        """(V,) the link of the segment that ends at each vertex (entry at a link's first vertex unused)."""
+        return np.repeat(np.arange(self.n_links), np.diff(self.geom_ptr))
+
+    @cached_property
+    def geom_s(self) -> np.ndarray:
+        """(V,) arc length along its own polyline at each vertex (0 at a link's first vertex)."""
+        d = np.zeros(len(self.geom_xy))
+        if len(d) > 1:
+            d[1:] = np.hypot(*np.diff(self.geom_xy, axis=0).T)
+        d[self.geom_ptr[:-1]] = 0.0
+        c = np.cumsum(d)
+        return c - np.repeat(c[self.geom_ptr[:-1]], np.diff(self.geom_ptr))
+
+    @cached_property
+    def poly_length(self) -> np.ndarray:
+        """(L,) polyline length of each link."""
+        if self.n_links == 0:
+            return np.zeros(0)
+        return self.geom_s[self.geom_ptr[1:] - 1].copy()
+
+    @cached_property
+    def _cum_global(self) -> np.ndarray:
+        # Non-decreasing over all vertices: link offsets plus own arc length.
+        offset = np.concatenate([[0.0], np.cumsum(self.poly_length)])[:-1]
+        return self.geom_s + np.repeat(offset, np.diff(self.geom_ptr))
+
+    @cached_property
+    def _link_offset(self) -> np.ndarray:
+        return np.concatenate([[0.0], np.cumsum(self.poly_length)])[:-1]
+
+    @cached_property
+    def seg_heading(self) -> np.ndarray:
+        """(V,) heading of the segment ending at each vertex (d = +1)."""
+        h = np.zeros(len(self.geom_xy))
+        if len(h) > 1:
+            dxy = np.diff(self.geom_xy, axis=0)
+            h[1:] = np.arctan2(dxy[:, 1], dxy[:, 0])
+        return h
+
+    @cached_property
+    def heading_start(self) -> np.ndarray:
+        """(L,) heading leaving u into the link (tangent at x = 0, d = +1)."""
+        return self.seg_heading[self.geom_ptr[:-1] + 1].copy() if self.n_links else np.zeros(0)
+
+    @cached_property
+    def heading_end(self) -> np.ndarray:
+        """(L,) heading arriving at v (tangent at x = length, d = +1)."""
+        return self.seg_heading[self.geom_ptr[1:] - 1].copy() if self.n_links else np.zeros(0)
+
+    # ------------------------------------------------------- CSR adjacency
+    @cached_property
+    def _csr(self):
+        L = self.n_links
+        # Incidence e of link l: end 0 (x = 0, at u) and end 1 (x = length, at v).
+        inc_node = np.concatenate([self.link_u, self.link_v])
+        inc_link = np.concatenate([np.arange(L), np.arange(L)])
+        inc_end = np.concatenate([np.zeros(L, np.int64), np.ones(L, np.int64)])
+        # Stable sort by node, then link, then end: incidences of a node in link order.
+        order = np.lexsort((inc_end, inc_link, inc_node))
+        inc_node, inc_link, inc_end = inc_node[order], inc_link[order], inc_end[order]
+        ptr = np.zeros(self.n_nodes + 1, dtype=np.int64)
+        np.add.at(ptr, inc_node + 1, 1)
+        ptr = np.cumsum(ptr)
+        far = np.where(inc_end == 0, self.link_v[inc_link], self.link_u[inc_link])
+        out = np.where(inc_end == 0, self.heading_start[inc_link], wrap_angle(self.heading_end[inc_link] + np.pi))
+        # Position of each link end in the CSR arrays, to find the incidence k of an arrival.
+        pos = np.empty((L, 2), dtype=np.int64)
+        pos[inc_link, inc_end] = np.arange(2 * L)
+        arrays = dict(adj_ptr=ptr, adj_link=inc_link, adj_end=inc_end, adj_far=far, adj_heading_out=out, link_end_slot=pos)
+        for a in arrays.values():
+            a.setflags(write=False)
+        return arrays
+
+    @property
+    def adj_ptr(self) -> np.ndarray:
+        """(N+1,) CSR row pointers: node n's incidences are rows adj_ptr[n]:adj_ptr[n+1]."""
+        return self._csr["adj_ptr"]
+
+    @property
+    def adj_link(self) -> np.ndarray:
+        """(2L,) the link of each incidence."""
+        return self._csr["adj_link"]
+
+    @property
+    def adj_end(self) -> np.ndarray:
+        """(2L,) which end of the link is at the node: 0 (x = 0) or 1 (x = length)."""
+        return self._csr["adj_end"]
+
+    @property
+    def adj_far(self) -> np.ndarray:
+        """(2L,) the node at the other end of the link."""
+        return self._csr["adj_far"]
+
+    @property
+    def adj_heading_out(self) -> np.ndarray:
+        """(2L,) heading when leaving the node by this incidence."""
+        return self._csr["adj_heading_out"]
+
+    @property
+    def link_end_slot(self) -> np.ndarray:
+        """(L, 2) CSR row of each link end: slot[l, 0] at u, slot[l, 1] at v."""
+        return self._csr["link_end_slot"]
+
+    @cached_property
+    def degree(self) -> np.ndarray:
+        """(N,) number of incidences (a self-loop counts twice)."""
+        return np.diff(self.adj_ptr)
+
+    # ------------------------------------------------------- conversions
+    def point_on_link(self, link, x):
+        """Global position and forward heading (d = +1) at along-pipe distance x in link (vectorized)."""
+        link = np.asarray(link, dtype=np.int64)
+        x = np.asarray(x, dtype=np.float64)
+        length = self.link_length[link]
+        poly = self.poly_length[link]
+        ratio = np.divide(poly, length, out=np.ones_like(poly), where=length > 0)
+        s = np.clip(x, 0.0, length) * ratio
+        start = self.geom_ptr[link]
+        stop = self.geom_ptr[link + 1]
+        key = self._link_offset[link] + s
+        seg_end = np.clip(np.searchsorted(self._cum_global, key, side="right"), start + 1, stop - 1)
+        s0 = self.geom_s[seg_end - 1]
+        s1 = self.geom_s[seg_end]
+        span = s1 - s0
+        f = np.divide(s - s0, span, out=np.zeros_like(s), where=span > 0)
+        f = np.clip(f, 0.0, 1.0)
+        p0 = self.geom_xy[seg_end - 1]
+        p1 = self.geom_xy[seg_end]
+        xy = p0 + (p1 - p0) * f[..., None]
+        return xy, self.seg_heading[seg_end]
+
+    def node_heading(self, node, d):
+        """Heading of a robot at a node with direction index d (0 gives 0)."""
+        node = np.asarray(node, dtype=np.int64)
+        d = np.asarray(d, dtype=np.int64)
+        k = np.abs(d)
+        deg = self.degree[node]
+        valid = (k >= 1) & (k <= deg)
+        row = np.where(valid, self.adj_ptr[node] + k - 1, 0)
+        h = self.adj_heading_out[row] if len(self.adj_heading_out) else np.zeros(np.shape(row))
+        # Arriving by incidence k is travelling opposite to leaving by it.
+        h = np.where(d < 0, wrap_angle(h + np.pi), h)
+        return np.where(valid, h, 0.0)
+
+    def to_global(self, is_node, index, x, d):
+        """Hybrid poses (i, x, d) -> global poses (x, y, theta), eq. 2, vectorized.
+
+        Returns an (..., 3) array. In a link, ``d = -1`` reverses the heading.
+        """
+        is_node = np.asarray(is_node, dtype=bool)
+        index = np.asarray(index, dtype=np.int64)
+        x = np.asarray(x, dtype=np.float64)
+        d = np.asarray(d, dtype=np.int64)
+        is_node, index, x, d = np.broadcast_arrays(is_node, index, x, d)
+        out = np.empty(is_node.shape + (3,))
+        lk = ~is_node
+        if np.any(lk):
+            xy, h = self.point_on_link(index[lk], x[lk])
+            out[lk, :2] = xy
+            out[lk, 2] = np.where(d[lk] < 0, wrap_angle(h + np.pi), h)
+        if np.any(is_node):
+            n = index[is_node]
+            out[is_node, :2] = self.node_xy[n]
+            out[is_node, 2] = self.node_heading(n, d[is_node])
+        return out
+
+    @cached_property
+    def segment_index(self):
+        from .spatial import SegmentIndex
+
+        return SegmentIndex(self)
+
+    def locate(self, xy):
+        """Global points -> nearest point on the network: (link, x, distance), the inverse of eq. 2.
+
+        For a point on the network, ``to_global(False, link, x, d)[:2]`` returns it
+        (to rounding). ``x`` is the along-pipe distance (scaled to link_length).
+        """
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        seg, t, dist = self.segment_index.nearest(xy)
+        link = self.seg_link[seg]
+        s0 = self.geom_s[seg - 1]
+        s = s0 + t * (self.geom_s[seg] - s0)
+        poly = self.poly_length[link]
+        length = self.link_length[link]
+        x = np.divide(s * length, poly, out=np.zeros_like(s), where=poly > 0)
+        return link, x, dist
+
+    # -------------------------------------------------------- graph views
+    def to_networkx(self):
+        """A networkx MultiGraph with node attribute ``xy`` and edge attributes ``link``, ``length``."""
+        import networkx as nx
+
+        g = nx.MultiGraph()
+        for n in range(self.n_nodes):
+            g.add_node(n, xy=tuple(self.node_xy[n]))
+        for l in range(self.n_links):
+            g.add_edge(int(self.link_u[l]), int(self.link_v[l]), key=l, link=l, length=float(self.link_length[l]))
+        return g
+
+    def component_sizes(self) -> list[int]:
+        """Sizes (node counts) of the connected components, largest first."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        if self.n_nodes == 0:
+            return []
+        a = coo_matrix((np.ones(self.n_links), (self.link_u, self.link_v)), shape=(self.n_nodes, self.n_nodes))
+        _, labels = connected_components(a, directed=False)
+        return sorted(np.bincount(labels).tolist(), reverse=True)
+
+    def link_geometry(self, l: int) -> np.ndarray:
+        return self.geom_xy[self.geom_ptr[l] : self.geom_ptr[l + 1]]
+
+    @cached_property
+    def extent(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) over nodes and link vertices."""
+        pts = self.geom_xy if len(self.geom_xy) else self.node_xy
+        if len(pts) == 0:
+            return (0.0, 0.0, 0.0, 0.0)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
