@@ -1,0 +1,47 @@
+# pipeloc scenario: the paper's defaults (Worley & Anderson, ECMR 2021).
+# robot: Table I; filters: Table II, with the section V overrides under map
+# distortion. Every key is described in docs/scenarios.md. Units: metres and
+# radians. A filter value may be a number, "SYMBOL" or "FACTOR * SYMBOL",
+# where SYMBOL is a key of the robot section (dx, sigma_x, sigma_theta, u_x, ...).
+format: pipeloc-scenario/1
+seed: 0                       # default seed; --seed overrides
+steps: 1000                   # time steps per trajectory (section V: 1000 steps, about 4.5 km)
+start: random                 # or {link: "<link id in the map>", x: 12.5, d: 1} (x metres from the link's start)
+noise_reading: variance       # "variance": sigma_x*dx, sigma_theta*|dtheta|, sigma_psi*dx are variances (decision 1); "std": standard deviations
+
+robot:                        # Table I
+  dx: 5.0                     # Δx, commanded step, odometry when not stopped at a node (m), eq. 3
+  motion_noise: gaussian      # "gaussian": eq. 3 with v_t ~ N(0, sigma_x*dx); "uniform": integrated uniform noise, eq. 4
+  sigma_x: 0.2                # σ_x, eq. 3 motion noise: variance sigma_x*dx (m²/m)
+  u_x: 1.0                    # u_x, eq. 4: v~_t uniform in [-u_x, u_x] (m)
+  k_v: 0.8                    # k_v, eq. 4: v_t = k_v v_{t-1} + (1 - k_v) v~_t, in [0, 1)
+  sigma_theta: 0.1            # σ_θ, eq. 5 angular noise: variance sigma_theta*|dtheta| (rad²/rad)
+  beta_p: 0.0                 # β_p, false-positive rate of node detection z (II-C), in [0, 1]
+  beta_n: 0.0                 # β_n, false-negative rate of node detection z (II-C), in [0, 1]
+
+map:
+  dx_M: 0.0                   # Δx_M, eq. 29 map distortion magnitude (m)
+  k_M: 0.01                   # k_M, eq. 29 spatial frequency of the distortion (1/m)
+
+filters:                      # Table II
+  hybrid:                     # section IV, "1D"
+    particles: 100            # M
+    sigma_psi: 1.2 * sigma_x  # σ_ψ, eq. 18 motion model noise: variance sigma_psi*dx (m²/m)
+    sigma_n: dx               # σ_n, eq. 19 node transition std (m)
+    sigma_rho: 10 * sigma_theta  # σ_ρ, eq. 23 angular weight std (rad); Table II's 1D "σ_ω" (decision 3)
+    sigma_g: dx               # σ_g, eq. 27 kernel std (m); Table II's "5x m" (decision 4)
+    epsilon_alpha: 0.1        # ε_α, eq. 20-21 weight floor
+    mixture: true             # section IV-B mixture distribution sampling (eq. 24-28)
+  continuous:                 # section III, "2D"
+    particles: 100            # M
+    sigma_psi: 1.2 * sigma_x  # σ_ψ, eq. 14 motion model noise: variance sigma_psi*dx (m²/m)
+    sigma_omega: 1.2 * sigma_theta  # σ_ω, eq. 14 angular motion model noise: variance sigma_omega*|dtheta| + sigma_omega_min
+    sigma_omega_min: 0.1      # σ_ω,min, eq. 14 (rad)
+    sigma_l: dx               # σ_l, eq. 16 link measurement std, distance to the nearest link when z = L (m) (decision 2)
+    sigma_n: dx               # σ_n, eq. 16 node measurement std, distance to the nearest node when z = N (m) (decision 2)
+  map_error:                  # section V: replaces the keys above, in whichever filter has them, when map.dx_M > 0
+    sigma_psi: 0.4
+    sigma_omega: 0.2
+    sigma_l: 10
+    sigma_n: 10
+    sigma_rho: 2.5
