@@ -25,6 +25,8 @@ tangents of the polyline at its ends (decision 9 in DESIGN.md).
 
 from __future__ import annotations
 
+import bisect
+
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -299,6 +301,28 @@ class HybridMap:
             out[is_node, :2] = self.node_xy[n]
             out[is_node, 2] = self.node_heading(n, d[is_node])
         return out
+
+    def pose_at(self, is_node: bool, index: int, x: float, d: int) -> tuple[float, float, float]:
+        """Eq. 2 for one pose, in Python scalars: the fast path for a single estimate."""
+        index = int(index)
+        if is_node:
+            gx, gy = self.node_xy[index]
+            return float(gx), float(gy), float(self.node_heading(np.array([index]), np.array([int(d)]))[0])
+        a, b = int(self.geom_ptr[index]), int(self.geom_ptr[index + 1])
+        length = float(self.link_length[index])
+        poly = float(self.poly_length[index])
+        s = min(max(float(x), 0.0), length) * (poly / length if length > 0 else 1.0)
+        gs = self.geom_s
+        v = bisect.bisect_right(gs, s, a + 1, b - 1) if b - a > 2 else a + 1
+        v = min(max(v, a + 1), b - 1)
+        s0, s1 = float(gs[v - 1]), float(gs[v])
+        f = (s - s0) / (s1 - s0) if s1 > s0 else 0.0
+        f = min(max(f, 0.0), 1.0)
+        (x0, y0), (x1, y1) = self.geom_xy[v - 1], self.geom_xy[v]
+        h = float(self.seg_heading[v])
+        if d < 0:
+            h = float(wrap_angle(h + np.pi))
+        return float(x0 + (x1 - x0) * f), float(y0 + (y1 - y0) * f), h
 
     @cached_property
     def segment_index(self):
