@@ -274,6 +274,7 @@ class HybridFilter:
             # Eq. 21: a particle that passed a node the robot did not detect disagrees.
             w_reg = np.where(passed > 0, self.beta_n + self.epsilon_alpha, 1.0 - self.beta_n)
             prop = None
+        self.last_w_reg = w_reg  # eq. 20-23 weights of the predicted particles, for inspection
         w = w_reg / M  # each predicted particle carries 1/M of the predicted belief
         if prop is not None:
             p_node, p_d, p_w = prop
@@ -284,7 +285,7 @@ class HybridFilter:
             all_d = np.concatenate([d, p_d])
         else:
             all_w, all_node, all_idx, all_x, all_d = w, self.is_node, idx, x, d
-        if prop is None and not np.any(passed):
+        if not z_node and not np.any(passed):
             # Equal weights: resampling would return every particle once.
             self._any_node = False
             return self.estimate()
@@ -399,11 +400,13 @@ class HybridFilter:
         return Estimate(*est, spread=float(r[len(r) // 2]))
 
     def _cells(self) -> np.ndarray:
-        idx = self.idx
+        if not self._any_node:
+            idx = self.idx
+            return np.minimum(self._cell_off[idx] + (self.x * self._inv_h[idx]).astype(np.int64), self._cell_last[idx])
+        nd = self.is_node
+        idx = np.where(nd, 0, self.idx)
         c = np.minimum(self._cell_off[idx] + (self.x * self._inv_h[idx]).astype(np.int64), self._cell_last[idx])
-        if self._any_node:
-            c = np.where(self.is_node, self._n_link_cells + idx, c)
-        return c
+        return np.where(nd, self._n_link_cells + self.idx, c)
 
     def _subsample(self, n: int) -> np.ndarray:
         if self.M <= n:
