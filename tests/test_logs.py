@@ -1,0 +1,339 @@
+"""Log format: exact round trips on files, in memory and through an OS pipe; truncation; bad input."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import threading
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from jsonschema import Draft202012Validator
+from mcap.reader import make_reader
+from mcap.records import Attachment, Header, Message, Metadata
+from mcap.stream_reader import StreamReader
+from mcap.writer import Writer
+
+from pipeloc_cli.errors import InputError, TruncatedLogError
+from pipeloc_cli.logs import schema as S
+from pipeloc_cli.logs.mcap_io import LogWriter, RawMessage, open_log
+from pipeloc_cli.logs.summary import summarize_log
+from pipeloc_cli.network.mapfile import map_hash, map_to_bytes
+from pipeloc_cli.network.model import HybridMap
+
+
+# ------------------------------------------------------------------ fixtures
+def small_map(shift=0.0):
+    node_xy = [[0, 0], [100, 0], [100, 60], [0 + shift, 60]]
+    curve = np.array([[100, 0], [118, 20], [121, 40], [100, 60]], float)
+    return HybridMap.from_parts(node_xy, [0, 1, 2, 3], [1, 2, 3, 0], geometries=[None, curve, None, None],
+                                node_id=["a", "b", "c", "d"], link_id=["p1", "p2", "p3", "p4"])
+
+
+TRUE_BYTES = map_to_bytes(small_map(), {"source": "test"})
+BELIEVED_BYTES = map_to_bytes(small_map(shift=1.5), {"source": "test, distorted"})
+META = {"seed": 7, "trajectory": 3, "steps": 0, "scenario": {"robot": {"dx": 5.0}},
+        "start_pose": {"element": "link", "index": 0, "link_id": "p1", "x": 1.25, "d": 1}}
+
+
+def make_steps(n, rng, with_truth=True, filters=("hybrid",)):
+    """Hand-made measurements/truths/estimates: arbitrary values of the right types."""
+    out = []
+    events = ["none", "node", "missed_node", "false_positive"]
+    for t in range(1, n + 1):
+        z = "node" if rng.random() < 0.3 else "link"
+        m = {"step": t, "dx": float(rng.normal(5, 1)), "bend": float(rng.normal(0, 0.1)),
+             "turn": float(rng.normal(0, 1)) if z == "node" and rng.random() < 0.8 else None, "z": z}
+        tr = None
+        if with_truth:
+            tr = {"step": t, "element": "link" if rng.random() < 0.7 else "node", "index": int(rng.integers(0, 4)),
+                  "x": float(rng.uniform(0, 100)), "d": int(rng.choice([-1, 1, 2])), "gx": float(rng.normal(0, 100)),
+                  "gy": float(rng.normal(0, 100)), "theta": float(rng.uniform(-np.pi, np.pi)),
+                  "event": events[int(rng.integers(0, 4))], "distance": float(rng.uniform(0, 5))}
+        est = {}
+        for f in filters:
+            est[f] = ({"step": t, "element": "link", "index": int(rng.integers(0, 4)), "x": float(rng.uniform(0, 100)),
+                       "d": 1, "gx": float(rng.normal()), "gy": float(rng.normal()), "theta": float(rng.normal()),
+                       "spread": float(rng.uniform(0, 10))}, rng.normal(size=(5, 3)))
+        out.append((m, tr, est))
+    return out
+
+
+def write_log(stream, steps, meta=META, true_bytes=TRUE_BYTES, believed_bytes=BELIEVED_BYTES, **kw):
+    with LogWriter(stream, meta, true_bytes, believed_bytes, **kw) as w:
+        for m, tr, est in steps:
+            w.write_step(m, tr)
+            for name, (e, particles) in est.items():
+                w.write_estimate(name, m["step"], e, particles)
+
+
+def log_bytes(steps, **kw):
+    buf = io.BytesIO()
+    write_log(buf, steps, **kw)
+    return buf.getvalue()
+
+
+def check_same(read_steps, steps):
+    assert len(read_steps) == len(steps)
+    for s, (m, tr, est) in zip(read_steps, steps):
+        assert s.step == m["step"]
+        assert repr(s.measurement) == repr(dict(sorted(m.items())))  # repr: -0.0 and every float bit
+        assert s.truth == tr
+        assert s.estimates == {k: v[0] for k, v in est.items()}
+
+
+# ------------------------------------------------------------------ round trips
+def test_round_trip_file(tmp_path):
+    steps = make_steps(300, np.random.default_rng(1))
+    p = tmp_path / "run.mcap"
+    with open(p, "wb") as f:
+        write_log(f, steps, chunk_size=4096)  # many chunks
+    r = open_log(p)
+    assert r.path == str(p)
+    for k, v in META.items():
+        assert r.metadata[k] == v
+    assert r.metadata["format"] == S.LOG_FORMAT and r.metadata["format_version"] == S.LOG_FORMAT_VERSION
+    assert r.metadata["maps"] == {"true": {"name": "true.map", "hash": map_hash(TRUE_BYTES)},
+                                  "believed": {"name": "believed.map", "hash": map_hash(BELIEVED_BYTES)}}
+    assert r.true_map_bytes == TRUE_BYTES and r.believed_map_bytes == BELIEVED_BYTES
+    for got, want in ((r.true_map, small_map()), (r.believed_map, small_map(1.5))):
+        for a in ("node_xy", "link_u", "link_v", "link_length", "geom_ptr", "geom_xy"):
+            assert np.array_equal(getattr(got, a), getattr(want, a))
+        assert got.link_id == want.link_id and got.node_id == want.node_id
+    check_same(list(r.steps()), steps)
+    assert r.complete_steps == 300
+
+
+def test_particles_round_trip_exact():
+    rng = np.random.default_rng(5)
+    steps = make_steps(3, rng)
+    r = open_log(io.BytesIO(log_bytes(steps)))
+    for s, (_, _, est) in zip(r.steps(), steps):
+        raw = {m.topic: m for m in s.raw}
+        msg = raw["/estimate/hybrid/particles"].decode()
+        xyt = est["hybrid"][1]
+        got = np.array([[p["position"]["x"], p["position"]["y"]] for p in msg["poses"]])
+        assert np.array_equal(got, xyt[:, :2])
+        q = np.array([[p["orientation"]["z"], p["orientation"]["w"]] for p in msg["poses"]])
+        assert np.allclose(2 * np.arctan2(q[:, 0], q[:, 1]), np.angle(np.exp(1j * xyt[:, 2])), atol=1e-12)
+
+
+finite = st.floats(allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def measurement_lists(draw):
+    n = draw(st.integers(1, 20))
+    out = []
+    for t in range(1, n + 1):
+        z = draw(st.sampled_from(["node", "link"]))
+        out.append(({"step": t, "dx": draw(finite), "bend": draw(finite),
+                     "turn": draw(st.none() | finite), "z": z}, None, {}))
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(measurement_lists())
+def test_round_trip_any_floats(steps):
+    r = open_log(io.BytesIO(log_bytes(steps)))
+    got = list(r.steps())
+    check_same(got, steps)
+    assert all(s.truth is None and s.estimates == {} and s.raw == [] for s in got)
+
+
+def test_round_trip_through_os_pipe():
+    steps = make_steps(400, np.random.default_rng(2))
+    rfd, wfd = os.pipe()
+
+    def produce():
+        with os.fdopen(wfd, "wb") as w:
+            write_log(w, steps, chunk_size=2048)
+
+    th = threading.Thread(target=produce)
+    th.start()
+    with os.fdopen(rfd, "rb") as rf:
+        assert not rf.seekable()
+        r = open_log(rf)
+        assert r.metadata["seed"] == META["seed"]
+        got = list(r.steps())
+    th.join()
+    check_same(got, steps)
+
+
+def test_steps_without_truth_and_unknown_topics_pass_through():
+    steps = make_steps(20, np.random.default_rng(3), with_truth=False, filters=("hybrid", "continuous"))
+    extra_schema = b'{"type":"object"}'
+    buf = io.BytesIO()
+    with LogWriter(buf, META, TRUE_BYTES, TRUE_BYTES) as w:
+        w.copy_raw([RawMessage("/robot/note", "x.Note", "jsonschema", extra_schema, "json", 0, b'{"note":"start"}')])
+        for m, tr, est in steps:
+            w.write_step(m, tr)
+            for name, (e, p) in est.items():
+                w.write_estimate(name, m["step"], e, p)
+            w.copy_raw([RawMessage("/robot/note", "x.Note", "jsonschema", extra_schema, "json",
+                                   m["step"] * S.NS_PER_STEP, json.dumps({"t": m["step"]}).encode())])
+    r = open_log(io.BytesIO(buf.getvalue()))
+    assert r.believed_map is r.true_map  # same bytes, one map
+    first = list(r.steps())
+    check_same(first, steps)
+    assert [m.data for m in r.preamble] == [b'{"note":"start"}']
+    topics = {m.topic for m in first[0].raw}
+    assert topics == {"/robot/note", "/pipeloc/estimate/hybrid", "/estimate/hybrid/pose", "/estimate/hybrid/particles",
+                      "/pipeloc/estimate/continuous", "/estimate/continuous/pose", "/estimate/continuous/particles"}
+
+    # Copy everything through into a second log: the same steps and raw messages come out.
+    buf2 = io.BytesIO()
+    with LogWriter(buf2, r.metadata, r.true_map_bytes, r.believed_map_bytes) as w:
+        w.copy_raw(r.preamble)
+        for s in first:
+            w.write_step(s.measurement, s.truth)
+            w.copy_raw(s.raw)
+    r2 = open_log(io.BytesIO(buf2.getvalue()))
+    second = list(r2.steps())
+    assert [(s.step, s.measurement, s.estimates, s.raw) for s in second] == [(s.step, s.measurement, s.estimates, s.raw) for s in first]
+    assert r2.preamble == r.preamble
+
+
+# ------------------------------------------------------------------ layout
+def test_metadata_and_maps_precede_every_message():
+    data = log_bytes(make_steps(5, np.random.default_rng(4)))
+    kinds = []
+    for rec in StreamReader(io.BytesIO(data)).records:
+        kinds.append(type(rec).__name__)
+        if isinstance(rec, Message):
+            break
+    assert kinds[:4] == ["Header", "Metadata", "Attachment", "Attachment"]
+    assert "Message" not in kinds[:-1]
+
+
+def test_any_mcap_reader_sees_topics_and_schemas(tmp_path):
+    steps = make_steps(10, np.random.default_rng(6))
+    p = tmp_path / "a.mcap"
+    p.write_bytes(log_bytes(steps))
+    counts = {}
+    with open(p, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert {a.name for a in reader.iter_attachments()} == {"true.map", "believed.map"}
+        meta = list(reader.iter_metadata())
+        assert [m.name for m in meta] == ["pipeloc"]
+        for sch, ch, msg in reader.iter_messages():
+            assert sch.encoding == "jsonschema" and ch.message_encoding == "json"
+            counts[ch.topic] = counts.get(ch.topic, 0) + 1
+            doc = json.loads(msg.data)
+            if sch.name.startswith("pipeloc."):
+                Draft202012Validator(json.loads(sch.data)).validate(doc)
+                assert msg.log_time == doc["step"] * S.NS_PER_STEP
+    assert counts == {"/map/true": 1, "/map/believed": 1, "/pipeloc/measurement": 10, "/pipeloc/truth": 10,
+                      "/truth/pose": 10, "/pipeloc/estimate/hybrid": 10, "/estimate/hybrid/pose": 10,
+                      "/estimate/hybrid/particles": 10}
+    assert summary.statistics.message_count == sum(counts.values())
+
+
+def test_deterministic_bytes():
+    a = log_bytes(make_steps(50, np.random.default_rng(8)))
+    b = log_bytes(make_steps(50, np.random.default_rng(8)))
+    assert a == b
+
+
+# ------------------------------------------------------------------ truncation
+def expected_complete(full: bytes, cut: int) -> int:
+    """Complete steps of a copy cut at byte ``cut``, from the chunk index of the whole file.
+
+    A step is complete when a later step has begun or the data section has ended.
+    """
+    summ = make_reader(io.BytesIO(full)).get_summary()
+    done = [c for c in summ.chunk_indexes if c.chunk_start_offset + c.chunk_length <= cut]
+    max_step = max((c.message_end_time // S.NS_PER_STEP for c in done), default=0)
+    return max(0, max_step - 1)
+
+
+@pytest.mark.parametrize("fraction", [0.5, 0.25, 0.8, 0.97])
+def test_truncated_log_names_complete_steps(fraction):
+    steps = make_steps(600, np.random.default_rng(9))
+    full = log_bytes(steps, chunk_size=8192)
+    summ = make_reader(io.BytesIO(full)).get_summary()
+    last = max(summ.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    data_end = last.chunk_start_offset + last.chunk_length + last.message_index_length + 13  # + DataEnd record
+    cut = int(len(full) * fraction)
+    r = open_log(io.BytesIO(full[:cut]))
+    got = []
+    with pytest.raises(TruncatedLogError) as e:
+        for s in r.steps():
+            got.append(s)
+    n = e.value.complete_steps
+    assert n == len(got)
+    assert f"truncated after {n} complete steps" in e.value.message
+    check_same(got, steps[:n])
+    if cut < data_end:
+        assert n == expected_complete(full, cut)
+        assert 0 < n < 600
+    else:  # cut in the summary: every step is there, only the end of the file is missing
+        assert n == 600
+
+
+def test_truncated_in_head_and_summary(tmp_path):
+    full = log_bytes(make_steps(30, np.random.default_rng(10)))
+    with pytest.raises(TruncatedLogError, match="truncated after 0 complete steps"):
+        open_log(io.BytesIO(full[:40]))
+    r = open_log(io.BytesIO(full[:-5]))  # only the closing magic is cut
+    with pytest.raises(TruncatedLogError) as e:
+        list(r.steps())
+    assert e.value.complete_steps == 30
+    p = tmp_path / "half.mcap"
+    p.write_bytes(full[: len(full) // 2])
+    with pytest.raises(TruncatedLogError) as e:
+        summarize_log(p)
+    assert str(p) in e.value.message
+
+
+# ------------------------------------------------------------------ bad input
+def test_not_mcap(tmp_path):
+    p = tmp_path / "x.mcap"
+    p.write_text("node,x,y\n1,2,3\n")
+    with pytest.raises(InputError, match="not an MCAP file"):
+        open_log(p)
+    p.write_bytes(b"")
+    with pytest.raises(InputError, match="not an MCAP file"):
+        open_log(p)
+    with pytest.raises(InputError, match="no such file"):
+        open_log(tmp_path / "missing.mcap")
+
+
+def plain_mcap(metadata: dict | None, attach=True) -> bytes:
+    buf = io.BytesIO()
+    w = Writer(buf)
+    w.start()
+    if metadata is not None:
+        w.add_metadata("pipeloc", {"json": json.dumps(metadata)})
+    if attach:
+        w.add_attachment(0, 0, "true.map", "application/json", TRUE_BYTES)
+        w.add_attachment(0, 0, "believed.map", "application/json", TRUE_BYTES)
+    sid = w.register_schema("x", "jsonschema", b"{}")
+    cid = w.register_channel("/x", "json", sid)
+    w.add_message(cid, 10**9, b"{}", 10**9)
+    w.finish()
+    return buf.getvalue()
+
+
+def test_other_mcap_and_other_version():
+    with pytest.raises(InputError, match="not a pipeloc log"):
+        open_log(io.BytesIO(plain_mcap(None, attach=False)))
+    with pytest.raises(InputError, match="not a pipeloc log"):
+        open_log(io.BytesIO(plain_mcap({"format": "something-else"})))
+    with pytest.raises(InputError, match="log format version 2 is not supported"):
+        open_log(io.BytesIO(plain_mcap({"format": "pipeloc-log", "format_version": 2})))
+
+
+def test_corrupt_chunk_is_an_input_error():
+    full = bytearray(log_bytes(make_steps(300, np.random.default_rng(11)), chunk_size=8192))
+    summ = make_reader(io.BytesIO(bytes(full))).get_summary()
+    c = summ.chunk_indexes[1]
+    mid = c.chunk_start_offset + c.chunk_length // 2
+    full[mid : mid + 8] = bytes(8)
+    r = open_log(io.BytesIO(bytes(full)))
+    with pytest.raises(InputError, match="corrupt log"):
+        list(r.steps())
