@@ -1,0 +1,628 @@
+"""Read the files water utilities have into a raw pipe network.
+
+Three input forms, recognised from the files themselves:
+
+1. a node table and a link table, ``NODES.csv LINKS.csv`` in either order
+   (node id, x, y; link id, start node, end node, optional length, optional
+   WKT geometry), as GIS packages export them;
+2. one or more tables of pipe geometries with a WKT column (``LINESTRING`` or
+   ``MULTILINESTRING``), as QGIS "save as CSV, geometry as WKT" or ``ogr2ogr``
+   write them; the nodes are the pipe ends, joined later by snapping
+   (:func:`pipeloc_cli.network.simplify.simplify`);
+3. an EPANET ``.inp`` file, read with wntr (the ``epanet`` extra).
+
+Column names are matched case-insensitively against the names GIS exports use
+(:data:`COLUMN_ALIASES`); the delimiter (comma, semicolon or tab) is taken
+from the header line. Every mistake in a file raises
+:class:`~pipeloc_cli.errors.InputError` naming the file and, where there is
+one, the line (the header is line 1).
+
+The result is a :class:`RawNetwork`: flat numpy arrays in metres, links'
+polylines as one vertex array with row pointers, no simplification yet.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+
+FOOT = 0.3048  # metres
+UNIT_SCALE = {"m": 1.0, "ft": FOOT}
+
+# EPANET flow units that go with US customary lengths (feet).
+US_FLOW_UNITS = ("CFS", "GPM", "MGD", "IMGD", "AFD")
+
+# Accepted column names, in order of preference, after lower-casing and
+# turning spaces and dashes into underscores.
+COLUMN_ALIASES = {
+    "node_id": ("id", "node_id", "nodeid", "node", "name", "fid", "objectid", "gid"),
+    "link_id": ("id", "link_id", "linkid", "pipe_id", "pipeid", "name", "fid", "objectid", "gid"),
+    "x": ("x", "easting", "xcoord", "x_coord", "xcoordinate", "x_coordinate", "point_x", "coord_x", "east"),
+    "y": ("y", "northing", "ycoord", "y_coord", "ycoordinate", "y_coordinate", "point_y", "coord_y", "north"),
+    "start": (
+        "start_node", "startnode", "start", "from", "from_node", "fromnode", "node_from", "fnode", "fnode_",
+        "node1", "us_node", "usnode", "us_node_id", "upstream", "source", "u",
+    ),
+    "end": (
+        "end_node", "endnode", "end", "to", "to_node", "tonode", "node_to", "tnode", "tnode_",
+        "node2", "ds_node", "dsnode", "ds_node_id", "downstream", "target", "v",
+    ),
+    "length": ("length", "len", "shape_length", "shape_leng", "length_m", "pipe_length", "lengthm"),
+    "wkt": ("wkt", "geometry", "geom", "the_geom", "wkt_geom"),
+}
+GEOGRAPHIC = ("lon", "lng", "long", "longitude", "lat", "latitude")
+DELIMITERS = (",", ";", "\t")
+
+
+@dataclass
+class RawNetwork:
+    """A pipe network as read, before simplification; positions and lengths in metres.
+
+    Link ``l``'s polyline is ``geom_xy[geom_ptr[l]:geom_ptr[l+1]]`` (at least two
+    vertices, first and last at its end nodes). ``link_length`` is NaN where
+    the source gives no length (the polyline length is used then). For the
+    WKT form ``node_id`` is None and the nodes are the pipe ends, ``2l`` and
+    ``2l+1`` for link ``l``, to be snapped.
+    """
+
+    form: str  # "csv-pair", "wkt" or "epanet"
+    sources: list[str]
+    node_xy: np.ndarray
+    node_id: list[str] | None
+    link_u: np.ndarray
+    link_v: np.ndarray
+    link_id: list[str]
+    link_length: np.ndarray
+    geom_ptr: np.ndarray
+    geom_xy: np.ndarray
+    units: str = "m"
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.node_xy)
+
+    @property
+    def n_links(self) -> int:
+        return len(self.link_u)
+
+    @property
+    def needs_snapping(self) -> bool:
+        return self.form == "wkt"
+
+    def to_networkx(self):
+        """A networkx MultiGraph: node attribute ``xy``, edge key the link index, attributes ``id``, ``length``."""
+        import networkx as nx
+
+        g = nx.MultiGraph()
+        for n in range(self.n_nodes):
+            g.add_node(n, xy=tuple(self.node_xy[n]))
+        for l in range(self.n_links):
+            g.add_edge(int(self.link_u[l]), int(self.link_v[l]), key=l, id=self.link_id[l], length=float(self.link_length[l]))
+        return g
+
+
+# ----------------------------------------------------------------- dispatch
+def read_network(sources, units: str | None = None, snap: float = 0.5) -> RawNetwork:
+    """Read one input form, recognised from the files: see the module docstring.
+
+    ``units`` is "m", "ft" or None (metres for CSV; for EPANET inferred from
+    the flow units). ``snap`` (metres) is the distance within which parts of a
+    MULTILINESTRING count as touching.
+    """
+    paths = [Path(s) for s in sources]
+    if not paths:
+        raise InputError("no input files given")
+    if units is not None and units not in UNIT_SCALE:
+        raise InputError(f"unknown units {units!r} (use m or ft)")
+    for p in paths:
+        _check_readable(p)
+    epanet = [p for p in paths if _is_epanet(p)]
+    if epanet:
+        if len(paths) != 1:
+            raise InputError("an EPANET file is read on its own; give it as the only SOURCE", epanet[0])
+        return read_epanet(paths[0], units)
+    tables = [_read_table(p) for p in paths]
+    kinds = [_classify(t) for t in tables]
+    if all(k == "pipes" for k in kinds):
+        return read_wkt_tables(tables, units, snap)
+    if len(tables) == 2 and sorted(kinds) == ["links", "nodes"]:
+        nodes, links = (tables[0], tables[1]) if kinds[0] == "nodes" else (tables[1], tables[0])
+        return read_node_link_tables(nodes, links, units)
+    for t, k in zip(tables, kinds):
+        if k is None:
+            raise InputError(
+                "neither a node table (id, x, y), a link table (start_node, end_node) nor a pipe table "
+                f"with a WKT column (columns found: {', '.join(t.header)})",
+                t.path,
+            )
+    if len(tables) == 1:
+        what = {"nodes": "a node table", "links": "a link table"}[kinds[0]]
+        raise InputError(f"is {what}; give both tables: pipeloc import-map NODES.csv LINKS.csv -o MAP", tables[0].path)
+    if len(tables) == 2 and kinds[0] == kinds[1]:
+        raise InputError(f"both files are {kinds[0]} tables; give one node table and one link table", tables[1].path)
+    raise InputError(
+        "expected one EPANET file, pipe tables with a WKT column, or one node table and one link table "
+        f"(got {', '.join(f'{t.path} ({k})' for t, k in zip(tables, kinds))})"
+    )
+
+
+def _check_readable(p: Path) -> None:
+    if not p.exists():
+        raise InputError("no such file", p)
+    if p.is_dir():
+        raise InputError("is a directory, not a file", p)
+    if not os.access(p, os.R_OK):
+        raise InputError("permission denied", p)
+
+
+def _is_epanet(p: Path) -> bool:
+    if p.suffix.lower() == ".inp":
+        return True
+    with open(p, "rb") as f:
+        head = f.read(4096)
+    for line in head.decode("latin-1").splitlines():
+        s = line.strip()
+        if s and not s.startswith(";"):
+            return s.upper() in ("[TITLE]", "[JUNCTIONS]")
+    return False
+
+
+# -------------------------------------------------------------- CSV tables
+@dataclass
+class _Table:
+    path: Path
+    header: list[str]  # as written
+    columns: dict  # normalised name -> column index
+    rows: list  # list of field lists
+    lines: list  # line number of each row (header is line 1)
+    delimiter: str
+
+    def find(self, role: str) -> int | None:
+        for alias in COLUMN_ALIASES[role]:
+            if alias in self.columns:
+                return self.columns[alias]
+        return None
+
+    def name(self, col: int) -> str:
+        return self.header[col]
+
+
+def _norm(name: str) -> str:
+    return name.strip().strip('"').strip().lower().replace(" ", "_").replace("-", "_")
+
+
+def _read_table(path: Path) -> _Table:
+    data = path.read_bytes()
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = data.decode("latin-1")
+    if not text.strip():
+        raise InputError("file is empty", path)
+    first = next(line for line in text.splitlines() if line.strip())
+    widths = {d: len(next(csv.reader([first], delimiter=d))) for d in DELIMITERS}
+    delimiter = max(DELIMITERS, key=lambda d: widths[d])  # ties go to the comma
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=delimiter)
+    header = None
+    rows, lines = [], []
+    try:
+        for fields in reader:
+            if not any(f.strip() for f in fields):
+                continue
+            if header is None:
+                header = fields
+                continue
+            rows.append(fields)
+            lines.append(reader.line_num)
+    except csv.Error as e:
+        raise InputError(f"not a readable CSV file ({e})", path, reader.line_num) from None
+    columns = {}
+    for i, h in enumerate(header):
+        columns.setdefault(_norm(h), i)
+    if len(header) == 1 and _norm(header[0]) not in COLUMN_ALIASES["wkt"]:
+        raise InputError(
+            f"only one column ({header[0].strip()!r}): fields must be separated by a comma, semicolon or tab", path, 1
+        )
+    n = len(header)
+    for fields, line in zip(rows, lines):
+        if len(fields) != n:
+            hint = " (is a WKT value not quoted?)" if len(fields) > n else ""
+            raise InputError(f"row has {len(fields)} fields but the header has {n}{hint}", path, line)
+    return _Table(path, header, columns, rows, lines, delimiter)
+
+
+def _classify(t: _Table) -> str | None:
+    if t.find("start") is not None and t.find("end") is not None:
+        return "links"
+    if t.find("x") is not None or t.find("y") is not None or any(g in t.columns for g in GEOGRAPHIC):
+        return "nodes"
+    cw = t.find("wkt")
+    if cw is not None:
+        # A point layer saved with its geometry as WKT is a node table.
+        first = next((f[cw].strip() for f in t.rows if f[cw].strip()), "")
+        return "nodes" if first.upper().startswith("POINT") else "pipes"
+    return None
+
+
+def _require(t: _Table, role: str, what: str) -> int:
+    col = t.find(role)
+    if col is None:
+        if role in ("x", "y") and any(g in t.columns for g in GEOGRAPHIC):
+            raise InputError(
+                "longitude/latitude columns are degrees, not metres: project the data to a metric "
+                "coordinate system (e.g. UTM) and export x, y",
+                t.path,
+                1,
+            )
+        names = ", ".join(COLUMN_ALIASES[role][:4])
+        raise InputError(f"missing {what} column (one of {names}, ...)", t.path, 1)
+    return col
+
+
+def _number(s: str, what: str, t: _Table, line: int, allow_empty: bool = False) -> float:
+    s = s.strip()
+    if not s:
+        if allow_empty:
+            return math.nan
+        raise InputError(f"{what} is empty", t.path, line)
+    try:
+        value = float(s)
+    except ValueError:
+        # Semicolon-separated files from European locales write decimal commas.
+        if t.delimiter == ";" and s.count(",") == 1 and "." not in s:
+            try:
+                value = float(s.replace(",", "."))
+            except ValueError:
+                value = None
+        else:
+            value = None
+        if value is None:
+            raise InputError(f"{what} {s!r} is not a number", t.path, line) from None
+    if not math.isfinite(value):
+        raise InputError(f"{what} is {s!r}: it must be a finite number", t.path, line)
+    return value
+
+
+def _ids(t: _Table, col: int | None, what: str) -> list[str]:
+    if col is None:
+        return [str(i + 1) for i in range(len(t.rows))]
+    ids, seen = [], {}
+    for fields, line in zip(t.rows, t.lines):
+        s = fields[col].strip()
+        if not s:
+            raise InputError(f"{what} id is empty", t.path, line)
+        if s in seen:
+            raise InputError(f"duplicate {what} id {s!r} (first on line {seen[s]})", t.path, line)
+        seen[s] = line
+        ids.append(s)
+    return ids
+
+
+def _lengths(t: _Table, scale: float) -> np.ndarray:
+    col = t.find("length")
+    if col is None:
+        return np.full(len(t.rows), np.nan)
+    what = f"length ({t.name(col)})"
+    out = np.empty(len(t.rows))
+    for i, (fields, line) in enumerate(zip(t.rows, t.lines)):
+        v = _number(fields[col], what, t, line, allow_empty=True)
+        if v < 0:
+            raise InputError(f"{what} {fields[col].strip()!r} is negative", t.path, line)
+        out[i] = v * scale
+    return out
+
+
+def _parse_wkt(t: _Table, col: int, required: bool):
+    """Parse a WKT column: (geoms, present) with geoms an object array of shapely geometries or None."""
+    import shapely
+
+    texts = np.array([fields[col].strip() for fields in t.rows], dtype=object)
+    present = texts != ""
+    geoms = np.full(len(texts), None, dtype=object)
+    if np.any(present):
+        geoms[present] = shapely.from_wkt(texts[present], on_invalid="ignore")
+    for i in range(len(texts)):
+        if not present[i]:
+            if required:
+                raise InputError(f"empty geometry ({t.name(col)})", t.path, t.lines[i])
+            continue
+        g = geoms[i]
+        if g is None:
+            snippet = texts[i] if len(texts[i]) <= 40 else texts[i][:37] + "..."
+            raise InputError(f"unparsable WKT {snippet!r}", t.path, t.lines[i])
+        if shapely.get_type_id(g) not in (1, 5):  # LineString, MultiLineString
+            raise InputError(f"geometry is a {g.geom_type}, not a LINESTRING or MULTILINESTRING", t.path, t.lines[i])
+        if g.is_empty:
+            raise InputError("geometry is empty", t.path, t.lines[i])
+        if not np.all(np.isfinite(shapely.get_coordinates(g))):
+            raise InputError("geometry has a non-finite coordinate", t.path, t.lines[i])
+    return geoms, present
+
+
+def _linestring_parts(g, tol: float) -> list[np.ndarray]:
+    """A (MULTI)LINESTRING as polylines: parts that touch end to end (within tol) are joined."""
+    import shapely
+
+    if shapely.get_type_id(g) == 1:
+        return [shapely.get_coordinates(g)]
+    chains = []
+    cur = None
+    for part in shapely.get_parts(g):
+        p = shapely.get_coordinates(part)
+        if len(p) < 2:
+            continue
+        if cur is None:
+            cur = p
+            continue
+        if np.hypot(*(cur[-1] - p[0])) <= tol:
+            cur = np.vstack([cur, p[1:]])
+        elif np.hypot(*(cur[-1] - p[-1])) <= tol:
+            cur = np.vstack([cur, p[::-1][1:]])
+        elif np.hypot(*(cur[0] - p[-1])) <= tol:
+            cur = np.vstack([p, cur[1:]])
+        elif np.hypot(*(cur[0] - p[0])) <= tol:
+            cur = np.vstack([p[::-1], cur[1:]])
+        else:
+            chains.append(cur)
+            cur = p
+    if cur is not None:
+        chains.append(cur)
+    return chains
+
+
+def _poly_length(g: np.ndarray) -> float:
+    return float(np.hypot(*np.diff(g, axis=0).T).sum())
+
+
+def _node_positions(t: _Table) -> np.ndarray:
+    """x, y columns, or else POINT geometries in a WKT column."""
+    xy = np.empty((len(t.rows), 2))
+    cw = t.find("wkt")
+    if cw is not None and t.find("x") is None and t.find("y") is None and not any(g in t.columns for g in GEOGRAPHIC):
+        import shapely
+
+        for i, (fields, line) in enumerate(zip(t.rows, t.lines)):
+            s = fields[cw].strip()
+            g = shapely.from_wkt(s, on_invalid="ignore") if s else None
+            if g is None or shapely.get_type_id(g) != 0 or g.is_empty:
+                raise InputError(f"node geometry {s[:40]!r} is not a POINT", t.path, line)
+            xy[i] = (g.x, g.y)
+            if not np.all(np.isfinite(xy[i])):
+                raise InputError("node geometry has a non-finite coordinate", t.path, line)
+        return xy
+    cx, cy = _require(t, "x", "x coordinate"), _require(t, "y", "y coordinate")
+    for i, (fields, line) in enumerate(zip(t.rows, t.lines)):
+        xy[i, 0] = _number(fields[cx], f"x ({t.name(cx)})", t, line)
+        xy[i, 1] = _number(fields[cy], f"y ({t.name(cy)})", t, line)
+    return xy
+
+
+def read_node_link_tables(nodes: _Table, links: _Table, units: str | None = None) -> RawNetwork:
+    """Form 1: a node table and a link table (optionally with lengths and WKT geometries)."""
+    units = units or "m"
+    scale = UNIT_SCALE[units]
+    cid = _require(nodes, "node_id", "node id")
+    if not nodes.rows:
+        raise InputError("no nodes: the node table has a header but no rows", nodes.path)
+    node_id = _ids(nodes, cid, "node")
+    xy = _node_positions(nodes) * scale
+
+    cs, ce = _require(links, "start", "start node"), _require(links, "end", "end node")
+    if not links.rows:
+        raise InputError("no links: a network needs at least one pipe", links.path)
+    link_id = _ids(links, links.find("link_id"), "link")
+    index = {s: i for i, s in enumerate(node_id)}
+    u = np.empty(len(links.rows), dtype=np.int64)
+    v = np.empty(len(links.rows), dtype=np.int64)
+    for i, (fields, line) in enumerate(zip(links.rows, links.lines)):
+        for col, arr, what in ((cs, u, "start"), (ce, v, "end")):
+            s = fields[col].strip()
+            if not s:
+                raise InputError(f"{what} node ({links.name(col)}) is empty", links.path, line)
+            k = index.get(s)
+            if k is None:
+                raise InputError(f"{what} node {s!r} is not in {nodes.path}", links.path, line)
+            arr[i] = k
+    length = _lengths(links, scale)
+
+    cw = links.find("wkt")
+    geoms = None
+    if cw is not None:
+        parsed, present = _parse_wkt(links, cw, required=False)
+        geoms = []
+        for i, g in enumerate(parsed):
+            if not present[i]:
+                geoms.append(None)
+                continue
+            parts = _linestring_parts(g, tol=0.0)
+            if len(parts) != 1:
+                raise InputError("geometry has parts that do not join end to end; one pipe per row", links.path, links.lines[i])
+            pts = parts[0] * scale
+            a, b = xy[u[i]], xy[v[i]]
+            # Digitised against the start/end columns? Then turn it round.
+            if np.hypot(*(pts[0] - a)) + np.hypot(*(pts[-1] - b)) > np.hypot(*(pts[-1] - a)) + np.hypot(*(pts[0] - b)):
+                pts = pts[::-1]
+            geoms.append(pts)
+    ptr, gxy = _flatten_geometries(xy, u, v, geoms)
+    return RawNetwork(
+        form="csv-pair",
+        sources=[str(nodes.path), str(links.path)],
+        node_xy=xy,
+        node_id=node_id,
+        link_u=u,
+        link_v=v,
+        link_id=link_id,
+        link_length=length,
+        geom_ptr=ptr,
+        geom_xy=gxy,
+        units=units,
+    )
+
+
+def read_wkt_tables(tables: list[_Table], units: str | None = None, snap: float = 0.5) -> RawNetwork:
+    """Form 2: pipe tables with a WKT column; nodes are the pipe ends (snapped later)."""
+    units = units or "m"
+    scale = UNIT_SCALE[units]
+    polylines, lengths, ids = [], [], []
+    seen = {}
+    for t in tables:
+        cw = _require(t, "wkt", "WKT geometry")
+        if not t.rows:
+            raise InputError("no links: the pipe table has a header but no rows", t.path)
+        cid = t.find("link_id")
+        row_ids = _ids(t, cid, "link") if cid is not None else [str(len(ids) + i + 1) for i in range(len(t.rows))]
+        row_len = _lengths(t, scale)
+        parsed, _ = _parse_wkt(t, cw, required=True)
+        for i, g in enumerate(parsed):
+            if row_ids[i] in seen:
+                raise InputError(f"duplicate link id {row_ids[i]!r} (first in {seen[row_ids[i]]})", t.path, t.lines[i])
+            seen[row_ids[i]] = f"{t.path}:{t.lines[i]}"
+            parts = [p * scale for p in _linestring_parts(g, tol=snap / scale)]
+            if len(parts) == 1:
+                polylines.append(parts[0])
+                lengths.append(row_len[i])
+                ids.append(row_ids[i])
+                continue
+            # Parts that do not touch become links of their own, sharing the row's length pro rata.
+            pl = np.array([_poly_length(p) for p in parts])
+            share = pl / pl.sum() if pl.sum() > 0 else np.full(len(parts), 1.0 / len(parts))
+            for k, p in enumerate(parts):
+                polylines.append(p)
+                lengths.append(row_len[i] * share[k])
+                ids.append(f"{row_ids[i]}#{k + 1}")
+    n = len(polylines)
+    ends = np.empty((2 * n, 2))
+    for l, p in enumerate(polylines):
+        ends[2 * l], ends[2 * l + 1] = p[0], p[-1]
+    u = np.arange(0, 2 * n, 2, dtype=np.int64)
+    v = u + 1
+    ptr, gxy = _flatten_geometries(ends, u, v, polylines)
+    return RawNetwork(
+        form="wkt",
+        sources=[str(t.path) for t in tables],
+        node_xy=ends,
+        node_id=None,
+        link_u=u,
+        link_v=v,
+        link_id=ids,
+        link_length=np.asarray(lengths, dtype=np.float64),
+        geom_ptr=ptr,
+        geom_xy=gxy,
+        units=units,
+    )
+
+
+def _flatten_geometries(node_xy, u, v, geoms):
+    """Row pointers and vertices of all links; a link without geometry is the straight segment u-v."""
+    n = len(u)
+    if geoms is None:
+        ptr = np.arange(0, 2 * n + 1, 2, dtype=np.int64)
+        gxy = np.empty((2 * n, 2))
+        gxy[0::2], gxy[1::2] = node_xy[u], node_xy[v]
+        return ptr, gxy
+    parts = [np.array([node_xy[u[l]], node_xy[v[l]]]) if g is None else np.asarray(g, float).reshape(-1, 2) for l, g in enumerate(geoms)]
+    counts = np.array([len(p) for p in parts], dtype=np.int64)
+    ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    gxy = np.concatenate(parts) if parts else np.zeros((0, 2))
+    gxy[ptr[:-1]] = node_xy[u]
+    gxy[ptr[1:] - 1] = node_xy[v]
+    return ptr, gxy
+
+
+# ------------------------------------------------------------------ EPANET
+def read_epanet(path, units: str | None = None) -> RawNetwork:
+    """Form 3: an EPANET .inp file through wntr.
+
+    Junctions, tanks and reservoirs are nodes; pipes, pumps and valves are
+    links, their polylines from [VERTICES]. wntr gives pipe lengths in metres
+    whatever the file's units; coordinates stay in the file's units, so
+    ``units`` ("m" or "ft") scales them. Without ``units``, feet are inferred
+    when the flow units are US customary (CFS, GPM, MGD, IMGD, AFD).
+    Pumps and valves have no length: their polyline length is used.
+    """
+    path = Path(path)
+    try:
+        import wntr
+    except ImportError:
+        raise InputError("reading EPANET files needs the epanet extra: pip install 'pipeloc[epanet]'", path) from None
+    import logging
+    import warnings
+
+    logger = logging.getLogger("wntr")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            wn = wntr.network.WaterNetworkModel(str(path))
+    except Exception as e:  # wntr reports a bad file with many exception types
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise InputError(f"not a readable EPANET file ({msg})", path) from None
+    finally:
+        logger.setLevel(level)
+
+    notes = []
+    flow_units = str(getattr(wn.options.hydraulic, "inpfile_units", "") or "").upper()
+    if units is None:
+        units = "ft" if flow_units in US_FLOW_UNITS else "m"
+        if units == "ft":
+            notes.append(f"flow units {flow_units} are US customary: coordinates read as feet (--units m to override)")
+    scale = UNIT_SCALE[units]
+
+    node_names = list(wn.node_name_list)
+    if not node_names:
+        raise InputError("no nodes in [JUNCTIONS], [TANKS] or [RESERVOIRS]", path)
+    index = {s: i for i, s in enumerate(node_names)}
+    xy = np.empty((len(node_names), 2))
+    missing = []
+    for i, s in enumerate(node_names):
+        c = wn.get_node(s).coordinates
+        if c is None:
+            missing.append(s)
+            c = (math.nan, math.nan)
+        xy[i] = c
+    if missing:
+        raise InputError(f"node {missing[0]!r} has no [COORDINATES] ({len(missing)} nodes without)", path)
+    if not np.all(np.isfinite(xy)):
+        bad = node_names[int(np.flatnonzero(~np.all(np.isfinite(xy), axis=1))[0])]
+        raise InputError(f"node {bad!r} has a non-finite coordinate", path)
+    xy *= scale
+
+    link_names = list(wn.link_name_list)
+    if not link_names:
+        raise InputError("no links: a network needs at least one pipe", path)
+    u = np.empty(len(link_names), dtype=np.int64)
+    v = np.empty(len(link_names), dtype=np.int64)
+    length = np.full(len(link_names), np.nan)
+    geoms = []
+    for l, s in enumerate(link_names):
+        link = wn.get_link(s)
+        u[l], v[l] = index[link.start_node_name], index[link.end_node_name]
+        if link.link_type == "Pipe":
+            length[l] = float(link.length)  # metres: wntr converts
+        verts = list(getattr(link, "vertices", None) or [])
+        geoms.append(np.vstack([xy[u[l]], np.asarray(verts, float).reshape(-1, 2) * scale, xy[v[l]]]) if verts else None)
+    ptr, gxy = _flatten_geometries(xy, u, v, geoms)
+    return RawNetwork(
+        form="epanet",
+        sources=[str(path)],
+        node_xy=xy,
+        node_id=node_names,
+        link_u=u,
+        link_v=v,
+        link_id=link_names,
+        link_length=length,
+        geom_ptr=ptr,
+        geom_xy=gxy,
+        units=units,
+        notes=notes,
+    )
