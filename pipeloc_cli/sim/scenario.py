@@ -291,7 +291,7 @@ def _check_mapping(data, spec, prefix, where):
     for key, value in data.items():
         path = f"{prefix}{key}"
         if not isinstance(key, str) or key not in spec:
-            raise ScenarioError(f"{path}: unknown key{_suggest(path)}", where)
+            raise ScenarioError(f"{path}: unknown key{_suggest(path, spec)}", where)
         sub = spec[key]
         if isinstance(sub, dict):
             if not isinstance(value, dict):
@@ -305,11 +305,13 @@ def _check_mapping(data, spec, prefix, where):
     return out
 
 
-def _suggest(path):
-    """" (did you mean 'robot.sigma_x'?)" for a misspelt or unqualified key."""
-    close = difflib.get_close_matches(path, ALL_KEYS, n=1, cutoff=0.6)
+def _suggest(path, siblings=()):
+    """" (did you mean 'robot.sigma_x'?)" for a misspelt key (among its siblings) or an unqualified one."""
+    prefix, _, leaf = path.rpartition(".")
+    close = [f"{prefix}.{c}" if prefix else c for c in difflib.get_close_matches(leaf, list(siblings), n=1, cutoff=0.6)]
     if not close:
-        leaf = path.rsplit(".", 1)[-1]
+        close = difflib.get_close_matches(path, ALL_KEYS, n=1, cutoff=0.6)
+    if not close:
         close = [k for k in ALL_KEYS if k.rsplit(".", 1)[-1] == leaf][:1]
     return f" (did you mean '{close[0]}'?)" if close else ""
 
@@ -385,14 +387,14 @@ def apply_overrides(scenario, overrides):
                 spec, node = None, node["start"]
                 break
             if not isinstance(sub, dict):
-                raise ScenarioError(f"{path}: unknown key{_suggest(path)}", where)
+                raise ScenarioError(f"{path}: unknown key{_suggest('.'.join(keys[: i + 1]), spec)}", where)
             spec, node = sub, node[key]
         last = keys[-1]
         if spec is None:  # inside start
             node[last] = value
         else:
             if last not in spec:
-                raise ScenarioError(f"{path}: unknown key{_suggest(path)}", where)
+                raise ScenarioError(f"{path}: unknown key{_suggest(path, spec)}", where)
             if isinstance(spec[last], dict):
                 example = next(iter(_paths(spec[last], path + ".")))
                 raise ScenarioError(f"{path}: is a section; set one of its keys, e.g. {example}=...", where)

@@ -1,0 +1,259 @@
+"""Scenario loading, validation, expressions and --set overrides."""
+
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeloc_cli.errors import ScenarioError
+from pipeloc_cli.sim.scenario import (
+    apply_overrides,
+    default_path,
+    load_scenario,
+    parse_expression,
+    resolved_filter_params,
+    robot_params,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_bundled_default_is_scenarios_default():
+    assert (ROOT / "scenarios" / "default.yaml").read_bytes() == default_path().read_bytes()
+
+
+def test_default_is_tables_I_and_II():
+    s = load_scenario()
+    assert s["format"] == "pipeloc-scenario/1"
+    assert s["steps"] == 1000 and s["start"] == "random" and s["noise_reading"] == "variance"
+    # Table I
+    assert s["robot"] == {
+        "dx": 5.0,
+        "motion_noise": "gaussian",
+        "sigma_x": 0.2,
+        "u_x": 1.0,
+        "k_v": 0.8,
+        "sigma_theta": 0.1,
+        "beta_p": 0.0,
+        "beta_n": 0.0,
+    }
+    assert s["map"] == {"dx_M": 0.0, "k_M": 0.01}
+    # Table II, 1D: sigma_psi = 1.2 sigma_x, sigma_n = dx, sigma_omega (our sigma_rho) = 10 sigma_theta, sigma_g = dx
+    h = resolved_filter_params(s, "hybrid")
+    assert h == pytest.approx(
+        {
+            "particles": 100,
+            "sigma_psi": 1.2 * 0.2,
+            "sigma_n": 5.0,
+            "sigma_rho": 10 * 0.1,
+            "sigma_g": 5.0,
+            "epsilon_alpha": 0.1,
+            "mixture": True,
+            "noise_reading": "variance",
+        }
+    )
+    # Table II, 2D: sigma_psi = 1.2 sigma_x, sigma_omega = 1.2 sigma_theta, 0.1 rad, sigma_l = sigma_n = dx
+    c = resolved_filter_params(s, "continuous")
+    assert c == pytest.approx(
+        {
+            "particles": 100,
+            "sigma_psi": 1.2 * 0.2,
+            "sigma_omega": 1.2 * 0.1,
+            "sigma_omega_min": 0.1,
+            "sigma_l": 5.0,
+            "sigma_n": 5.0,
+            "noise_reading": "variance",
+        }
+    )
+
+
+def test_map_error_overrides_apply_only_under_distortion():
+    s = load_scenario(overrides=["map.dx_M=5"])
+    # section V: sigma_psi = 0.4, sigma_omega = 0.2, sigma_l = 10, sigma_n = 10, sigma_rho = 2.5
+    h = resolved_filter_params(s, "hybrid")
+    c = resolved_filter_params(s, "continuous")
+    assert (h["sigma_psi"], h["sigma_n"], h["sigma_rho"], h["sigma_g"]) == pytest.approx((0.4, 10, 2.5, 5.0))
+    assert (c["sigma_psi"], c["sigma_omega"], c["sigma_l"], c["sigma_n"]) == pytest.approx((0.4, 0.2, 10, 10))
+    assert "sigma_omega" not in h and "sigma_rho" not in c
+
+
+def test_expressions_follow_the_robot_section():
+    s = load_scenario(overrides=["robot.sigma_x=0.5", "robot.dx=4", "robot.sigma_theta=0.3"])
+    h = resolved_filter_params(s, "hybrid")
+    assert h["sigma_psi"] == pytest.approx(1.2 * 0.5)
+    assert h["sigma_n"] == h["sigma_g"] == 4.0
+    assert h["sigma_rho"] == pytest.approx(10 * 0.3)
+    assert s["filters"]["hybrid"]["sigma_psi"] == "1.2 * sigma_x"  # kept unevaluated
+
+
+@pytest.mark.parametrize(
+    "text, factor, symbol",
+    [("1.2 * sigma_x", 1.2, "sigma_x"), ("dx", 1.0, "dx"), ("sigma_theta*10", 10.0, "sigma_theta"), ("2.5e-1*u_x", 0.25, "u_x")],
+)
+def test_parse_expression(text, factor, symbol):
+    assert parse_expression(text) == (pytest.approx(factor), symbol)
+
+
+@pytest.mark.parametrize(
+    "expr", ["dx + 1", "2 * 3", "2 ** dx", "__import__('os').system('true')", "sigma_q", "1.2 * sigma_x * 2", "dx()"]
+)
+def test_bad_expression_is_an_error_naming_the_key(expr):
+    with pytest.raises(ScenarioError, match=r"^--set: filters\.continuous\.sigma_l: "):
+        apply_overrides(load_scenario(), [f"filters.continuous.sigma_l={expr}"])
+
+
+def test_expression_resolving_out_of_range_names_the_filter_key():
+    with pytest.raises(ScenarioError, match=r"^--set: filters\.hybrid\.sigma_rho: .*must be > 0"):
+        load_scenario(overrides=["robot.sigma_theta=0"])
+    # with a number instead, a noise-free gyro is fine
+    s = load_scenario(overrides=["robot.sigma_theta=0", "filters.hybrid.sigma_rho=0.5"])
+    assert resolved_filter_params(s, "continuous")["sigma_omega"] == 0.0
+
+
+BAD = [
+    ("robot:\n  sigam_x: 0.3\n", "robot.sigam_x", "unknown key (did you mean 'robot.sigma_x'?)"),
+    ("sigma_x: 0.3\n", "sigma_x", "did you mean 'robot.sigma_x'"),
+    ("robot:\n  dx: five\n", "robot.dx", "must be a number"),
+    ("robot:\n  dx: 0\n", "robot.dx", "must be > 0"),
+    ("robot:\n  sigma_x: -0.1\n", "robot.sigma_x", "must be >= 0"),
+    ("robot:\n  sigma_theta: -1\n", "robot.sigma_theta", "must be >= 0"),
+    ("robot:\n  beta_p: 1.5\n", "robot.beta_p", "must be in [0, 1], got 1.5"),
+    ("robot:\n  beta_n: -0.01\n", "robot.beta_n", "must be in [0, 1]"),
+    ("robot:\n  k_v: 1.0\n", "robot.k_v", "must be in [0, 1)"),
+    ("robot:\n  motion_noise: normal\n", "robot.motion_noise", "must be one of 'gaussian', 'uniform'"),
+    ("robot:\n  beta_p: true\n", "robot.beta_p", "must be a number, got true"),
+    ("noise_reading: stdev\n", "noise_reading", "must be one of 'variance', 'std'"),
+    ("steps: 0\n", "steps", "must be >= 1"),
+    ("steps: 10.5\n", "steps", "must be an integer"),
+    ("seed: -3\n", "seed", "must be >= 0"),
+    ("format: pipeloc-scenario/9\n", "format", "unsupported scenario format"),
+    ("filters:\n  hybrid:\n    particles: 0\n", "filters.hybrid.particles", "must be >= 1"),
+    ("filters:\n  hybrid:\n    mixture: 1\n", "filters.hybrid.mixture", "must be true or false"),
+    ("filters:\n  continuous:\n    sigma_l: -5\n", "filters.continuous.sigma_l", "must be > 0"),
+    ("filters:\n  map_error:\n    sigma_rho: -1 * sigma_theta\n", "filters.map_error.sigma_rho", "must be > 0"),
+    ("filters:\n  hybird: {}\n", "filters.hybird", "did you mean 'filters.hybrid'"),
+    ("map:\n  dx_M: -1\n", "map.dx_M", "must be >= 0"),
+    ("robot: 5\n", "robot", "must be a section"),
+    ("start: {link: P1, d: 2}\n", "start", "d must be 1 or -1"),
+    ("start: {link: P1, x: -1}\n", "start", "x must be a distance >= 0"),
+    ("start: {x: 3}\n", "start", "needs the link id"),
+    ("start: somewhere\n", "start", "must be 'random'"),
+]
+
+
+@pytest.mark.parametrize("text, key, what", BAD)
+def test_bad_scenario_file_names_file_and_key(tmp_path, text, key, what):
+    p = tmp_path / "bad.yaml"
+    p.write_text(text)
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(p)
+    assert str(e.value).startswith(f"{p}: {key}: ")
+    assert e.value.where == str(p)
+    assert what in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("text, key, what", [b for b in BAD if b[0].count("\n") == 2 and ":" in b[0]])
+def test_bad_override_names_set_and_key(text, key, what):
+    import yaml
+
+    data = yaml.safe_load(text)
+    section = next(iter(data))
+    leaf = data[section]
+    (k, v), = leaf.items()
+    with pytest.raises(ScenarioError) as e:
+        apply_overrides(load_scenario(), [f"{section}.{k}={v}"])
+    assert str(e.value).startswith(f"--set: {key}: "), str(e.value)
+    assert what in str(e.value), str(e.value)
+
+
+def test_top_level_must_be_a_mapping(tmp_path):
+    p = tmp_path / "list.yaml"
+    p.write_text("- 1\n- 2\n")
+    with pytest.raises(ScenarioError, match="must be a mapping"):
+        load_scenario(p)
+
+
+def test_invalid_yaml_names_the_line(tmp_path):
+    p = tmp_path / "broken.yaml"
+    p.write_text("robot:\n  dx: 5\n  sigma_x: [0.2\n")
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(p)
+    assert e.value.where == str(p) and e.value.row is not None and "invalid YAML" in str(e.value)
+
+
+def test_missing_file_names_it(tmp_path):
+    with pytest.raises(ScenarioError, match="nope.yaml: cannot read"):
+        load_scenario(tmp_path / "nope.yaml")
+
+
+def test_partial_file_takes_the_defaults(tmp_path):
+    p = tmp_path / "s.yaml"
+    p.write_text("robot:\n  sigma_x: 1e-3\n  dx: 4\nfilters:\n  hybrid:\n    particles: 400\nstart: {link: 7, x: 2}\n")
+    s = load_scenario(p)
+    d = load_scenario()
+    assert s["robot"]["sigma_x"] == 0.001  # YAML 1.1 reads 1e-3 as a string; taken as the number
+    assert s["robot"]["dx"] == 4.0 and isinstance(s["robot"]["dx"], float)
+    assert s["filters"]["hybrid"]["particles"] == 400
+    assert s["filters"]["hybrid"]["sigma_n"] == d["filters"]["hybrid"]["sigma_n"]
+    assert s["filters"]["continuous"] == d["filters"]["continuous"]
+    assert s["start"] == {"link": "7", "x": 2.0, "d": 1}
+    assert s["steps"] == d["steps"]
+
+
+def test_overrides_of_start_and_top_level_keys():
+    s = load_scenario(overrides=["start.link=P1", "start.d=-1", "steps=50", "seed=9", "noise_reading=std"])
+    assert s["start"] == {"link": "P1", "x": 0.0, "d": -1}
+    assert (s["steps"], s["seed"], s["noise_reading"]) == (50, 9, "std")
+    s = apply_overrides(s, ["start=random"])
+    assert s["start"] == "random"
+    s = apply_overrides(s, ["start={link: A, x: 3.5, d: 1}"])
+    assert s["start"] == {"link": "A", "x": 3.5, "d": 1}
+
+
+@pytest.mark.parametrize(
+    "item, fragment",
+    [
+        ("robot.sigma_x", "expected section.key=value"),
+        ("robot=3", "robot: is a section"),
+        ("robot.sigma_x.y=3", "robot.sigma_x.y: unknown key"),
+        ("filters.hybrid=1", "filters.hybrid: is a section"),
+        ("robot.sigma_x=", "robot.sigma_x: must be a number"),
+        ("robot.sigma_x=[1", "robot.sigma_x: cannot read the value"),
+    ],
+)
+def test_malformed_overrides(item, fragment):
+    with pytest.raises(ScenarioError) as e:
+        apply_overrides(load_scenario(), [item])
+    assert str(e.value).startswith("--set: ") and fragment in str(e.value)
+
+
+def test_overrides_do_not_change_the_input():
+    s = load_scenario()
+    apply_overrides(s, ["robot.sigma_x=0.9"])
+    assert s["robot"]["sigma_x"] == 0.2
+
+
+RATE_KEYS = ["robot.beta_p", "robot.beta_n"]
+
+
+@settings(max_examples=40, deadline=None)
+@given(key=st.sampled_from(RATE_KEYS), value=st.floats(0, 1))
+def test_any_rate_in_range_is_kept(key, value):
+    s = load_scenario(overrides=[f"{key}={value!r}"])
+    assert robot_params(s)[key.split(".")[1]] == value
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    key=st.sampled_from(RATE_KEYS),
+    value=st.one_of(st.floats(max_value=-1e-9, allow_infinity=False), st.floats(min_value=1 + 1e-9, allow_infinity=False)),
+)
+def test_any_rate_out_of_range_names_the_key(key, value):
+    with pytest.raises(ScenarioError, match=rf"^--set: {key}: must be in \[0, 1\]"):
+        load_scenario(overrides=[f"{key}={value!r}"])
+
+
+def test_robot_params_has_noise_reading():
+    p = robot_params(load_scenario(overrides=["noise_reading=std"]))
+    assert p["noise_reading"] == "std" and p["dx"] == 5.0
