@@ -1,0 +1,105 @@
+"""Worker processes and progress bars shared by the commands that run many jobs.
+
+``run_parallel`` runs ``fn(item)`` for each item in worker processes (or in
+this process with one worker) and returns the results in item order, so the
+outcome never depends on scheduling. A failing job stops the others at
+once: queued jobs are dropped, running ones get SIGTERM, which unwinds
+like Ctrl-C so their atomic outputs remove their temporary files.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+
+
+def on_sigterm(signum, frame):
+    # A terminated run unwinds like Ctrl-C, so atomic_output removes its temp file.
+    raise SystemExit(128 + signum)
+
+
+@contextlib.contextmanager
+def sigterm_unwinds():
+    old = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+@contextlib.contextmanager
+def progress_bar(total: int | None, label: str):
+    """A rich progress bar on stderr when it is a terminal; a no-op callback otherwise.
+
+    Yields ``update(done, total=None)``.
+    """
+    if not sys.stderr.isatty():
+        yield lambda done, total=None: None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(
+        TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), console=Console(stderr=True), transient=True
+    ) as bar:
+        task = bar.add_task(label, total=total)
+
+        def update(done, new_total=None):
+            if new_total is not None:
+                bar.update(task, total=new_total)
+            bar.update(task, completed=done)
+
+        yield update
+
+
+def _init_worker(initializer, initargs):
+    signal.signal(signal.SIGTERM, on_sigterm)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def run_parallel(fn, items, workers: int | None = None, initializer=None, initargs=(), progress=None) -> list:
+    """``[fn(item) for item in items]`` in worker processes; ``progress(n_done)`` after each."""
+    items = list(items)
+    workers = max(1, min(workers or os.cpu_count() or 1, len(items) or 1))
+    if workers == 1:
+        if initializer is not None:
+            initializer(*initargs)
+        out = []
+        for i, item in enumerate(items):
+            out.append(fn(item))
+            if progress is not None:
+                progress(i + 1)
+        return out
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(initializer, initargs))
+    ok = False
+    results = [None] * len(items)
+    try:
+        pending = {pool.submit(fn, item): i for i, item in enumerate(items)}
+        waiting = set(pending)
+        n_done = 0
+        while waiting:
+            done, waiting = wait(waiting, return_when=FIRST_EXCEPTION)
+            for fut in done:
+                results[pending[fut]] = fut.result()  # re-raises a worker's error, PipelocError included
+                n_done += 1
+            if progress is not None:
+                progress(n_done)
+        ok = True
+    finally:
+        if not ok:
+            procs = list(getattr(pool, "_processes", {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for p in procs:
+                with contextlib.suppress(Exception):
+                    p.terminate()
+            for p in procs:
+                with contextlib.suppress(Exception):
+                    p.join(5)
+        else:
+            pool.shutdown(wait=True)
+    return results
