@@ -142,14 +142,21 @@ class _CountingSink:
     """Counts the bytes written, so the MCAP writer can ``tell()`` on a pipe."""
 
     def __init__(self, stream):
-        if isinstance(stream, io.RawIOBase):
-            stream = io.BufferedWriter(stream)
+        # A raw stream (stdout under PYTHONUNBUFFERED) is written to directly: wrapping it in a
+        # BufferedWriter would close it, and with it stdout, when the wrapper is collected.
+        self._raw = isinstance(stream, io.RawIOBase)
         self._stream = stream
         self._n = 0
 
     def write(self, data) -> int:
-        self._stream.write(data)
         n = len(data)
+        if self._raw:
+            view = memoryview(data)
+            while view:
+                k = self._stream.write(view)
+                view = view[k if k is not None else 0 :]
+        else:
+            self._stream.write(data)
         self._n += n
         return n
 
