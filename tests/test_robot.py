@@ -252,8 +252,11 @@ def _link_entry(m, t):
     return (l, 0.0, 1) if m.adj_end[slot] == 0 else (l, float(m.link_length[l]), -1)
 
 
-def check_trajectory(m, out):
-    """Truth on the network (eq. 2), no reversing inside a pipe, no U-turn at a junction."""
+def check_trajectory(m, out, misses=False):
+    """Truth on the network (eq. 2), no reversing inside a pipe, no U-turn at a junction.
+
+    With ``misses`` (beta_n > 0) a step that ends at a node may have passed others, so its arrival is unknown.
+    """
     truth = [t for _, t in out]
     is_node = np.array([t["element"] == "node" for t in truth])
     idx = np.array([t["index"] for t in truth])
@@ -279,13 +282,14 @@ def check_trajectory(m, out):
         assert (b["x"] - xa) * da >= -1e-9
         assert abs(b["x"] - xa - da * b["distance"]) < 1e-6
     for a, b in zip(truth, truth[1:]):
-        if b["event"] != "node" or a["event"] == "missed_node" or m.degree[b["index"]] < 2:
+        if misses or b["event"] != "node":
             continue
-        # arriving from a's link: the robot leaves by another incidence (decision 5)
+        # arriving at the end of a's link: the robot leaves by another incidence unless a dead end (decision 5)
         la, _, da = _link_entry(m, a) if a["element"] == "node" else (a["index"], a["x"], a["d"])
         arrive = int(m.link_end_slot[la, 1 if da > 0 else 0])
-        if int(m.adj_ptr[b["index"]]) <= arrive < int(m.adj_ptr[b["index"] + 1]):  # not via another missed node
-            assert int(m.adj_ptr[b["index"]]) + b["d"] - 1 != arrive
+        first = int(m.adj_ptr[b["index"]])
+        assert first <= arrive < int(m.adj_ptr[b["index"] + 1])
+        assert (first + b["d"] - 1 != arrive) == (m.degree[b["index"]] > 1)
 
 
 @settings(max_examples=25, deadline=None)
@@ -310,7 +314,7 @@ def test_missed_nodes_keep_the_robot_on_the_network(seed, beta_n):
     m = random_map(rng)
     s = scenario(beta_n=beta_n, dx=30.0)  # long steps pass several nodes
     out = list(run(m, s, rng, 300, draw_start(m, s, rng)))
-    check_trajectory(m, out)
+    check_trajectory(m, out, misses=True)
     for meas, t in out:
         assert (meas["turn"] is None) == (meas["z"] == "link")
         assert (t["event"] == "missed_node") <= (meas["z"] == "link")
