@@ -57,7 +57,7 @@ def test_zero_magnitude_is_the_identity():
     assert distort(m, 0.0) is m
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(
     seed=st.integers(0, 2**32 - 1),
     dx_M=st.floats(-20, 20, allow_nan=False),

@@ -292,7 +292,7 @@ def check_trajectory(m, out, misses=False):
         assert (first + b["d"] - 1 != arrive) == (m.degree[b["index"]] > 1)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25, deadline=None, derandomize=True)
 @given(
     seed=st.integers(0, 2**32 - 1),
     noise=st.sampled_from(["gaussian", "uniform"]),
@@ -307,7 +307,7 @@ def test_robot_stays_on_the_network_and_never_turns_round_in_a_pipe(seed, noise,
     check_trajectory(m, list(run(m, s, rng, 300, start)))
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=15, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 2**32 - 1), beta_n=st.sampled_from([0.2, 0.7]))
 def test_missed_nodes_keep_the_robot_on_the_network(seed, beta_n):
     rng = np.random.default_rng(seed)

@@ -237,14 +237,14 @@ def test_overrides_do_not_change_the_input():
 RATE_KEYS = ["robot.beta_p", "robot.beta_n"]
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(key=st.sampled_from(RATE_KEYS), value=st.floats(0, 1))
 def test_any_rate_in_range_is_kept(key, value):
     s = load_scenario(overrides=[f"{key}={value!r}"])
     assert robot_params(s)[key.split(".")[1]] == value
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(
     key=st.sampled_from(RATE_KEYS),
     value=st.one_of(st.floats(max_value=-1e-9, allow_infinity=False), st.floats(min_value=1 + 1e-9, allow_infinity=False)),
