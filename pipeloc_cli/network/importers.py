@@ -195,6 +195,11 @@ class _Table:
     def name(self, col: int) -> str:
         return self.header[col]
 
+    def what(self, label: str, col: int) -> str:
+        """A column for messages: ``x``, or ``x (EASTING)`` when the file calls it otherwise."""
+        name = self.header[col].strip()
+        return label if _norm(name) == label else f"{label} ({name})"
+
 
 def _norm(name: str) -> str:
     return name.strip().strip('"').strip().lower().replace(" ", "_").replace("-", "_")
@@ -235,7 +240,8 @@ def _read_table(path: Path) -> _Table:
     n = len(header)
     for fields, line in zip(rows, lines):
         if len(fields) != n:
-            hint = " (is a WKT value not quoted?)" if len(fields) > n else ""
+            wkt = any(a in columns for a in COLUMN_ALIASES["wkt"])
+            hint = " (is a WKT value not quoted?)" if wkt and len(fields) > n else ""
             raise InputError(f"row has {len(fields)} fields but the header has {n}{hint}", path, line)
     return _Table(path, header, columns, rows, lines, delimiter)
 
@@ -311,7 +317,7 @@ def _lengths(t: _Table, scale: float) -> np.ndarray:
     col = t.find("length")
     if col is None:
         return np.full(len(t.rows), np.nan)
-    what = f"length ({t.name(col)})"
+    what = t.what("length", col)
     out = np.empty(len(t.rows))
     for i, (fields, line) in enumerate(zip(t.rows, t.lines)):
         v = _number(fields[col], what, t, line, allow_empty=True)
@@ -329,7 +335,11 @@ def _parse_wkt(t: _Table, col: int, required: bool):
     present = texts != ""
     geoms = np.full(len(texts), None, dtype=object)
     if np.any(present):
-        geoms[present] = shapely.from_wkt(texts[present], on_invalid="ignore")
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # NaN coordinates: reported below
+            geoms[present] = shapely.from_wkt(texts[present], on_invalid="ignore")
     for i in range(len(texts)):
         if not present[i]:
             if required:
@@ -401,8 +411,8 @@ def _node_positions(t: _Table) -> np.ndarray:
         return xy
     cx, cy = _require(t, "x", "x coordinate"), _require(t, "y", "y coordinate")
     for i, (fields, line) in enumerate(zip(t.rows, t.lines)):
-        xy[i, 0] = _number(fields[cx], f"x ({t.name(cx)})", t, line)
-        xy[i, 1] = _number(fields[cy], f"y ({t.name(cy)})", t, line)
+        xy[i, 0] = _number(fields[cx], t.what("x", cx), t, line)
+        xy[i, 1] = _number(fields[cy], t.what("y", cy), t, line)
     return xy
 
 
@@ -582,16 +592,12 @@ def read_epanet(path, units: str | None = None) -> RawNetwork:
     if not node_names:
         raise InputError("no nodes in [JUNCTIONS], [TANKS] or [RESERVOIRS]", path)
     index = {s: i for i, s in enumerate(node_names)}
-    xy = np.empty((len(node_names), 2))
-    missing = []
-    for i, s in enumerate(node_names):
-        c = wn.get_node(s).coordinates
-        if c is None:
-            missing.append(s)
-            c = (math.nan, math.nan)
-        xy[i] = c
+    # wntr puts a node without coordinates at (0, 0): find them in the file itself.
+    located = _coordinate_ids(path)
+    missing = [s for s in node_names if s not in located]
     if missing:
-        raise InputError(f"node {missing[0]!r} has no [COORDINATES] ({len(missing)} nodes without)", path)
+        raise InputError(f"node {missing[0]!r} has no [COORDINATES] entry ({len(missing)} nodes without)", path)
+    xy = np.array([tuple(wn.get_node(s).coordinates) for s in node_names], dtype=np.float64).reshape(-1, 2)
     if not np.all(np.isfinite(xy)):
         bad = node_names[int(np.flatnonzero(~np.all(np.isfinite(xy), axis=1))[0])]
         raise InputError(f"node {bad!r} has a non-finite coordinate", path)
@@ -626,3 +632,19 @@ def read_epanet(path, units: str | None = None) -> RawNetwork:
         units=units,
         notes=notes,
     )
+
+
+def _coordinate_ids(path: Path) -> set[str]:
+    """Node ids listed in the [COORDINATES] section of an .inp file."""
+    ids, inside = set(), False
+    with open(path, encoding="latin-1") as f:
+        for line in f:
+            s = line.split(";", 1)[0].strip()
+            if not s:
+                continue
+            if s.startswith("["):
+                inside = s.upper().startswith("[COORDINATES]")
+                continue
+            if inside:
+                ids.add(s.split()[0])
+    return ids
