@@ -275,7 +275,7 @@ def networks(draw):
     return nodes, links
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(net=networks(), corner=st.sampled_from([20.0, 45.0]))
 def test_forms_import_to_the_same_network(tmp_path, net, corner):
     nodes, links = net

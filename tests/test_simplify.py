@@ -88,7 +88,7 @@ def test_corner_is_kept():
     assert hmap.n_nodes == 3 and hmap.n_links == 2 and rep.corners_kept == 1 and rep.joints_merged == 0
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(turn=st.floats(0.0, 179.0), corner=st.floats(1.0, 179.0), heading=st.floats(-math.pi, math.pi))
 def test_degree_two_node_merged_iff_turn_below_corner_angle(turn, corner, heading):
     if abs(turn - corner) < 1e-6:
