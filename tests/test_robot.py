@@ -370,3 +370,13 @@ def test_run_is_a_lazy_generator():
     assert inspect.isgenerator(it)
     first = [next(it) for _ in range(3)]
     assert [m["step"] for m, _ in first] == [1, 2, 3]
+
+
+def test_false_positives_do_not_change_the_path():
+    rng = np.random.default_rng(2)
+    m = random_map(rng)
+    start = draw_start(m, scenario(), rng)
+    a = simulate(m, scenario(beta_p=0.0), 400, start, seed=8)
+    b = simulate(m, scenario(beta_p=0.4), 400, start, seed=8)
+    assert [t for _, t in a] == [dict(t, event="none" if t["event"] == "false_positive" else t["event"]) for _, t in b]
+    assert any(t["event"] == "false_positive" for _, t in b)
