@@ -313,48 +313,65 @@ def _ids(t: _Table, col: int | None, what: str) -> list[str]:
     return ids
 
 
+def _numbers(t: _Table, col: int, label: str, allow_empty: bool = False) -> np.ndarray:
+    """A numeric column; the row-by-row path runs only to name the first bad row (or read decimal commas)."""
+    texts = [f[col] for f in t.rows]
+    try:
+        out = np.array(texts, dtype=np.float64)
+        if np.all(np.isfinite(out)):
+            return out
+    except ValueError:
+        pass
+    what = t.what(label, col)
+    return np.array([_number(s, what, t, line, allow_empty) for s, line in zip(texts, t.lines)], dtype=np.float64)
+
+
 def _lengths(t: _Table, scale: float) -> np.ndarray:
     col = t.find("length")
     if col is None:
         return np.full(len(t.rows), np.nan)
-    what = t.what("length", col)
-    out = np.empty(len(t.rows))
-    for i, (fields, line) in enumerate(zip(t.rows, t.lines)):
-        v = _number(fields[col], what, t, line, allow_empty=True)
-        if v < 0:
-            raise InputError(f"{what} {fields[col].strip()!r} is negative", t.path, line)
-        out[i] = v * scale
-    return out
+    out = _numbers(t, col, "length", allow_empty=True)
+    neg = np.flatnonzero(out < 0)
+    if len(neg):
+        i = int(neg[0])
+        raise InputError(f"{t.what('length', col)} {t.rows[i][col].strip()!r} is negative", t.path, t.lines[i])
+    return out * scale
 
 
 def _parse_wkt(t: _Table, col: int, required: bool):
-    """Parse a WKT column: (geoms, present) with geoms an object array of shapely geometries or None."""
+    """Parse a WKT column: (geoms, present), geoms an object array of shapely geometries (None where absent)."""
+    import warnings
+
     import shapely
 
     texts = np.array([fields[col].strip() for fields in t.rows], dtype=object)
     present = texts != ""
     geoms = np.full(len(texts), None, dtype=object)
     if np.any(present):
-        import warnings
-
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # NaN coordinates: reported below
             geoms[present] = shapely.from_wkt(texts[present], on_invalid="ignore")
-    for i in range(len(texts)):
+    missing = present & shapely.is_missing(geoms)
+    tid = shapely.get_type_id(geoms)
+    wrong = present & ~missing & (tid != 1) & (tid != 5)  # LineString, MultiLineString
+    empty = present & ~missing & ~wrong & shapely.is_empty(geoms)
+    coords, idx = shapely.get_coordinates(geoms, return_index=True)
+    nonfinite = np.zeros(len(texts), dtype=bool)
+    nonfinite[idx[~np.all(np.isfinite(coords), axis=1)]] = True
+    bad = missing | wrong | empty | nonfinite | (~present if required else False)
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        line = t.lines[i]
         if not present[i]:
-            if required:
-                raise InputError(f"empty geometry ({t.name(col)})", t.path, t.lines[i])
-            continue
-        g = geoms[i]
-        if g is None:
+            raise InputError(f"empty geometry ({t.name(col)})", t.path, line)
+        if missing[i]:
             snippet = texts[i] if len(texts[i]) <= 40 else texts[i][:37] + "..."
-            raise InputError(f"unparsable WKT {snippet!r}", t.path, t.lines[i])
-        if shapely.get_type_id(g) not in (1, 5):  # LineString, MultiLineString
-            raise InputError(f"geometry is a {g.geom_type}, not a LINESTRING or MULTILINESTRING", t.path, t.lines[i])
-        if g.is_empty:
-            raise InputError("geometry is empty", t.path, t.lines[i])
-        if not np.all(np.isfinite(shapely.get_coordinates(g))):
-            raise InputError("geometry has a non-finite coordinate", t.path, t.lines[i])
+            raise InputError(f"unparsable WKT {snippet!r}", t.path, line)
+        if wrong[i]:
+            raise InputError(f"geometry is a {geoms[i].geom_type}, not a LINESTRING or MULTILINESTRING", t.path, line)
+        if empty[i]:
+            raise InputError("geometry is empty", t.path, line)
+        raise InputError("geometry has a non-finite coordinate", t.path, line)
     return geoms, present
 
 
@@ -389,17 +406,45 @@ def _linestring_parts(g, tol: float) -> list[np.ndarray]:
     return chains
 
 
-def _poly_length(g: np.ndarray) -> float:
-    return float(np.hypot(*np.diff(g, axis=0).T).sum())
+def _polylines(t: _Table, geoms, rows: np.ndarray, tol: float, one_part: bool):
+    """Polylines of the geometries in ``rows``: (row of each piece, vertex counts, vertices).
+
+    A LINESTRING is one piece; a MULTILINESTRING as many as it has parts that
+    do not touch (one_part: that must be one). Vectorized when every row is a LINESTRING.
+    """
+    import shapely
+
+    g = geoms[rows]
+    if np.all(shapely.get_type_id(g) == 1):
+        coords, idx = shapely.get_coordinates(g, return_index=True)
+        return rows, np.bincount(idx, minlength=len(g)), coords
+    piece_row, pieces = [], []
+    for r in rows:
+        parts = _linestring_parts(geoms[r], tol)
+        if one_part and len(parts) != 1:
+            raise InputError("geometry has parts that do not join end to end; one pipe per row", t.path, t.lines[r])
+        pieces += parts
+        piece_row += [r] * len(parts)
+    counts = np.array([len(p) for p in pieces], dtype=np.int64)
+    return np.asarray(piece_row, dtype=np.int64), counts, np.concatenate(pieces)
+
+
+def _poly_lengths(counts: np.ndarray, coords: np.ndarray) -> np.ndarray:
+    ptr = np.concatenate([[0], np.cumsum(counts)])
+    seg = np.zeros(len(coords))
+    seg[1:] = np.hypot(*np.diff(coords, axis=0).T)
+    seg[ptr[:-1]] = 0.0
+    c = np.cumsum(seg)
+    return c[ptr[1:] - 1] - c[ptr[:-1]]
 
 
 def _node_positions(t: _Table) -> np.ndarray:
     """x, y columns, or else POINT geometries in a WKT column."""
-    xy = np.empty((len(t.rows), 2))
     cw = t.find("wkt")
     if cw is not None and t.find("x") is None and t.find("y") is None and not any(g in t.columns for g in GEOGRAPHIC):
         import shapely
 
+        xy = np.empty((len(t.rows), 2))
         for i, (fields, line) in enumerate(zip(t.rows, t.lines)):
             s = fields[cw].strip()
             g = shapely.from_wkt(s, on_invalid="ignore") if s else None
@@ -410,10 +455,30 @@ def _node_positions(t: _Table) -> np.ndarray:
                 raise InputError("node geometry has a non-finite coordinate", t.path, line)
         return xy
     cx, cy = _require(t, "x", "x coordinate"), _require(t, "y", "y coordinate")
-    for i, (fields, line) in enumerate(zip(t.rows, t.lines)):
-        xy[i, 0] = _number(fields[cx], t.what("x", cx), t, line)
-        xy[i, 1] = _number(fields[cy], t.what("y", cy), t, line)
-    return xy
+    return np.column_stack([_numbers(t, cx, "x"), _numbers(t, cy, "y")])
+
+
+def _node_refs(t: _Table, col: int, index: dict, what: str, nodes_path) -> np.ndarray:
+    out = np.empty(len(t.rows), dtype=np.int64)
+    for i, fields in enumerate(t.rows):
+        k = index.get(fields[col].strip())
+        if k is None:
+            s = fields[col].strip()
+            if not s:
+                raise InputError(f"{what} node ({t.name(col)}) is empty", t.path, t.lines[i])
+            raise InputError(f"{what} node {s!r} is not in {nodes_path}", t.path, t.lines[i])
+        out[i] = k
+    return out
+
+
+def _place(ptr: np.ndarray, gxy: np.ndarray, rows: np.ndarray, counts: np.ndarray, coords: np.ndarray, rev=None):
+    """Copy pieces of ``coords`` (``counts`` vertices each) into links ``rows`` of the flat arrays, reversed where rev."""
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    k = np.arange(len(coords)) - np.repeat(start, counts)
+    src = np.repeat(start, counts) + k
+    if rev is not None:
+        src = np.where(np.repeat(rev, counts), np.repeat(start + counts - 1, counts) - k, src)
+    gxy[np.repeat(ptr[rows], counts) + k] = coords[src]
 
 
 def read_node_link_tables(nodes: _Table, links: _Table, units: str | None = None) -> RawNetwork:
@@ -431,38 +496,30 @@ def read_node_link_tables(nodes: _Table, links: _Table, units: str | None = None
         raise InputError("no links: a network needs at least one pipe", links.path)
     link_id = _ids(links, links.find("link_id"), "link")
     index = {s: i for i, s in enumerate(node_id)}
-    u = np.empty(len(links.rows), dtype=np.int64)
-    v = np.empty(len(links.rows), dtype=np.int64)
-    for i, (fields, line) in enumerate(zip(links.rows, links.lines)):
-        for col, arr, what in ((cs, u, "start"), (ce, v, "end")):
-            s = fields[col].strip()
-            if not s:
-                raise InputError(f"{what} node ({links.name(col)}) is empty", links.path, line)
-            k = index.get(s)
-            if k is None:
-                raise InputError(f"{what} node {s!r} is not in {nodes.path}", links.path, line)
-            arr[i] = k
+    u = _node_refs(links, cs, index, "start", nodes.path)
+    v = _node_refs(links, ce, index, "end", nodes.path)
     length = _lengths(links, scale)
 
+    n = len(u)
+    counts = np.full(n, 2, dtype=np.int64)
     cw = links.find("wkt")
-    geoms = None
     if cw is not None:
-        parsed, present = _parse_wkt(links, cw, required=False)
-        geoms = []
-        for i, g in enumerate(parsed):
-            if not present[i]:
-                geoms.append(None)
-                continue
-            parts = _linestring_parts(g, tol=0.0)
-            if len(parts) != 1:
-                raise InputError("geometry has parts that do not join end to end; one pipe per row", links.path, links.lines[i])
-            pts = parts[0] * scale
-            a, b = xy[u[i]], xy[v[i]]
-            # Digitised against the start/end columns? Then turn it round.
-            if np.hypot(*(pts[0] - a)) + np.hypot(*(pts[-1] - b)) > np.hypot(*(pts[-1] - a)) + np.hypot(*(pts[0] - b)):
-                pts = pts[::-1]
-            geoms.append(pts)
-    ptr, gxy = _flatten_geometries(xy, u, v, geoms)
+        geoms, present = _parse_wkt(links, cw, required=False)
+        rows, pcounts, coords = _polylines(links, geoms, np.flatnonzero(present), tol=0.0, one_part=True)
+        coords = coords * scale
+        counts[rows] = pcounts
+    ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    gxy = np.empty((ptr[-1], 2))
+    gxy[ptr[:-1]], gxy[ptr[1:] - 1] = xy[u], xy[v]
+    if cw is not None and len(rows):
+        first = coords[np.concatenate([[0], np.cumsum(pcounts)[:-1]])]
+        last = coords[np.cumsum(pcounts) - 1]
+        a, b = xy[u[rows]], xy[v[rows]]
+        d = lambda p, q: np.hypot(*(p - q).T)  # noqa: E731
+        # Digitised against the start/end columns? Then turn it round.
+        rev = d(first, a) + d(last, b) > d(last, a) + d(first, b)
+        _place(ptr, gxy, rows, pcounts, coords, rev)
+        gxy[ptr[:-1]], gxy[ptr[1:] - 1] = xy[u], xy[v]
     return RawNetwork(
         form="csv-pair",
         sources=[str(nodes.path), str(links.path)],
@@ -482,49 +539,54 @@ def read_wkt_tables(tables: list[_Table], units: str | None = None, snap: float 
     """Form 2: pipe tables with a WKT column; nodes are the pipe ends (snapped later)."""
     units = units or "m"
     scale = UNIT_SCALE[units]
-    polylines, lengths, ids = [], [], []
+    all_counts, all_coords, lengths, ids = [], [], [], []
     seen = {}
+    n_before = 0
     for t in tables:
         cw = _require(t, "wkt", "WKT geometry")
         if not t.rows:
             raise InputError("no links: the pipe table has a header but no rows", t.path)
         cid = t.find("link_id")
-        row_ids = _ids(t, cid, "link") if cid is not None else [str(len(ids) + i + 1) for i in range(len(t.rows))]
+        row_ids = _ids(t, cid, "link") if cid is not None else [str(n_before + i + 1) for i in range(len(t.rows))]
+        n_before += len(t.rows)
+        for i, s in enumerate(row_ids):
+            if s in seen:
+                raise InputError(f"duplicate link id {s!r} (first in {seen[s]})", t.path, t.lines[i])
+            seen[s] = f"{t.path}:{t.lines[i]}"
         row_len = _lengths(t, scale)
-        parsed, _ = _parse_wkt(t, cw, required=True)
-        for i, g in enumerate(parsed):
-            if row_ids[i] in seen:
-                raise InputError(f"duplicate link id {row_ids[i]!r} (first in {seen[row_ids[i]]})", t.path, t.lines[i])
-            seen[row_ids[i]] = f"{t.path}:{t.lines[i]}"
-            parts = [p * scale for p in _linestring_parts(g, tol=snap / scale)]
-            if len(parts) == 1:
-                polylines.append(parts[0])
-                lengths.append(row_len[i])
-                ids.append(row_ids[i])
-                continue
+        geoms, _ = _parse_wkt(t, cw, required=True)
+        rows, counts, coords = _polylines(t, geoms, np.arange(len(t.rows)), tol=snap / scale, one_part=False)
+        coords = coords * scale
+        n_pieces = np.bincount(rows, minlength=len(t.rows))
+        if np.all(n_pieces == 1):
+            lengths.append(row_len)
+            ids += row_ids
+        else:
             # Parts that do not touch become links of their own, sharing the row's length pro rata.
-            pl = np.array([_poly_length(p) for p in parts])
-            share = pl / pl.sum() if pl.sum() > 0 else np.full(len(parts), 1.0 / len(parts))
-            for k, p in enumerate(parts):
-                polylines.append(p)
-                lengths.append(row_len[i] * share[k])
-                ids.append(f"{row_ids[i]}#{k + 1}")
-    n = len(polylines)
+            pl = _poly_lengths(counts, coords)
+            total = np.bincount(rows, weights=pl, minlength=len(t.rows))
+            share = np.where(total[rows] > 0, pl / np.where(total[rows] > 0, total[rows], 1), 1.0 / n_pieces[rows])
+            lengths.append(row_len[rows] * share)
+            k = np.arange(len(rows)) - np.concatenate([[0], np.cumsum(n_pieces)[:-1]])[rows]
+            ids += [row_ids[r] if n_pieces[r] == 1 else f"{row_ids[r]}#{j + 1}" for r, j in zip(rows.tolist(), k.tolist())]
+        all_counts.append(counts)
+        all_coords.append(coords)
+    counts = np.concatenate(all_counts)
+    gxy = np.concatenate(all_coords)
+    ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    n = len(counts)
     ends = np.empty((2 * n, 2))
-    for l, p in enumerate(polylines):
-        ends[2 * l], ends[2 * l + 1] = p[0], p[-1]
+    ends[0::2], ends[1::2] = gxy[ptr[:-1]], gxy[ptr[1:] - 1]
     u = np.arange(0, 2 * n, 2, dtype=np.int64)
-    v = u + 1
-    ptr, gxy = _flatten_geometries(ends, u, v, polylines)
     return RawNetwork(
         form="wkt",
         sources=[str(t.path) for t in tables],
         node_xy=ends,
         node_id=None,
         link_u=u,
-        link_v=v,
+        link_v=u + 1,
         link_id=ids,
-        link_length=np.asarray(lengths, dtype=np.float64),
+        link_length=np.concatenate(lengths).astype(np.float64),
         geom_ptr=ptr,
         geom_xy=gxy,
         units=units,
