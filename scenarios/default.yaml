@@ -29,9 +29,10 @@ filters:                      # Table II
     sigma_psi: 1.2 * sigma_x  # σ_ψ, eq. 18 motion model noise: variance sigma_psi*dx (m²/m)
     sigma_n: dx               # σ_n, eq. 19 node transition std (m)
     sigma_rho: 10 * sigma_theta  # σ_ρ, eq. 23 angular weight std (rad); Table II's 1D "σ_ω" (decision 3)
-    sigma_g: dx               # σ_g, eq. 27 kernel std (m); Table II's "5x m" (decision 4)
+    sigma_g: 5 * dx           # σ_g, eq. 27 kernel std (m); Table II's "5x m" read as 5 Δx (docs/algorithms.md)
     epsilon_alpha: 0.1        # ε_α, eq. 20-21 weight floor
     mixture: true             # section IV-B mixture distribution sampling (eq. 24-28)
+    mixture_weight: 1.0       # scale of the proposals' weights against the predicted set's (1: combined as they are)
   continuous:                 # section III, "2D"
     particles: 100            # M
     sigma_psi: 1.2 * sigma_x  # σ_ψ, eq. 14 motion model noise: variance sigma_psi*dx (m²/m)

@@ -231,3 +231,38 @@ def test_particles_stay_on_the_network(seed, steps):
         assert np.all((f.d[nodes] >= 1) & (f.d[nodes] <= m.degree[f.idx[nodes]]))
         assert np.isfinite([e.gx, e.gy, e.theta, e.spread]).all()
         assert abs(wrap_angle(e.theta)) <= math.pi
+
+
+def test_kidnapped_robot_relocalizes_with_mixture_sampling():
+    """Start the filter on the wrong link (where the robot will be 8 steps later, across a node):
+    with mixture sampling it relocalizes (error under 25 m over the last 60 of 300 steps) in most
+    trajectories, and fails more often without it."""
+    from pipeloc_cli.network.mapfile import read_map
+    from pipeloc_cli.sim import robot
+    from pipeloc_cli.sim.scenario import load_scenario, resolved_filter_params
+
+    m = read_map("maps/l-town.map")
+    sc = load_scenario(None)
+    ok = {True: 0, False: 0}
+    trials = 0
+    for seed in range(60):
+        rng = np.random.default_rng(seed)
+        start = robot.draw_start(m, sc, rng)
+        data = list(robot.run(m, sc, rng, 300, start))
+        ahead = data[7][1]
+        if ahead["element"] != "link" or ahead["index"] == start.index:
+            continue  # not on another link: no kidnapping to recover from
+        trials += 1
+        wrong = StartPose(False, ahead["index"], ahead["x"], ahead["d"])
+        for mixture in (True, False):
+            p = dict(resolved_filter_params(sc, "hybrid"), mixture=mixture)
+            f = HybridFilter(m, p, np.random.default_rng(1000 + seed), 100)
+            f.init_known(wrong)
+            err = []
+            for meas, truth in data:
+                e = f.step(meas["dx"], meas["bend"], meas["turn"], meas["z"] == "node")
+                err.append(math.hypot(e.gx - truth["gx"], e.gy - truth["gy"]))
+            ok[mixture] += bool(np.all(np.array(err[-60:]) < 25.0))
+    assert trials >= 10
+    assert ok[True] >= 2 * trials / 3
+    assert ok[True] > ok[False]

@@ -39,7 +39,8 @@ def test_default_is_tables_I_and_II():
         "beta_n": 0.0,
     }
     assert s["map"] == {"dx_M": 0.0, "k_M": 0.01}
-    # Table II, 1D: sigma_psi = 1.2 sigma_x, sigma_n = dx, sigma_omega (our sigma_rho) = 10 sigma_theta, sigma_g = dx
+    # Table II, 1D: sigma_psi = 1.2 sigma_x, sigma_n = dx, sigma_omega (our sigma_rho) = 10 sigma_theta,
+    # sigma_g = "5x m" read as 5 dx (docs/algorithms.md)
     h = resolved_filter_params(s, "hybrid")
     assert h == pytest.approx(
         {
@@ -47,9 +48,10 @@ def test_default_is_tables_I_and_II():
             "sigma_psi": 1.2 * 0.2,
             "sigma_n": 5.0,
             "sigma_rho": 10 * 0.1,
-            "sigma_g": 5.0,
+            "sigma_g": 25.0,
             "epsilon_alpha": 0.1,
             "mixture": True,
+            "mixture_weight": 1.0,
             "noise_reading": "variance",
         }
     )
@@ -73,7 +75,7 @@ def test_map_error_overrides_apply_only_under_distortion():
     # section V: sigma_psi = 0.4, sigma_omega = 0.2, sigma_l = 10, sigma_n = 10, sigma_rho = 2.5
     h = resolved_filter_params(s, "hybrid")
     c = resolved_filter_params(s, "continuous")
-    assert (h["sigma_psi"], h["sigma_n"], h["sigma_rho"], h["sigma_g"]) == pytest.approx((0.4, 10, 2.5, 5.0))
+    assert (h["sigma_psi"], h["sigma_n"], h["sigma_rho"], h["sigma_g"]) == pytest.approx((0.4, 10, 2.5, 25.0))
     assert (c["sigma_psi"], c["sigma_omega"], c["sigma_l"], c["sigma_n"]) == pytest.approx((0.4, 0.2, 10, 10))
     assert "sigma_omega" not in h and "sigma_rho" not in c
 
@@ -82,7 +84,7 @@ def test_expressions_follow_the_robot_section():
     s = load_scenario(overrides=["robot.sigma_x=0.5", "robot.dx=4", "robot.sigma_theta=0.3"])
     h = resolved_filter_params(s, "hybrid")
     assert h["sigma_psi"] == pytest.approx(1.2 * 0.5)
-    assert h["sigma_n"] == h["sigma_g"] == 4.0
+    assert h["sigma_n"] == 4.0 and h["sigma_g"] == 5 * 4.0
     assert h["sigma_rho"] == pytest.approx(10 * 0.3)
     assert s["filters"]["hybrid"]["sigma_psi"] == "1.2 * sigma_x"  # kept unevaluated
 

@@ -176,6 +176,7 @@ SCHEMA = {
             "sigma_g": _Param(**_STD),
             "epsilon_alpha": _Param(lo=0.0),
             "mixture": _Bool(),
+            "mixture_weight": _Param(lo=0.0),
         },
         "continuous": {
             "particles": _Int(1),

@@ -1,0 +1,109 @@
+"""pipeloc localize end to end: the filters see only what a robot has; outputs are reproducible."""
+
+import io
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from pipeloc_cli.cli import main
+from pipeloc_cli.localization import LocalizeSpec, localize_log
+from pipeloc_cli.logs.mcap_io import LogWriter, open_log
+
+TINY = "maps/tiny.map"
+LTOWN = "maps/l-town.map"
+
+
+def run_cli(*args):
+    r = CliRunner().invoke(main, [str(a) for a in args])
+    assert r.exit_code == 0, r.output
+    return r
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory):
+    p = tmp_path_factory.mktemp("loc") / "run.mcap"
+    run_cli("simulate", "--map", LTOWN, "--seed", 5, "--steps", 300, "--set", "robot.beta_p=0.05", "--set", "robot.beta_n=0.05", "-o", p)
+    return p
+
+
+def strip_truth(src, dst):
+    r = open_log(src)
+    with open(dst, "wb") as f, LogWriter(f, r.metadata, r.true_map_bytes, r.believed_map_bytes) as w:
+        for s in r.steps():
+            w.write_step(s.measurement, None)
+
+
+def estimates(path):
+    return [(s.step, s.estimates) for s in open_log(path).steps()]
+
+
+def test_filters_never_read_ground_truth(log, tmp_path):
+    """A log with the ground-truth topic removed gives identical estimates."""
+    bare = tmp_path / "bare.mcap"
+    strip_truth(log, bare)
+    assert all(s.truth is None for s in open_log(bare).steps())
+    spec = LocalizeSpec(filters=("hybrid",), particles=200)
+    outs = []
+    for src in (log, bare):
+        buf = io.BytesIO()
+        localize_log(str(src), buf, spec)
+        outs.append(estimates(io.BytesIO(buf.getvalue())))
+    assert outs[0] == outs[1]
+    assert len(outs[0]) == 300 and all("hybrid" in e for _, e in outs[0])
+
+
+def test_same_seed_gives_byte_identical_output(log, tmp_path):
+    a, b, c = tmp_path / "a.mcap", tmp_path / "b.mcap", tmp_path / "c.mcap"
+    run_cli("localize", log, "--filter", "hybrid", "--seed", 3, "-o", a)
+    run_cli("localize", log, "--filter", "hybrid", "--seed", 3, "-o", b)
+    run_cli("localize", log, "--filter", "hybrid", "--seed", 4, "-o", c)
+    assert a.read_bytes() == b.read_bytes()
+    assert a.read_bytes() != c.read_bytes()
+
+
+def test_output_keeps_the_input_and_adds_estimates(log, tmp_path):
+    out = tmp_path / "est.mcap"
+    run_cli("localize", log, "--filter", "hybrid", "--particles-topic", 50, "-o", out)
+    src, dst = list(open_log(log).steps()), list(open_log(out).steps())
+    assert [s.measurement for s in src] == [s.measurement for s in dst]
+    assert [s.truth for s in src] == [s.truth for s in dst]
+    topics = {r.topic for r in dst[0].raw}
+    assert {"/pipeloc/estimate/hybrid", "/estimate/hybrid/pose", "/estimate/hybrid/particles"} <= topics
+    meta = open_log(out).metadata
+    assert meta["localize"]["hybrid"]["particles"] == 100  # Table II default from the log's scenario
+    # Localizing the output again replaces the hybrid estimates rather than doubling them.
+    again = tmp_path / "again.mcap"
+    run_cli("localize", out, "--filter", "hybrid", "-o", again)
+    assert sum(r.topic == "/pipeloc/estimate/hybrid" for r in list(open_log(again).steps())[0].raw) == 1
+
+
+def test_existing_output_is_kept_without_force(log, tmp_path):
+    out = tmp_path / "est.mcap"
+    out.write_bytes(b"keep me")
+    r = CliRunner().invoke(main, ["localize", str(log), "-o", str(out)])
+    assert r.exit_code == 2
+    assert out.read_bytes() == b"keep me"
+    assert r.output.strip().startswith("error: ") and "--force" in r.output
+
+
+def test_several_logs_go_to_a_directory_in_parallel(tmp_path):
+    runs = tmp_path / "runs"
+    run_cli("simulate", "--map", TINY, "--seed", 2, "--steps", 50, "--trajectories", 3, "-o", runs)
+    out = tmp_path / "est"
+    run_cli("localize", *sorted(runs.glob("*.mcap")), "--filter", "hybrid", "-j", 2, "-o", out)
+    names = sorted(p.name for p in out.glob("*.mcap"))
+    assert names == ["traj-0000.mcap", "traj-0001.mcap", "traj-0002.mcap"]
+    # Each output equals the single-log run: the result does not depend on the pool.
+    single = tmp_path / "one.mcap"
+    run_cli("localize", runs / "traj-0001.mcap", "--filter", "hybrid", "-o", single)
+    assert single.read_bytes() == (out / "traj-0001.mcap").read_bytes()
+
+
+def test_bad_log_is_one_line_error(tmp_path):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not a log at all")
+    r = CliRunner().invoke(main, ["localize", str(bad), "-o", str(tmp_path / "o.mcap")])
+    assert r.exit_code == 2
+    assert r.output.count("\n") == 1 and r.output.startswith("error: ") and str(bad) in r.output
+    assert not (tmp_path / "o.mcap").exists()
