@@ -80,9 +80,11 @@ def import_map(args: list[str]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--networks", type=Path, required=True, help="folder with L-TOWN.inp and ky4.inp")
+    ap.add_argument("--networks", type=Path, help="folder with L-TOWN.inp and ky4.inp")
     ap.add_argument("--skip-csv", action="store_true", help="only re-import the CSVs already in maps/")
     a = ap.parse_args()
+    if a.networks is None and not a.skip_csv:
+        ap.error("--networks is needed unless --skip-csv")
     for name, inp, units in NETWORKS:
         if not a.skip_csv:
             inp_to_csv(a.networks / inp, HERE / name, units)

@@ -167,6 +167,19 @@ def test_wkt_table_nodes_are_snapped_pipe_ends(tmp_path):
     assert rep.components == 2  # d touches nothing
 
 
+def test_end_on_the_middle_of_another_pipe_is_reported(tmp_path):
+    # s stops 0.3 m from the middle of m: an unsplit T junction, not joined but counted.
+    p = write(
+        tmp_path / "pipes.csv",
+        'id,wkt\nm,"LINESTRING (0 0, 100 0)"\ns,"LINESTRING (50 0.3, 50 40)"\nt,"LINESTRING (100 0, 100 50)"\n',
+    )
+    hmap, rep = import_network([p], keep_all_components=True)
+    assert rep.ends_on_pipe_middle == 1 and "split those pipes" in rep.notes[0]
+    assert rep.components == 2
+    hmap, rep = import_network([p], snap=0.2, keep_all_components=True)
+    assert rep.ends_on_pipe_middle == 0
+
+
 def test_multilinestring_parts_that_touch_are_joined(tmp_path):
     p = write(
         tmp_path / "pipes.csv",

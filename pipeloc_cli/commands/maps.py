@@ -39,6 +39,7 @@ def report_table(rep):
     t.add_section()
     if rep.form == "wkt":
         t.add_row(f"pipe ends snapped (within {rep.snap_m:g} m)", "", f"{rep.ends_snapped:,}")
+        t.add_row("pipe ends on another pipe's middle (not joined)", "", f"{rep.ends_on_pipe_middle:,}")
     t.add_row("zero-length links collapsed", "", f"{rep.zero_length_collapsed:,}")
     t.add_row(f"joints merged (turn < {rep.corner_angle_deg:g}°)", "", f"{rep.joints_merged:,}")
     t.add_row("corners kept (degree 2)", "", f"{rep.corners_kept:,}")

@@ -57,6 +57,7 @@ class ImportReport:
     nodes_before: int  # for WKT pipe tables: the pipe ends
     links_before: int
     ends_snapped: int = 0  # pipe ends merged into another end's node
+    ends_on_pipe_middle: int = 0  # dead ends within snap of another pipe's interior (not joined)
     zero_length_collapsed: int = 0
     isolated_nodes_dropped: int = 0
     components: int = 0  # connected components with at least one link
@@ -135,6 +136,21 @@ def _select_links(keep, u, v, ptr, gxy, *arrays):
     return out
 
 
+def _ends_on_pipe_middle(xy, u, v, ptr, gxy, snap) -> int:
+    """Dead ends within ``snap`` of a pipe they do not belong to: T junctions the source did not split."""
+    import shapely
+
+    deg = np.bincount(u, minlength=len(xy)) + np.bincount(v, minlength=len(xy))
+    dead = np.flatnonzero(deg == 1)
+    if len(dead) == 0:
+        return 0
+    lines = shapely.linestrings(gxy, indices=np.repeat(np.arange(len(u)), np.diff(ptr)))
+    pt, line = shapely.STRtree(lines).query(shapely.points(xy[dead]), predicate="dwithin", distance=snap)
+    node = dead[pt]
+    other = (u[line] != node) & (v[line] != node)
+    return len(np.unique(pt[other]))
+
+
 # ----------------------------------------------------------------- pipeline
 def simplify(
     raw,
@@ -179,6 +195,12 @@ def simplify(
         node_id = [f"N{k + 1}" for k in range(len(first))]
         u, v = new[u], new[v]
         _set_ends(ptr, gxy, xy, u, v)
+        rep.ends_on_pipe_middle = _ends_on_pipe_middle(xy, u, v, ptr, gxy, snap)
+        if rep.ends_on_pipe_middle:
+            rep.notes.append(
+                f"{rep.ends_on_pipe_middle} pipe ends stop within {snap:g} m of the middle of another pipe and are "
+                "not joined to it: split those pipes at the junctions in the GIS"
+            )
 
     # 2. Zero-length links collapse onto one node.
     say("collapsing zero-length links")
