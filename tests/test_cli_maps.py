@@ -189,3 +189,14 @@ def test_ky4_map_is_in_metres():
     m = read_map(MAPS / "ky4.map")
     # 260 km of pipe (SOURCES.md); read as feet it would be 3.3 times longer.
     assert 255e3 < m.total_length < 265e3
+
+
+def test_info_on_a_log_prints_its_summary(tmp_path):
+    pytest.importorskip("pipeloc_cli.logs.summary")
+    pytest.importorskip("pipeloc_cli.commands.simulate")
+    log = tmp_path / "run.mcap"
+    r = invoke("simulate", "--map", MAPS / "tiny.map", "--seed", "3", "--steps", "20", "-o", log)
+    assert r.exit_code == 0, r.output
+    r = invoke("info", log, "--json")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["steps"] == 20

@@ -130,6 +130,14 @@ def test_link_geometry_digitised_backwards_is_turned_round(tmp_path):
     np.testing.assert_array_equal(raw.geom_xy, [[0, 0], [5, 3], [10, 0]])
 
 
+def test_link_geometry_far_from_its_nodes_is_noted(tmp_path):
+    n = write(tmp_path / "n.csv", "id,x,y\na,0,0\nb,10,0\n")
+    l = write(tmp_path / "l.csv", 'id,from,to,wkt\np,a,b,"LINESTRING (0.2 0, 5 1, 10 0)"\nq,a,b,"LINESTRING (0 30, 10 30)"\n')
+    raw = read_network([n, l])
+    assert len(raw.notes) == 1 and raw.notes[0].startswith("1 link geometries end more than 1 m")
+    assert f"{l}:3" in raw.notes[0]
+
+
 def test_units_ft_scales_coordinates_and_lengths(tmp_path):
     n = write(tmp_path / "n.csv", "id,x,y\na,0,0\nb,100,0\n")
     l = write(tmp_path / "l.csv", "id,from,to,length\np,a,b,110\n")

@@ -136,7 +136,7 @@ def read_network(sources, units: str | None = None, snap: float = 0.5) -> RawNet
         return read_wkt_tables(tables, units, snap)
     if len(tables) == 2 and sorted(kinds) == ["links", "nodes"]:
         nodes, links = (tables[0], tables[1]) if kinds[0] == "nodes" else (tables[1], tables[0])
-        return read_node_link_tables(nodes, links, units)
+        return read_node_link_tables(nodes, links, units, snap)
     for t, k in zip(tables, kinds):
         if k is None:
             raise InputError(
@@ -481,9 +481,10 @@ def _place(ptr: np.ndarray, gxy: np.ndarray, rows: np.ndarray, counts: np.ndarra
     gxy[np.repeat(ptr[rows], counts) + k] = coords[src]
 
 
-def read_node_link_tables(nodes: _Table, links: _Table, units: str | None = None) -> RawNetwork:
+def read_node_link_tables(nodes: _Table, links: _Table, units: str | None = None, snap: float = 0.5) -> RawNetwork:
     """Form 1: a node table and a link table (optionally with lengths and WKT geometries)."""
     units = units or "m"
+    notes = []
     scale = UNIT_SCALE[units]
     cid = _require(nodes, "node_id", "node id")
     if not nodes.rows:
@@ -520,6 +521,15 @@ def read_node_link_tables(nodes: _Table, links: _Table, units: str | None = None
         rev = d(first, a) + d(last, b) > d(last, a) + d(first, b)
         _place(ptr, gxy, rows, pcounts, coords, rev)
         gxy[ptr[:-1]], gxy[ptr[1:] - 1] = xy[u], xy[v]
+        # Ends far from their nodes hint at tables in different coordinate systems or units.
+        off = np.maximum(np.where(rev, d(last, a), d(first, a)), np.where(rev, d(first, b), d(last, b)))
+        tol = max(1.0, snap)
+        if np.any(off > tol):
+            i = int(np.argmax(off > tol))
+            notes.append(
+                f"{int(np.sum(off > tol))} link geometries end more than {tol:g} m from their nodes and were moved "
+                f"onto them (worst {off.max():.1f} m; first: {links.path}:{links.lines[rows[i]]})"
+            )
     return RawNetwork(
         form="csv-pair",
         sources=[str(nodes.path), str(links.path)],
@@ -532,6 +542,7 @@ def read_node_link_tables(nodes: _Table, links: _Table, units: str | None = None
         geom_ptr=ptr,
         geom_xy=gxy,
         units=units,
+        notes=notes,
     )
 
 
