@@ -56,7 +56,7 @@ def report_table(rep):
 
 
 @click.command("import-map")
-@click.argument("sources", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.argument("sources", nargs=-1, required=True, metavar="SOURCE...", type=click.Path(path_type=Path))
 @click.option("-o", "--output", "output", required=True, type=click.Path(path_type=Path), help="Map file to write (- for stdout).")
 @click.option("--units", type=click.Choice(["m", "ft"]), default=None, help="Units of coordinates (and CSV lengths). Default: m; for EPANET, ft when the flow units are US customary.")
 @click.option("--snap", type=click.FloatRange(min=0.0), default=0.5, show_default=True, help="Pipe ends closer than this (metres) become one node (WKT pipe tables).")
