@@ -135,7 +135,7 @@ def test_link_geometry_far_from_its_nodes_is_noted(tmp_path):
     l = write(tmp_path / "l.csv", 'id,from,to,wkt\np,a,b,"LINESTRING (0.2 0, 5 1, 10 0)"\nq,a,b,"LINESTRING (0 30, 10 30)"\n')
     raw = read_network([n, l])
     assert len(raw.notes) == 1 and raw.notes[0].startswith("1 link geometries end more than 1 m")
-    assert f"{l}:3" in raw.notes[0]
+    assert "l.csv:3" in raw.notes[0]  # by name only: the map file must not depend on the folder
 
 
 def test_units_ft_scales_coordinates_and_lengths(tmp_path):

@@ -528,7 +528,7 @@ def read_node_link_tables(nodes: _Table, links: _Table, units: str | None = None
             i = int(np.argmax(off > tol))
             notes.append(
                 f"{int(np.sum(off > tol))} link geometries end more than {tol:g} m from their nodes and were moved "
-                f"onto them (worst {off.max():.1f} m; first: {links.path}:{links.lines[rows[i]]})"
+                f"onto them (worst {off.max():.1f} m; first: {links.path.name}:{links.lines[rows[i]]})"
             )
     return RawNetwork(
         form="csv-pair",
