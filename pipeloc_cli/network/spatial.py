@@ -7,9 +7,14 @@ and the pieces' midpoints go into a cKDTree. A segment at distance D from a
 point has a piece whose midpoint is within ``D + h/2`` of it, so after the
 ``k`` nearest midpoints are scored exactly, the best distance found is exact
 whenever the k-th midpoint is farther than ``best + h/2``. Points for which
-that bound does not hold are re-queried with a ball of radius
-``best + h/2`` (rare: dense map regions). The result equals brute force;
-tests check it on random maps.
+that bound does not hold are re-queried with twice the ``k`` (rare: dense map
+regions), all such points at once. The result equals brute force; tests
+check it on random maps.
+
+``h`` is the median segment length, but never below a quarter of the mean,
+so that a map with many tiny segments (short joints, near-duplicate
+vertices) does not cut its long pipes into millions of pieces: there are at
+most about five times as many pieces as segments.
 """
 
 from __future__ import annotations
@@ -23,7 +28,9 @@ def point_segment_distance(p, a, b):
     ab = b - a
     ap = p - a
     den = np.einsum("...i,...i->...", ab, ab)
-    t = np.divide(np.einsum("...i,...i->...", ap, ab), den, out=np.zeros(np.shape(den)), where=den > 0)
+    num = np.einsum("...i,...i->...", ap, ab)
+    den = np.broadcast_to(den, num.shape)
+    t = np.divide(num, den, out=np.zeros(num.shape), where=den > 0)
     t = np.clip(t, 0.0, 1.0)
     q = a + ab * t[..., None]
     d = np.hypot(p[..., 0] - q[..., 0], p[..., 1] - q[..., 1])
@@ -53,8 +60,8 @@ class SegmentIndex:
         self.a = xy[seg_end - 1]
         self.b = xy[seg_end]
         seg_len = np.hypot(*(self.b - self.a).T) if len(seg_end) else np.zeros(0)
-        # Piece length: the median segment, so long pipes get a few pieces and most get one.
-        h = float(np.median(seg_len)) if len(seg_len) else 1.0
+        # Piece length: the median segment, so long pipes get a few pieces and most get one (module docstring).
+        h = max(float(np.median(seg_len)), float(np.mean(seg_len)) / 4.0) if len(seg_len) else 1.0
         self.h = max(h, 1e-6)
         n_pieces = np.maximum(1, np.ceil(seg_len / self.h).astype(np.int64))
         owner = np.repeat(np.arange(len(seg_end)), n_pieces)
@@ -74,22 +81,26 @@ class SegmentIndex:
         m = len(p)
         if self.tree is None:
             raise ValueError("map has no links")
-        dk, ik = self.tree.query(p, k=self.k)
-        dk = dk.reshape(m, -1)
-        ik = ik.reshape(m, -1)
-        cand = self.owner[ik]  # (M, k)
-        d, t = point_segment_distance(p[:, None, :], self.a[cand], self.b[cand])
-        j = np.argmin(d, axis=1)
-        rows = np.arange(m)
-        best_d = d[rows, j]
-        best_s = cand[rows, j]
-        best_t = t[rows, j]
-        # Exact unless a closer segment's piece could lie beyond the k-th midpoint.
-        unsure = (dk[:, -1] <= best_d + self.half) & (self.k < len(self.owner))
-        for r in np.flatnonzero(unsure):
-            ids = self.tree.query_ball_point(p[r], best_d[r] + self.half)
-            c = np.unique(self.owner[ids])
-            dd, tt = point_segment_distance(p[r][None, :], self.a[c], self.b[c])
-            q = int(np.argmin(dd))
-            best_d[r], best_s[r], best_t[r] = dd[q], c[q], tt[q]
+        best_d = np.empty(m)
+        best_s = np.empty(m, dtype=np.int64)
+        best_t = np.empty(m)
+        todo = np.arange(m)
+        k = self.k
+        n_pieces = len(self.owner)
+        while len(todo):
+            q = p[todo]
+            dk, ik = self.tree.query(q, k=k)
+            dk = dk.reshape(len(q), -1)
+            ik = ik.reshape(len(q), -1)
+            cand = self.owner[ik]  # (M, k)
+            d, t = point_segment_distance(q[:, None, :], self.a[cand], self.b[cand])
+            j = np.argmin(d, axis=1)
+            rows = np.arange(len(q))
+            bd = d[rows, j]
+            # Exact unless a closer segment's piece could lie beyond the k-th midpoint: then twice the k.
+            sure = (dk[:, -1] > bd + self.half) | (k >= n_pieces)
+            r = todo[sure]
+            best_d[r], best_s[r], best_t[r] = bd[sure], cand[rows, j][sure], t[rows, j][sure]
+            todo = todo[~sure]
+            k = min(2 * k, n_pieces)
         return self.seg_end[best_s], best_t, best_d
