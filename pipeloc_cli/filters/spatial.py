@@ -1,0 +1,423 @@
+r"""Nearest node and nearest link distances for arrays of particles (zeta, eq. 7).
+
+The continuous filter weighs every particle by its distance to the nearest
+node (z = N) or to the nearest link (z = L) of the map, eq. 7, at every
+step: for M particles that is M nearest-element queries per step, and it is
+the cost that dominates the filter. The paper searched only the elements
+near k = 10 k-means centroids of the particles, an approximation; here the
+query is exact and cheaper.
+
+Exact candidate grid
+--------------------
+The map's bounding box (plus a margin) is cut into square cells of side
+``c``. For the centre ``q`` of a cell let ``D(q)`` be any upper bound of the
+distance from ``q`` to the nearest element, and ``r = c / sqrt(2)`` the half
+diagonal. For a point ``p`` in the cell, ``|p - q| <= r``, so
+
+- the nearest element of ``p`` is at most ``D(q) + r`` from ``p``;
+- an element ``e`` that is nearest to ``p`` therefore has
+  ``dist(q, e) <= dist(p, e) + r <= D(q) + 2 r``.
+
+The cell's candidate list holds every element within ``D(q) + 2 r`` of its
+centre: a superset of the elements that can be nearest to any point of the
+cell. A query looks up each particle's cell (integer arithmetic) and takes
+the exact minimum over that cell's few candidates, all particles at once
+(one ragged gather, one ``minimum.at``): no tree walk, no Python loop
+over particles, and the result equals brute force (``tests/test_spatial.py``
+checks it on random maps). Points outside the grid, rare (a particle
+several cells off the map), are answered exactly by the KD-tree indexes of
+:mod:`pipeloc_cli.network.spatial`.
+
+Elements are the polyline segments of the links (a link's distance is the
+minimum over its segments) and the nodes (points, segments of length zero).
+
+The cell side is chosen so that there are about ``CELLS_PER_ELEMENT`` cells
+per element over the bounding box, at most ``MAX_CELLS`` cells: on L-Town
+(909 links, 2.7 km x 1.5 km) cells are about 12 m and a cell has a handful of
+candidates.
+
+The paper's k-means variant is not kept: it is approximate (a particle far
+from every centroid may get a wrong zeta) and slower than the grid.
+"""
+
+from __future__ import annotations
+
+import weakref
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
+
+from ..network.spatial import NodeIndex
+
+CELLS_PER_ELEMENT = 32
+MAX_CELLS = 1 << 21
+
+
+def segment_distance_sq(px, py, ax, ay, abx, aby, inv_den):
+    """Squared distance from points to segments a -> a + ab (inv_den = 1/|ab|^2, 0 when degenerate)."""
+    apx = px - ax
+    apy = py - ay
+    t = (apx * abx + apy * aby) * inv_den
+    np.clip(t, 0.0, 1.0, out=t)
+    ex = apx - t * abx
+    ey = apy - t * aby
+    return ex * ex + ey * ey
+
+
+class CandidateGrid:
+    """Exact nearest-element distance over a fixed set of segments (points: a == b).
+
+    ``a``, ``b``: (E, 2) segment end points. ``cell``: cell side in metres
+    (None chooses it from the element count and the extent).
+    """
+
+    def __init__(self, a, b, cell=None):
+        a = np.asarray(a, dtype=np.float64).reshape(-1, 2)
+        b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
+        if len(a) == 0:
+            raise ValueError("no elements to search")
+        self.n_elements = len(a)
+        lo = np.minimum(a.min(axis=0), b.min(axis=0))
+        hi = np.maximum(a.max(axis=0), b.max(axis=0))
+        span = hi - lo
+        seg_len = np.hypot(*(b - a).T)
+        if cell is None:
+            # Degenerate extents (all elements on a line or at a point) still get a 2-D grid.
+            scale = max(float(span.max()), float(seg_len.max()), 1.0)
+            side = np.maximum(span, scale / 64.0)
+            n_cells = min(CELLS_PER_ELEMENT * len(a), MAX_CELLS)
+            cell = float(np.sqrt(side[0] * side[1] / n_cells))
+        self.cell = cell = float(cell)
+        self._inv_cell = 1.0 / cell
+        margin = 2.0 * cell
+        self.origin = lo - margin
+        self.shape = np.maximum(1, np.ceil((span + 2.0 * margin) / cell).astype(np.int64))  # (nx, ny)
+        nx, ny = self._nx, self._ny = int(self.shape[0]), int(self.shape[1])
+        if nx * ny > 4 * MAX_CELLS:
+            raise ValueError("cell too small for the extent")
+
+        # Element data, so that a query gathers a few flat arrays.
+        ab = b - a
+        den = np.einsum("ij,ij->i", ab, ab)
+        inv_den = np.divide(1.0, den, out=np.zeros_like(den), where=den > 0)
+
+        # Pieces no longer than a cell (midpoints in a KD-tree) to find elements near each centre.
+        n_pieces = np.maximum(1, np.ceil(seg_len / cell).astype(np.int64))
+        owner = np.repeat(np.arange(len(a)), n_pieces)
+        first = np.cumsum(n_pieces) - n_pieces
+        j = np.arange(len(owner)) - np.repeat(first, n_pieces)
+        frac = (j + 0.5) / n_pieces[owner]
+        mid = a[owner] + ab[owner] * frac[:, None]
+        half = float((seg_len / n_pieces).max()) / 2.0  # every point of a piece is this close to its midpoint
+        tree = cKDTree(mid)
+
+        ix, iy = np.meshgrid(np.arange(nx), np.arange(ny))  # cell id = iy * nx + ix
+        centres = self.origin + (np.stack([ix.ravel(), iy.ravel()], axis=1) + 0.5) * cell
+        n_cells = len(centres)
+
+        # D(q): the exact distance to the owners of the few nearest midpoints, an upper bound of the nearest.
+        k = min(4, len(mid))
+        _, ik = tree.query(centres, k=k)
+        ik = ik.reshape(n_cells, k)
+        e = owner[ik]
+        d2 = segment_distance_sq(centres[:, :1], centres[:, 1:], a[e, 0], a[e, 1], ab[e, 0], ab[e, 1], inv_den[e])
+        upper = np.sqrt(d2.min(axis=1))
+        r = cell * np.sqrt(0.5)
+        # A little slack for rounding: a superset of candidates is still exact.
+        radius = (upper + 2.0 * r) * (1.0 + 1e-9) + 1e-9 * cell
+
+        # Every element within `radius` of the centre has a piece midpoint within radius + half: take the
+        # k nearest midpoints, doubling k for the cells whose k-th midpoint is still inside that ball.
+        bound = radius + half
+        cell_of, elem = [], []
+        todo = np.arange(n_cells)
+        k = min(16, len(mid))
+        while len(todo):
+            dk, ik = tree.query(centres[todo], k=k)
+            dk, ik = dk.reshape(len(todo), k), ik.reshape(len(todo), k)
+            inside = dk <= bound[todo, None]
+            more = inside[:, -1] & (k < len(mid))
+            done = ~more
+            r_, c_ = np.nonzero(inside & done[:, None])
+            cell_of.append(todo[r_])
+            elem.append(owner[ik[r_, c_]])
+            todo = todo[more]
+            k = min(2 * k, len(mid))
+        cell_of = np.concatenate(cell_of)
+        elem = np.concatenate(elem)
+        key = np.unique(cell_of * len(a) + elem)  # sorted by cell, then element; deduplicated
+        cell_of, e = np.divmod(key, len(a))
+        q = centres[cell_of]
+        d2 = segment_distance_sq(q[:, 0], q[:, 1], a[e, 0], a[e, 1], ab[e, 0], ab[e, 1], inv_den[e])
+        keep = d2 <= radius[cell_of] ** 2
+        cell_of, e = cell_of[keep], e[keep]
+        ptr = np.zeros(n_cells + 1, dtype=np.int64)
+        np.add.at(ptr, cell_of + 1, 1)
+        self.ptr = np.cumsum(ptr)
+        self.cand = e
+        # Candidate data in CSR order: a query gathers with one index array.
+        self._ax = np.ascontiguousarray(a[e, 0])
+        self._ay = np.ascontiguousarray(a[e, 1])
+        self._abx = np.ascontiguousarray(ab[e, 0])
+        self._aby = np.ascontiguousarray(ab[e, 1])
+        self._inv = np.ascontiguousarray(inv_den[e])
+        self.a, self.ab, self.inv_den = a, ab, inv_den
+
+    @property
+    def mean_candidates(self) -> float:
+        return float(len(self.cand) / (len(self.ptr) - 1))
+
+    def cell_of(self, xy):
+        """Cell id of each point, -1 outside the grid."""
+        gx = (xy[:, 0] - self.origin[0]) * self._inv_cell
+        gy = (xy[:, 1] - self.origin[1]) * self._inv_cell
+        inside = (gx >= 0.0) & (gx < self._nx) & (gy >= 0.0) & (gy < self._ny)
+        cells = gy.astype(np.int64) * self._nx + gx.astype(np.int64)  # truncation = floor when inside
+        if not inside.all():
+            cells[~inside] = -1
+        return cells
+
+    def _gather(self, cells):
+        """Ragged expansion of the points' cell candidates: (point row of each pair, flat CSR index)."""
+        start = self.ptr[cells]
+        cnt = self.ptr[cells + 1] - start
+        off = np.cumsum(cnt) - cnt
+        rows = np.repeat(np.arange(len(cells)), cnt)
+        idx = np.arange(len(rows)) + (start - off)[rows]
+        return rows, idx
+
+    def distance_sq(self, xy):
+        """Squared distance to the nearest element, for points inside the grid (cell_of >= 0)."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        cells = self.cell_of(xy)
+        if np.any(cells < 0):
+            raise ValueError("point outside the grid")
+        return self._distance_sq_cells(xy, cells)
+
+    def _distance_sq_cells(self, xy, cells):
+        rows, idx = self._gather(cells)
+        take = np.take
+        d2 = segment_distance_sq(
+            take(np.ascontiguousarray(xy[:, 0]), rows),
+            take(np.ascontiguousarray(xy[:, 1]), rows),
+            take(self._ax, idx),
+            take(self._ay, idx),
+            take(self._abx, idx),
+            take(self._aby, idx),
+            take(self._inv, idx),
+        )
+        best = np.full(len(cells), np.inf)
+        np.minimum.at(best, rows, d2)  # every cell has a candidate, so no inf survives
+        return best
+
+    def nearest_cells(self, xy, cells):
+        """(element, t along it, distance) for points inside the grid, exact."""
+        rows, idx = self._gather(cells)
+        px, py = xy[rows, 0], xy[rows, 1]
+        apx = px - self._ax[idx]
+        apy = py - self._ay[idx]
+        t = np.clip((apx * self._abx[idx] + apy * self._aby[idx]) * self._inv[idx], 0.0, 1.0)
+        ex = apx - t * self._abx[idx]
+        ey = apy - t * self._aby[idx]
+        d2 = ex * ex + ey * ey
+        best = np.full(len(cells), np.inf)
+        np.minimum.at(best, rows, d2)
+        # First candidate reaching the minimum of its row.
+        hit = np.flatnonzero(d2 == best[rows])
+        first = hit[np.unique(rows[hit], return_index=True)[1]]
+        return self.cand[idx[first]], t[first], np.sqrt(best)
+
+
+class MapDistance:
+    """zeta of eq. 7 for a HybridMap: distance to the nearest node and to the nearest link.
+
+    ``node(xy)`` and ``link(xy)`` take (M, 2) positions and return (M,)
+    distances in metres; ``node_sq`` / ``link_sq`` the squares (what eq. 16
+    needs, without a square root). Exact (module docstring).
+    """
+
+    def __init__(self, hmap, cell_nodes=None, cell_links=None):
+        self.hmap = hmap
+        xy = hmap.geom_xy
+        seg_end = np.setdiff1d(np.arange(len(xy)), hmap.geom_ptr[:-1])  # vertex ids that end a segment
+        self.seg_end = seg_end
+        self.nodes = CandidateGrid(hmap.node_xy, hmap.node_xy, cell=cell_nodes) if hmap.n_nodes else None
+        self.links = CandidateGrid(xy[seg_end - 1], xy[seg_end], cell=cell_links) if len(seg_end) else None
+        self._node_index = None
+
+    # Points off the grids: exact KD-tree indexes (rare, so built on first use).
+    def _far_node_sq(self, xy):
+        if self._node_index is None:
+            self._node_index = NodeIndex(self.hmap.node_xy)
+        return np.square(self._node_index.nearest(xy)[1])
+
+    def _far_link_sq(self, xy):
+        return np.square(self.hmap.segment_index.nearest(xy)[2])
+
+    @staticmethod
+    def _query(grid, far, xy):
+        if grid is None:
+            raise ValueError("map has no elements of this kind")
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        cells = grid.cell_of(xy)
+        inside = cells >= 0
+        if np.all(inside):
+            return grid._distance_sq_cells(xy, cells)
+        out = np.empty(len(xy))
+        out[inside] = grid._distance_sq_cells(xy[inside], cells[inside])
+        out[~inside] = far(xy[~inside])
+        return out
+
+    def node_sq(self, xy):
+        return self._query(self.nodes, self._far_node_sq, xy)
+
+    def link_sq(self, xy):
+        return self._query(self.links, self._far_link_sq, xy)
+
+    def node(self, xy):
+        """Distance to the nearest node, eq. 7 with z = N (the function f)."""
+        return np.sqrt(self.node_sq(xy))
+
+    def link(self, xy):
+        """Distance to the nearest link, eq. 7 with z = L (the function g)."""
+        return np.sqrt(self.link_sq(xy))
+
+    def locate(self, xy):
+        """Nearest point of the network (link, x along it, distance), as HybridMap.locate, exact.
+
+        Also returns the segment (vertex id, as HybridMap.seg_heading indexes
+        it) so a caller can read the link's heading there.
+        """
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if self.links is None:
+            raise ValueError("map has no links")
+        h = self.hmap
+        cells = self.links.cell_of(xy)
+        if len(xy) == 0 or np.any(cells < 0):
+            seg, t, dist = h.segment_index.nearest(xy)
+        else:
+            e, t, dist = self.links.nearest_cells(xy, cells)
+            seg = self.seg_end[e]
+        link = h.seg_link[seg]
+        s0 = h.geom_s[seg - 1]
+        s = s0 + t * (h.geom_s[seg] - s0)
+        poly = h.poly_length[link]
+        length = h.link_length[link]
+        x = np.divide(s * length, poly, out=np.zeros_like(s), where=poly > 0)
+        return link, x, dist, seg
+
+
+_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def map_distance(hmap) -> MapDistance:
+    """The MapDistance of a map, built once per map object."""
+    md = _CACHE.get(hmap)
+    if md is None:
+        md = _CACHE[hmap] = MapDistance(hmap)
+    return md
+
+
+def nearest_node_distance(hmap, xy) -> np.ndarray:
+    """(M,) distance from each point to the nearest node of hmap (eq. 7, z = N)."""
+    return map_distance(hmap).node(xy)
+
+
+def nearest_link_distance(hmap, xy) -> np.ndarray:
+    """(M,) distance from each point to the nearest link of hmap (eq. 7, z = L)."""
+    return map_distance(hmap).link(xy)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The median particle (paper III-4): argmin_i sum_j w_j |p_i - p_j|, exact, without the M x M matrix.
+
+
+def _direction_bounds(k: int) -> tuple[np.ndarray, float]:
+    """Unit vectors at angles j pi / k and c_max with sum_j |u_j . v| <= c_max |v| for every v.
+
+    g(beta) = sum_j |cos(beta - j pi / k)| has period pi / k and slope at most k: its maximum over a
+    fine sampling of one period plus the Lipschitz slack is a rigorous bound.
+    """
+    phi = np.arange(k) * (np.pi / k)
+    n = 1 << 14
+    beta = np.arange(n + 1) * (np.pi / k / n)
+    g = np.abs(np.cos(beta[:, None] - phi[None, :])).sum(axis=1)
+    c_max = float(g.max()) + k * (np.pi / k / n) / 2.0
+    return np.stack([np.cos(phi), np.sin(phi)], axis=1), c_max
+
+
+_DIRS: dict[int, tuple[np.ndarray, float]] = {}
+
+
+def total_distance(xy, w, rows, block_entries: int = 1 << 17) -> np.ndarray:
+    """sum_j w_j |xy[i] - xy[j]| for i in rows, in blocks of rows of about block_entries distances.
+
+    Memory O(block_entries); blocks that fit in cache are also the fastest.
+    """
+    out = np.empty(len(rows))
+    block = int(np.clip(block_entries // max(len(xy), 1), 1, 1024))
+    for s in range(0, len(rows), block):
+        r = rows[s : s + block]
+        out[s : s + block] = cdist(xy[r], xy) @ w
+    return out
+
+
+def median_particle(xy, counts=None, n_directions: int | None = None, brute_below: int = 128) -> int:
+    """Index of the point with the smallest total (count-weighted) distance to all points, exact.
+
+    The total ``f(i) = sum_j w_j |p_i - p_j|`` is bounded below for every
+    point at once from K projections: with unit vectors ``u_k`` at angles
+    ``k pi / K``, ``sum_k |u_k . v| <= c_max |v|`` for every vector ``v``
+    (``c_max`` from :func:`_direction_bounds`), so
+
+        f(i) >= (1 / c_max) sum_k sum_j w_j |u_k . p_i - u_k . p_j|,
+
+    and each inner sum is a 1-D total distance, computed for all points by
+    one sort and prefix sums. The bound is within a factor
+    ``1 / cos(pi / 2K)`` of f (2 % for K = 8, 0.5 % for K = 16; by default
+    K = 8 below 3000 points and 16 from there, where fewer survivors repay
+    the extra sorts). The exact f of the point
+    with the smallest bound is an upper bound of the minimum; every point
+    whose lower bound is above it is discarded, and f is computed exactly
+    (blocked distances) for the few that remain, the argmin among which is
+    the answer. Cost: O(K M log M) for the bounds plus O(S M) for the S
+    survivors (a few per cent of M), memory O(K M + block M), instead of
+    O(M^2) for both. Ties are broken by the smallest index among survivors.
+    """
+    return _median_particle(xy, counts, n_directions, brute_below)[0]
+
+
+def _median_particle(xy, counts, n_directions, brute_below):
+    """median_particle, and the number of points whose total distance was computed exactly."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    n = len(xy)
+    if n == 0:
+        raise ValueError("no points")
+    w = np.ones(n) if counts is None else np.asarray(counts, dtype=np.float64).reshape(-1)
+    xy = xy - xy.mean(axis=0)  # small magnitudes: the prefix sums below lose nothing to cancellation
+    if n <= brute_below:
+        return int(np.argmin(total_distance(xy, w, np.arange(n)))), n
+    if n_directions is None:
+        n_directions = 8 if n < 3000 else 16
+    if n_directions not in _DIRS:
+        _DIRS[n_directions] = _direction_bounds(n_directions)
+    u, c_max = _DIRS[n_directions]
+    s = u @ xy.T  # (K, n) projections, one row per direction (contiguous sorts)
+    order = np.argsort(s, axis=1)
+    flat = (order + (np.arange(n_directions) * n)[:, None]).ravel()
+    ss = np.take(s.ravel(), flat).reshape(n_directions, n)
+    ws = w[order]
+    cw = np.cumsum(ws, axis=1)
+    cs = np.cumsum(ws * ss, axis=1)
+    # 1-D total distance at sorted position r: s_r (W_<=r) - S_<=r + (S_total - S_<=r) - s_r (W_total - W_<=r).
+    f_sorted = ss * (2.0 * cw - cw[:, -1:]) - 2.0 * cs + cs[:, -1:]
+    g = np.bincount(order.ravel(), weights=f_sorted.ravel(), minlength=n)  # sum over the K directions
+    # Rounding: the prefix sums carry an absolute error far below this slack.
+    scale = float(np.abs(cs).max() + np.abs(ss).max() * cw[0, -1]) * n_directions
+    lower = g / c_max - 1e-12 * scale
+    first = int(np.argmin(g))
+    best = total_distance(xy, w, np.array([first]))[0]
+    rows = np.flatnonzero(lower <= best)
+    f = total_distance(xy, w, rows)
+    return int(rows[np.argmin(f)]), len(rows)
