@@ -1,0 +1,374 @@
+"""Figures of one log, like the paper's Fig. 3.
+
+(a) The map the filters were given (the believed map; the true map too,
+faint, when it differs), the true trajectory and each filter's estimated
+trajectory, the start marked. (b) The error of each filter over time
+(decision 8: Euclidean distance between the estimate, read in the believed
+map, and the truth, in the true map) with the 25 m threshold line, each
+filter's error rate in the legend.
+
+Headless: the figure is a :class:`matplotlib.figure.Figure` on an Agg
+canvas, never pyplot, so drawing here changes no global backend or state a
+caller's own pyplot session depends on. The log is read once, in order;
+only the per-step positions are kept (a few arrays of floats).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from array import array
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .io import atomic_output
+from .logs.mcap_io import open_log
+from .scoring import BASELINE, DEFAULT_THRESHOLD, DeadReckoning, score_errors
+
+FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
+
+TRUTH_COLOR = "black"
+FILTER_STYLE = {
+    "hybrid": {"color": "#d62728", "linestyle": "-"},
+    "continuous": {"color": "#1f77b4", "linestyle": "-"},
+    BASELINE: {"color": "#7f7f7f", "linestyle": "--"},
+}
+_OTHER_COLORS = ("#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
+LABEL = {BASELINE: "dead reckoning"}
+
+
+def figure_format(out_path) -> str:
+    """The output format from the file name's suffix (.png, .svg or .pdf)."""
+    suffix = Path(out_path).suffix.lower()
+    fmt = FORMATS.get(suffix)
+    if fmt is None:
+        got = f"'{suffix}'" if suffix else "no suffix"
+        raise InputError(f"cannot tell the figure format from {got}: name it .png or .svg (or .pdf)", out_path)
+    return fmt
+
+
+# ====================================================================== data
+@dataclass
+class Track:
+    """Positions of one series over the steps where it exists."""
+
+    step: array = field(default_factory=lambda: array("q"))
+    x: array = field(default_factory=lambda: array("d"))
+    y: array = field(default_factory=lambda: array("d"))
+
+    def add(self, t: int, x: float, y: float) -> None:
+        self.step.append(t)
+        self.x.append(x)
+        self.y.append(y)
+
+    def arrays(self):
+        return np.frombuffer(self.step, dtype=np.int64), np.frombuffer(self.x), np.frombuffer(self.y)
+
+
+@dataclass
+class LogTracks:
+    """What a figure of one log needs, gathered in one pass over its steps."""
+
+    name: str
+    metadata: dict
+    true_map: object
+    believed_map: object
+    steps: int
+    truth: Track
+    estimates: dict  # filter name -> Track (dead reckoning under BASELINE)
+    start_xy: tuple | None  # start pose in the believed map
+    truncated_at: int | None  # max_steps when the log went on beyond it
+
+
+def read_tracks(source, max_steps: int | None = None, baseline: bool = True, name: str | None = None) -> LogTracks:
+    """Read the truth and estimate positions of a log (a path, "-" or a binary stream).
+
+    With ``baseline``, dead reckoning (scoring.DeadReckoning) is integrated
+    from the start pose of the metadata, when it has one.
+    """
+    reader = open_log(source, name)
+    meta = reader.metadata
+    believed = reader.believed_map
+    start_xy, dr = None, None
+    sp = meta.get("start_pose")
+    if isinstance(sp, dict):
+        try:
+            gx, gy, th = believed.pose_at(sp["element"] == "node", int(sp["index"]), float(sp["x"]), int(sp["d"]))
+        except (KeyError, TypeError, ValueError, IndexError):
+            pass
+        else:
+            start_xy = (gx, gy)
+            if baseline:
+                dr = DeadReckoning(gx, gy, th)
+    truth = Track()
+    estimates: dict[str, Track] = {}
+    n, cut = 0, None
+    steps = reader.steps()
+    try:
+        for st in steps:
+            if max_steps is not None and n >= max_steps:
+                cut = max_steps
+                break
+            t = st.step
+            if st.truth is not None:
+                truth.add(t, float(st.truth["gx"]), float(st.truth["gy"]))
+            for f, e in st.estimates.items():
+                tr = estimates.get(f)
+                if tr is None:
+                    tr = estimates[f] = Track()
+                tr.add(t, float(e["gx"]), float(e["gy"]))
+            if dr is not None:
+                m = st.measurement
+                x, y = dr.step(float(m["dx"]), float(m.get("bend", 0.0)), m.get("turn"))
+                estimates.setdefault(BASELINE, Track()).add(t, x, y)
+            n += 1
+    finally:
+        steps.close()  # a generator left early still closes the file
+    if n == 0:
+        raise InputError("log has no steps: nothing to plot", reader.path)
+    return LogTracks(reader.path, meta, reader.true_map, believed, n, truth, estimates, start_xy, cut)
+
+
+def track_errors(truth: Track, est: Track) -> tuple[np.ndarray, np.ndarray]:
+    """Steps and errors (decision 8) of an estimate track at the steps that have truth."""
+    ts, tx, ty = truth.arrays()
+    es, ex, ey = est.arrays()
+    common, ti, ei = np.intersect1d(ts, es, assume_unique=True, return_indices=True)
+    return common, np.hypot(ex[ei] - tx[ti], ey[ei] - ty[ti])
+
+
+# =================================================================== drawing
+def _style(name: str, k: int) -> dict:
+    return FILTER_STYLE.get(name) or {"color": _OTHER_COLORS[k % len(_OTHER_COLORS)], "linestyle": "-"}
+
+
+def _map_lines(hmap) -> np.ndarray:
+    """All link polylines as one (V + L, 2) array, links separated by NaN rows."""
+    ptr = hmap.geom_ptr
+    xy = np.asarray(hmap.geom_xy, dtype=np.float64)
+    if len(xy) == 0:
+        return np.zeros((0, 2))
+    out = np.insert(xy, ptr[1:-1], np.nan, axis=0)  # a NaN row before every link but the first
+    return out
+
+
+def _broken(x: np.ndarray, y: np.ndarray, jump: float) -> tuple[np.ndarray, np.ndarray]:
+    """Break a trajectory where it jumps further than ``jump`` in one step (a relocalisation)."""
+    if len(x) < 2:
+        return x, y
+    cut = np.flatnonzero(np.hypot(np.diff(x), np.diff(y)) > jump) + 1
+    return np.insert(x, cut, np.nan), np.insert(y, cut, np.nan)
+
+
+def _symlog_ticks(threshold: float, top: float) -> list[float]:
+    """Ticks of the error axis: five even steps up to the threshold, then 1-2.5-5 decades."""
+    ticks = [threshold * k / 5 for k in range(6)]
+    decade = 10.0 ** math.floor(math.log10(threshold))
+    while decade <= top:
+        ticks += [m * decade for m in (1.0, 2.5, 5.0) if threshold * 1.5 < m * decade <= top]
+        decade *= 10
+    return ticks
+
+
+def _g(v) -> str:
+    return f"{float(v):g}"
+
+
+def _subtitle(tr: LogTracks) -> str:
+    meta = tr.metadata
+    sc = meta.get("scenario") if isinstance(meta.get("scenario"), dict) else {}
+    robot = sc.get("robot", {}) if isinstance(sc.get("robot"), dict) else {}
+    mapd = sc.get("map", {}) if isinstance(sc.get("map"), dict) else {}
+    parts = []
+    if "seed" in meta:
+        run = f"seed {meta['seed']}"
+        if "trajectory" in meta:
+            run += f", trajectory {meta['trajectory']}"
+        parts.append(run)
+    if robot:
+        noise = robot.get("motion_noise", "gaussian")
+        if noise == "uniform":
+            motion = f"uniform motion $u_x$={_g(robot.get('u_x', 0))}, $k_v$={_g(robot.get('k_v', 0))}"
+        else:
+            motion = f"Gaussian motion $\\sigma_x$={_g(robot.get('sigma_x', 0))}"
+        parts.append(
+            f"$\\Delta x$={_g(robot.get('dx', 0))} m, {motion}, $\\sigma_\\theta$={_g(robot.get('sigma_theta', 0))}, "
+            f"$\\beta_p$={_g(robot.get('beta_p', 0))}, $\\beta_n$={_g(robot.get('beta_n', 0))}"
+        )
+    if mapd:
+        dxm = float(mapd.get("dx_M", 0.0))
+        parts.append(f"map error $\\Delta x_M$={_g(dxm)} m" + (f", $k_M$={_g(mapd.get('k_M', 0))}" if dxm else ""))
+    m = tr.believed_map
+    parts.append(f"{m.n_nodes} nodes, {m.n_links} links, {m.total_length / 1000:.1f} km")
+    return "  ·  ".join(parts)
+
+
+def _particles(tr: LogTracks, name: str) -> str:
+    loc = tr.metadata.get("localize")
+    if isinstance(loc, dict) and isinstance(loc.get(name), dict) and "particles" in loc[name]:
+        return f", M={loc[name]['particles']}"
+    return ""
+
+
+def make_figure(tr: LogTracks, threshold: float = DEFAULT_THRESHOLD):
+    """Build the two-panel figure of a log (not yet saved)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import FuncFormatter, NullLocator
+
+    true_map, believed = tr.true_map, tr.believed_map
+    same_map = true_map is believed
+    has_truth = len(tr.truth.step) > 0
+    filters = [f for f in tr.estimates if f != BASELINE] + ([BASELINE] if BASELINE in tr.estimates else [])
+    styles = {f: _style(f, k) for k, f in enumerate(f for f in filters if f not in FILTER_STYLE)}
+    styles.update({f: FILTER_STYLE[f] for f in filters if f in FILTER_STYLE})
+
+    xmin, ymin, xmax, ymax = believed.extent
+    if not same_map:
+        a = true_map.extent
+        xmin, ymin, xmax, ymax = min(xmin, a[0]), min(ymin, a[1]), max(xmax, a[2]), max(ymax, a[3])
+    w, h = max(xmax - xmin, 1.0), max(ymax - ymin, 1.0)
+    aspect = min(max(w / h, 0.5), 2.0)
+
+    map_w = min(max(5.0 * aspect, 4.0), 9.5)  # inches: the map panel about as tall as the error panel
+    fig = Figure(figsize=(map_w + 6.8, 6.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    gs = fig.add_gridspec(1, 2, width_ratios=[map_w, 6.8])
+    ax_map = fig.add_subplot(gs[0, 0])
+    ax_err = fig.add_subplot(gs[0, 1])
+
+    # ---------------------------------------------------------------- (a) map
+    handles = []
+    if not same_map:
+        lines = _map_lines(true_map)
+        ax_map.plot(lines[:, 0], lines[:, 1], color="#9ecae1", lw=0.6, zorder=1)
+        handles.append(Line2D([], [], color="#9ecae1", lw=1.2, label="true map"))
+    lines = _map_lines(believed)
+    ax_map.plot(lines[:, 0], lines[:, 1], color="#bdbdbd", lw=0.7, zorder=2)
+    handles.append(Line2D([], [], color="#bdbdbd", lw=1.2, label="map given to the filters" if not same_map else "map"))
+
+    dx = 5.0
+    sc = tr.metadata.get("scenario")
+    if isinstance(sc, dict) and isinstance(sc.get("robot"), dict):
+        dx = float(sc["robot"].get("dx", dx))
+    jump = max(10.0 * dx, 2.0 * threshold)  # a step never moves this far: the estimate jumped (relocalised)
+    if has_truth:
+        _, x, y = tr.truth.arrays()
+        bx, by = _broken(x, y, jump)
+        ax_map.plot(bx, by, color=TRUTH_COLOR, lw=0.9, solid_capstyle="round", zorder=6)
+        handles.append(Line2D([], [], color=TRUTH_COLOR, lw=1.2, label="true trajectory"))
+    start = tr.start_xy
+    if start is None and has_truth:
+        start = (tr.truth.x[0], tr.truth.y[0])
+    if start is not None:
+        ax_map.plot([start[0]], [start[1]], marker="o", ms=9, mfc="#2ca02c", mec="white", mew=1.5, ls="none", zorder=8)
+        handles.append(Line2D([], [], marker="o", ms=8, mfc="#2ca02c", mec="white", ls="none", label="start"))
+    if has_truth:
+        ax_map.plot([tr.truth.x[-1]], [tr.truth.y[-1]], marker="s", ms=7, mfc="black", mec="white", mew=1.2, ls="none", zorder=8)
+        handles.append(Line2D([], [], marker="s", ms=7, mfc="black", mec="white", ls="none", label="true end"))
+    # Drawn under the truth, the filters' own first: where an estimate follows the truth it shows as a coloured
+    # border around the black line, where it strays it shows on its own.
+    later = len([f for f in filters if f != BASELINE])
+    for k, f in enumerate(reversed(filters)):
+        _, x, y = tr.estimates[f].arrays()
+        st = styles[f]
+        if f == BASELINE:
+            ax_map.plot(x, y, color=st["color"], ls=st["linestyle"], lw=1.1, zorder=3)
+        else:
+            later -= 1  # filters drawn over this one: each gets a wider line so all their borders show
+            bx, by = _broken(x, y, jump)
+            ax_map.plot(bx, by, color=st["color"], ls=st["linestyle"], lw=1.6 + 1.4 * min(later, 3),
+                        solid_capstyle="round", zorder=4 + 0.1 * k)
+    pad = 0.03 * max(w, h)
+    ax_map.set_xlim(xmin - pad, xmax + pad)
+    ax_map.set_ylim(ymin - pad, ymax + pad)
+    ax_map.set_aspect("equal", adjustable="box")
+    ax_map.set_anchor("N")
+    ax_map.set_xlabel("x (m)")
+    ax_map.set_ylabel("y (m)")
+    ax_map.set_title("(a) trajectories", loc="left", fontsize=11)
+    ax_map.tick_params(labelsize=8)
+
+    # -------------------------------------------------------------- (b) error
+    ax_err.set_title("(b) error over time", loc="left", fontsize=11)
+    ax_err.set_xlabel("time step")
+    ax_err.set_ylabel("error (m)")
+    ax_err.tick_params(labelsize=8)
+    series = []
+    if has_truth:
+        for f in filters:
+            steps, err = track_errors(tr.truth, tr.estimates[f])
+            if len(err):
+                series.append((f, steps, err, score_errors(err, steps, threshold)))
+    if series:
+        emax = max(float(e.max()) for _, _, e, _ in series)
+        for f, steps, err, s in series:
+            st = styles[f]
+            label = f"{LABEL.get(f, f)}{_particles(tr, f)}: error rate {100 * s.error_rate:.1f}%"
+            ax_err.plot(steps, err, color=st["color"], ls=st["linestyle"], lw=1.0, alpha=0.9,
+                        zorder=3 if f != BASELINE else 2)
+            handles.append(Line2D([], [], color=st["color"], ls=st["linestyle"], lw=1.5, label=label))
+        ax_err.axhline(threshold, color="black", ls=":", lw=1.2, zorder=4)
+        handles.append(Line2D([], [], color="black", ls=":", lw=1.2, label=f"threshold {threshold:g} m"))
+        if emax > 8.0 * threshold:
+            # Linear up to the threshold, where the accurate filters live; logarithmic above, where the lost ones do.
+            ax_err.set_yscale("symlog", linthresh=threshold, linscale=1.6)
+            ax_err.set_ylim(0, emax * 1.5)
+            ax_err.set_yticks(_symlog_ticks(threshold, emax * 1.5))
+            ax_err.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            ax_err.yaxis.set_minor_locator(NullLocator())
+        else:
+            ax_err.set_ylim(0, max(emax, threshold) * 1.08)
+        first = min(int(s[0]) for _, s, _, _ in series)
+        last = max(int(s[-1]) for _, s, _, _ in series)
+        ax_err.set_xlim(first - 0.5 if first == last else first, last + 0.5 if first == last else last)
+        ax_err.grid(True, which="major", color="#e6e6e6", lw=0.7)
+    else:
+        why = "no ground truth in this log" if not has_truth else "no estimates in this log: run pipeloc localize on it"
+        ax_err.text(0.5, 0.5, why, ha="center", va="center", transform=ax_err.transAxes, fontsize=10, color="#555555")
+        ax_err.set_xticks([])
+        ax_err.set_yticks([])
+        for f in filters:
+            st = styles[f]
+            handles.append(Line2D([], [], color=st["color"], ls=st["linestyle"], lw=1.5, label=LABEL.get(f, f) + " estimate"))
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 5), fontsize=8.5, frameon=False)
+
+    title = f"{Path(tr.name).name if tr.name not in ('-', '<stdin>') else 'stdin'}: {tr.steps} steps"
+    if tr.truncated_at is not None:
+        title += f" (the first {tr.truncated_at})"
+    if not [f for f in filters if f != BASELINE]:
+        title += ", no filter estimates"
+    if not has_truth:
+        title += ", no ground truth"
+    fig.suptitle(title + "\n" + _subtitle(tr), fontsize=10.5)
+    return fig
+
+
+def save_figure(fig, out_path, force: bool = True) -> Path:
+    """Write a figure atomically; the format follows the suffix. SVG and PDF carry no date, so bytes repeat."""
+    import matplotlib
+
+    fmt = figure_format(out_path)
+    meta = {"Date": None} if fmt in ("svg", "pdf") else None
+    with matplotlib.rc_context({"svg.hashsalt": "pipeloc"}), atomic_output(out_path, force) as f:
+        fig.savefig(f, format=fmt, dpi=150, metadata=meta)
+    return Path(out_path)
+
+
+def plot_log(log_path_or_stream, out_path, max_steps: int | None = None, *, force: bool = True,
+             baseline: bool = True, threshold: float = DEFAULT_THRESHOLD, name: str | None = None) -> Path:
+    """Draw the Fig. 3-like figure of one log to ``out_path`` (.png or .svg) and return the path.
+
+    ``max_steps`` reads only the first steps of a long log. ``force=False``
+    refuses to replace an existing file (the command's default).
+    """
+    figure_format(out_path)  # a bad suffix is refused before the log is read
+    if not force and Path(out_path).exists():
+        raise InputError("exists; use --force to replace it", out_path)
+    src = log_path_or_stream
+    tracks = read_tracks(os.fspath(src) if isinstance(src, os.PathLike) else src, max_steps, baseline, name)
+    return save_figure(make_figure(tracks, threshold), out_path, force)
