@@ -337,9 +337,8 @@ def make_figure(tr: LogTracks, threshold: float = DEFAULT_THRESHOLD):
             handles.append(Line2D([], [], color=st["color"], ls=st["linestyle"], lw=1.5, label=LABEL.get(f, f) + " estimate"))
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 5), fontsize=8.5, frameon=False)
 
-    title = f"{Path(tr.name).name if tr.name not in ('-', '<stdin>') else 'stdin'}: {tr.steps} steps"
-    if tr.truncated_at is not None:
-        title += f" (the first {tr.truncated_at})"
+    shown = "stdin" if tr.name in ("-", "<stdin>") else Path(tr.name).name
+    title = f"{shown}: {'the first ' if tr.truncated_at is not None else ''}{tr.steps} steps"
     if not [f for f in filters if f != BASELINE]:
         title += ", no filter estimates"
     if not has_truth:
