@@ -192,7 +192,11 @@ class HybridFilter:
         self.d[j] = np.where(at_start, 1, -1)
 
     def _predict(self, dx: float):
-        """Eq. 18 and the passage through nodes; returns (passed count, last node row passed)."""
+        """Eq. 18 and the passage through nodes.
+
+        Returns (nodes passed per particle, row of the last node arrival), or
+        (None, None) when no particle reached the end of its link.
+        """
         M = self.M
         psi = self.rng.standard_normal(M) * np.sqrt(self._var(self.sigma_psi, dx))
         s = np.maximum(dx + psi, 0.0)  # the robot cannot turn round in a pipe
@@ -201,6 +205,8 @@ class HybridFilter:
         idx, d = self.idx, self.d
         over = d * x - (d > 0) * self._L[idx]  # distance beyond the end ahead (eq. 18 overshoot)
         j = np.flatnonzero(over > 0)
+        if len(j) == 0:
+            return None, None
         passed = np.zeros(M, dtype=np.int64)
         arr_row = np.full(M, -1, dtype=np.int64)
         for _ in range(_MAX_PASSES):
@@ -232,28 +238,31 @@ class HybridFilter:
         The leaving row is drawn among the node's other incidences in proportion
         to ``exp(-delta^2 / 2 sigma_rho^2)``; the weight is that kernel's mean over
         them. Without a turn measurement the choice is uniform and the weight 1.
+        The kernel depends only on the arrival row: it is computed once per
+        distinct row and shared by the particles that arrived by it.
         """
-        n = self._row_node[arr_row]
         if turn is None:
-            return np.ones(len(arr_row)), self._other_link(n, arr_row)
+            return np.ones(len(arr_row)), self._other_link(self._row_node[arr_row], arr_row)
+        rows_u, inv = _dense_unique(arr_row, len(self._alink))
+        n = self._row_node[rows_u]
         deg = self._deg[n]
         K = max(self._maxdeg, 1)
         cols = np.arange(K)
         rows = self._ptr[n][:, None] + cols
-        valid = (cols < deg[:, None]) & ((rows != arr_row[:, None]) | (deg[:, None] == 1))
+        valid = (cols < deg[:, None]) & ((rows != rows_u[:, None]) | (deg[:, None] == 1))
         rows = np.where(valid, rows, 0)
-        theta_pred = self._hout[arr_row] + np.pi + turn  # eq. 22: arrival heading + measured turn
+        theta_pred = self._hout[rows_u] + np.pi + turn  # eq. 22: arrival heading + measured turn
         delta = wrap_angle(self._hout[rows] - theta_pred[:, None])
         lik = np.where(valid, np.exp(-0.5 * np.square(delta / self.sigma_rho)), 0.0)
         tot = lik.sum(axis=1)
-        n_valid = valid.sum(axis=1)
-        alpha = tot / n_valid
+        alpha = tot / valid.sum(axis=1)
         # Draw a column with probability lik / tot (uniform among valid where all underflow).
-        pick_w = np.where(tot[:, None] > 0, lik, valid.astype(float))
-        cum = np.cumsum(pick_w, axis=1)
-        u = self.rng.random(len(n)) * cum[:, -1]
-        col = np.minimum((cum <= u[:, None]).sum(axis=1), K - 1)
-        return alpha, rows[np.arange(len(n)), col]
+        pick = np.where(tot[:, None] > 0, lik, valid.astype(float))
+        cum = np.cumsum(pick, axis=1)
+        cum /= cum[:, -1:]
+        u = self.rng.random(len(arr_row))
+        col = np.minimum((cum[inv] <= u[:, None]).sum(axis=1), K - 1)
+        return alpha[inv], rows[inv, col]
 
     # -------------------------------------------------------------------- step
     def step(self, dx: float, bend: float = 0.0, turn: float | None = None, z_node: bool = False) -> Estimate:
@@ -268,6 +277,14 @@ class HybridFilter:
         passed, cross_arr = self._predict(float(dx))
         M = self.M
         idx, x, d = self.idx, self.x, self.d
+        if passed is None and not z_node:
+            # Equal weights (eq. 21, nobody passed a node): resampling would return every particle once.
+            self.last_w_reg = None
+            self._any_node = False
+            return self.estimate()
+        if passed is None:
+            passed = np.zeros(M, dtype=np.int64)
+            cross_arr = np.full(M, -1, dtype=np.int64)
         if z_node:
             w_reg, prop = self._node_detection(passed, cross_arr, turn)
         else:
@@ -285,10 +302,6 @@ class HybridFilter:
             all_d = np.concatenate([d, p_d])
         else:
             all_w, all_node, all_idx, all_x, all_d = w, self.is_node, idx, x, d
-        if not z_node and not np.any(passed):
-            # Equal weights: resampling would return every particle once.
-            self._any_node = False
-            return self.estimate()
         tot = all_w.sum()
         if not np.isfinite(tot) or tot <= 0:
             # Every hypothesis was ruled out: keep them all, equally weighted.
@@ -297,7 +310,7 @@ class HybridFilter:
         else:
             W = all_w / tot
         a = resample(self.resampling, W, M, self.rng)
-        self.is_node = all_node[a]
+        self.is_node = all_node[a] if (z_node or self._any_node) else np.zeros(M, dtype=bool)
         self.idx = all_idx[a]
         self.x = all_x[a]
         self.d = all_d[a]
@@ -424,6 +437,18 @@ def _ragged_arange(counts: np.ndarray) -> np.ndarray:
     total = int(counts.sum())
     starts = np.repeat(np.cumsum(counts) - counts, counts)
     return np.arange(total) - starts
+
+
+def _dense_unique(keys: np.ndarray, n_keys: int):
+    """(sorted distinct keys, inverse): by a mark table when the key space is small, else by sorting."""
+    if n_keys <= 4 * len(keys):
+        mark = np.zeros(n_keys, dtype=bool)
+        mark[keys] = True
+        u = np.flatnonzero(mark)
+        pos = np.empty(n_keys, dtype=np.int64)
+        pos[u] = np.arange(len(u))
+        return u, pos[keys]
+    return np.unique(keys, return_inverse=True)
 
 
 def _group_sum(keys: np.ndarray, weights, n_keys: int):

@@ -71,18 +71,20 @@ def systematic(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
 def stratified_systematic(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
     """Deterministic floor(M W) copies, then stratified draws on the residual weights."""
     mw = M * np.asarray(W, dtype=np.float64)
-    counts = np.floor(mw).astype(np.int64)
+    counts = mw.astype(np.int64)  # floor, weights being non-negative
     rest = M - int(counts.sum())
-    fixed = np.repeat(np.arange(len(W)), counts)
-    if rest <= 0:
-        return fixed[:M]
-    r = mw - counts
-    r_sum = r.sum()
-    if r_sum <= 0:  # rounding left a copy over: fill from the largest weights
-        extra = np.argsort(-mw, kind="stable")[:rest]
-    else:
-        extra = _inverse_cdf((np.arange(rest) + rng.random(rest)) / rest, r / r_sum)
-    return np.sort(np.concatenate([fixed, extra]))
+    if rest > 0:
+        r = mw - counts
+        r_sum = r.sum()
+        if r_sum <= 0:  # rounding left copies over: give them to the largest weights
+            extra = np.argsort(-mw, kind="stable")[:rest]
+        else:
+            extra = _inverse_cdf((np.arange(rest) + rng.random(rest)) / rest, r / r_sum)
+        counts += np.bincount(extra, minlength=len(counts))
+    elif rest < 0:  # cannot happen for normalised W; guard against rounding
+        counts[np.argsort(-counts, kind="stable")[: -rest]] -= 1
+    # Ancestors in order, each repeated by its count: sorted without a sort.
+    return np.repeat(np.arange(len(counts)), counts)
 
 
 SCHEMES = {
