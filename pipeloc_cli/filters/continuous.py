@@ -1,0 +1,280 @@
+r"""The continuous 2-D particle filter (paper section III, eq. 13-17): the benchmark.
+
+Each particle is a global pose ``(x, y, theta)`` (eq. 2). A step is the
+paper's four steps, all vectorized over the M particles:
+
+1. Prediction, eq. 13-14. Advance by ``dx + psi`` along the heading and
+   turn by ``dtheta + omega``, with ``psi ~ N(0, sigma_psi dx)`` and
+   ``omega ~ N(0, sigma_omega |dtheta| + sigma_omega_min)``.
+
+   *Noise reading* (decision 1, ``params["noise_reading"]``, the same switch
+   as the robot's): with ``"variance"`` those expressions are variances
+   (``sigma_psi`` in m^2/m, ``sigma_omega`` in rad^2/rad, ``sigma_omega_min``
+   in rad^2); with ``"std"`` they are standard deviations (``sigma_psi dx``
+   in m, ...).
+
+   *Curved pipes* (decision 9). The gyro reports the heading change of the
+   step in two parts: ``bend``, while moving along the pipe's geometry, and
+   ``turn``, at the detected node where the step ends (None: no turn). The
+   filter reads the bend as taken half-way through the move: half the step
+   along the old heading, the bend, the other half along the new one, i.e.
+   a displacement of ``(dx + psi) cos(bend / 2)`` along ``theta + bend / 2``
+   (the midpoint rule, with the chord of the kink), then the heading
+   ``theta + bend + turn + omega``. On a straight pipe (bend = 0) this is
+   eq. 14 exactly; a polyline vertex crossed mid-step is followed exactly,
+   and for one vertex at a uniformly random place in the step it is the
+   expected displacement. One ``omega`` per step carries the noise of both
+   parts, so ``sigma_omega_min`` is applied once per step: the robot
+   measures the bend and the turn with independent noise, so the variance
+   reading uses ``sigma_omega (|bend| + |turn|) + sigma_omega_min`` and the
+   std reading ``sigma_omega sqrt(bend^2 + turn^2) + sigma_omega_min``; both
+   are the paper's expression when only one part is non-zero.
+
+2. Weighting, eq. 15-16, with decision 2: ``z = N`` weighs by the distance
+   zeta to the nearest node with ``sigma_n``, ``z = L`` by the distance to
+   the nearest link with ``sigma_l`` (eq. 7, exact, see
+   :mod:`pipeloc_cli.filters.spatial`). Eq. 16 is followed literally,
+   ``alpha ∝ exp(-zeta^2 / sigma^2)`` (no factor 2: the width matters, the
+   constant ``(sigma sqrt(2 pi))^-1`` cancels in the normalisation), on the
+   log scale. ``sigma = 0`` is the limit: weight 1 on the element, 0 off it.
+
+   *Collapse.* When no particle has a likelihood ``exp(-zeta^2/sigma^2)``
+   representable in double precision (all are more than about 26.6 sigma
+   from the map, or all are impossible), the measurement carries nothing the
+   filter can use: the step keeps uniform weights, rather than letting the
+   least-far particle take everything, and ``n_recoveries`` counts it.
+
+3. Resampling, eq. 17: sequential importance resampling every step,
+   ``pipeloc_cli.filters.resampling.multinomial`` by default.
+
+4. Estimation, section III-4: the median particle, the particle with the
+   smallest total distance to all others, computed exactly on the
+   resampled set. Resampling makes copies, so the total is taken over the
+   distinct ancestors with their copy counts, and the argmin is found by
+   :func:`pipeloc_cli.filters.spatial.median_particle`: lower bounds for
+   all particles from 16-32 projections (a sort and prefix sums each,
+   O(M log M)), then exact totals (blocked distances, memory O(256 M)) only
+   for the few particles whose bound does not rule them out. Exact, with no
+   M x M matrix and far less than O(M^2) time in practice.
+
+   The hybrid pose of the estimate is the nearest point of the map
+   (``locate``: link, x along it); d = +1 when the median particle's
+   heading is within 90 degrees of the link's forward heading there, else
+   -1. The estimate is always reported in a link (an end, x = 0 or the
+   length, stands for a node). ``spread`` is the median distance of the
+   particles to the estimate (the weighted median: after resampling the
+   weights are equal).
+
+The filter sees only the map, its parameters, the random generator and the
+measurements of each step (``step(dx, bend, turn, z_node)``); it never reads
+ground truth.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..network.model import TWO_PI, wrap_angle
+from .base import Estimate, StartPose
+from .resampling import SCHEMES
+from .spatial import map_distance, median_particle
+
+PARAM_KEYS = ("sigma_psi", "sigma_omega", "sigma_omega_min", "sigma_l", "sigma_n")
+NOISE_READINGS = ("variance", "std")
+# Below this log-likelihood exp() underflows to zero in double precision.
+LOG_TINY = float(np.log(np.finfo(np.float64).tiny))
+
+
+class ContinuousFilter:
+    """Particle filter in (x, y, theta), paper section III.
+
+    ``params``: ``sigma_psi``, ``sigma_omega``, ``sigma_omega_min``,
+    ``sigma_l``, ``sigma_n`` (numbers, >= 0) and ``noise_reading``
+    ("variance" or "std", default "variance"), as returned by
+    ``resolved_filter_params(scenario, "continuous")``; other keys are
+    ignored. ``resampling`` names a scheme of
+    :mod:`pipeloc_cli.filters.resampling`.
+    """
+
+    name = "continuous"
+
+    def __init__(self, hmap, params: dict, rng: np.random.Generator, n_particles: int, resampling="multinomial"):
+        missing = [k for k in PARAM_KEYS if k not in params]
+        if missing:
+            raise ValueError(f"continuous filter: missing parameter(s) {', '.join(missing)}")
+        for k in PARAM_KEYS:
+            v = float(params[k])
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"continuous filter: {k} must be a finite number >= 0, got {params[k]!r}")
+            setattr(self, k, v)
+        self.noise_reading = params.get("noise_reading", "variance")
+        if self.noise_reading not in NOISE_READINGS:
+            raise ValueError(f"continuous filter: noise_reading must be one of {NOISE_READINGS}, got {self.noise_reading!r}")
+        if resampling not in SCHEMES:
+            raise ValueError(f"unknown resampling scheme {resampling!r}; one of {', '.join(SCHEMES)}")
+        if int(n_particles) < 1:
+            raise ValueError("n_particles must be at least 1")
+        if hmap.n_links == 0:
+            raise ValueError("continuous filter: the map has no links")
+        self.hmap = hmap
+        self.rng = rng
+        self.n_particles = int(n_particles)
+        self.resampling = resampling
+        self._resample = SCHEMES[resampling]
+        self._dist = map_distance(hmap)
+        self.xy = np.zeros((0, 2))
+        self.theta = np.zeros(0)
+        self.log_weights = np.zeros(0)  # eq. 16 log-likelihoods of the last step (before resampling)
+        self.weights = np.zeros(0)  # their normalised weights, the eq. 17 resampling distribution
+        self.n_recoveries = 0  # steps whose weights collapsed and were replaced by uniform weights
+        self.last_estimate: Estimate | None = None
+
+    # ------------------------------------------------------------ initialisation
+    def init_known(self, start: StartPose) -> None:
+        """Every particle at the start pose (eq. 2 of the hybrid start pose).
+
+        A start at a node with an unknown direction (d = 0) draws each
+        particle's heading uniformly among the node's outgoing directions.
+        """
+        m = self.n_particles
+        pose = self.hmap.to_global(bool(start.is_node), int(start.index), float(start.x), int(start.d))
+        self.xy = np.tile(pose[:2], (m, 1))
+        self.theta = np.full(m, pose[2])
+        if start.is_node and int(start.d) == 0:
+            n = int(start.index)
+            deg = int(self.hmap.degree[n])
+            if deg:
+                self.theta = self.hmap.adj_heading_out[self.hmap.adj_ptr[n] + self.rng.integers(0, deg, m)].copy()
+            else:
+                self.theta = self.rng.uniform(-np.pi, np.pi, m)
+        self._reset_weights()
+
+    def init_global(self) -> None:
+        """Particles uniform over the network: uniform in along-pipe length, either direction of the link."""
+        h = self.hmap
+        m = self.n_particles
+        total = h.total_length
+        if not total > 0:
+            raise ValueError("continuous filter: the map has no length to spread particles over")
+        cum = np.cumsum(h.link_length)
+        u = self.rng.random(m) * total
+        link = np.minimum(np.searchsorted(cum, u, side="right"), h.n_links - 1)
+        x = np.clip(u - (cum[link] - h.link_length[link]), 0.0, h.link_length[link])
+        xy, heading = h.point_on_link(link, x)
+        back = self.rng.random(m) < 0.5
+        self.xy = np.ascontiguousarray(xy)
+        self.theta = wrap_angle(np.where(back, heading + np.pi, heading))
+        self._reset_weights()
+
+    def init_particles(self, xyt) -> None:
+        """Set the particles to an (M, 3) array of global poses (tests, external initialisation)."""
+        xyt = np.asarray(xyt, dtype=np.float64).reshape(-1, 3)
+        if len(xyt) != self.n_particles:
+            raise ValueError(f"expected {self.n_particles} particles, got {len(xyt)}")
+        self.xy = np.ascontiguousarray(xyt[:, :2])
+        self.theta = wrap_angle(xyt[:, 2])
+        self._reset_weights()
+
+    def _reset_weights(self):
+        m = self.n_particles
+        self.log_weights = np.zeros(m)
+        self.weights = np.full(m, 1.0 / m)
+        self.last_estimate = None
+
+    # ------------------------------------------------------------ the four steps
+    def predict(self, dx: float, bend: float, turn: float | None) -> None:
+        """Eq. 14 with the gyro's bend taken mid-step (module docstring)."""
+        m = self.n_particles
+        bend = 0.0 if bend is None else float(bend)
+        turn = 0.0 if turn is None else float(turn)
+        dx = float(dx)
+        if self.noise_reading == "variance":
+            sd_psi = np.sqrt(self.sigma_psi * abs(dx))
+            sd_omega = np.sqrt(self.sigma_omega * (abs(bend) + abs(turn)) + self.sigma_omega_min)
+        else:
+            sd_psi = self.sigma_psi * abs(dx)
+            sd_omega = self.sigma_omega * np.hypot(bend, turn) + self.sigma_omega_min
+        # Always draw both, so the random stream does not depend on the parameter values.
+        psi = self.rng.standard_normal(m)
+        psi *= sd_psi
+        omega = self.rng.standard_normal(m)
+        omega *= sd_omega
+        advance = (dx + psi) * np.cos(0.5 * bend)
+        heading = self.theta + 0.5 * bend
+        self.xy[:, 0] += advance * np.cos(heading)
+        self.xy[:, 1] += advance * np.sin(heading)
+        theta = self.theta + (bend + turn) + omega
+        self.theta = (theta + np.pi) % TWO_PI - np.pi
+
+    def log_likelihood(self, z_node: bool) -> np.ndarray:
+        """Eq. 15-16 (decision 2) on the log scale, without the constant: -zeta^2 / sigma^2."""
+        if z_node:
+            d2, sigma = self._dist.node_sq(self.xy), self.sigma_n
+        else:
+            d2, sigma = self._dist.link_sq(self.xy), self.sigma_l
+        if sigma > 0:
+            return d2 * (-1.0 / (sigma * sigma))
+        return np.where(d2 == 0.0, 0.0, -np.inf)
+
+    def weigh(self, z_node: bool) -> np.ndarray:
+        """Normalised weights of the predicted particles (eq. 16), uniform after a collapse."""
+        logw = self.log_likelihood(z_node)
+        self.log_weights = logw
+        top = float(np.max(logw))
+        if not top >= LOG_TINY:  # also catches NaN and -inf
+            self.n_recoveries += 1
+            w = np.full(self.n_particles, 1.0 / self.n_particles)
+        else:
+            w = np.exp(logw - top)
+            w /= w.sum()
+        self.weights = w
+        return w
+
+    def resample(self) -> np.ndarray:
+        """Eq. 17: draw M ancestors from the weights and copy them; returns the ancestor indices."""
+        a = self._resample(self.weights, self.n_particles, self.rng)
+        self.xy = self.xy[a]
+        self.theta = self.theta[a]
+        return a
+
+    def step(self, dx: float, bend: float, turn: float | None, z_node: bool) -> Estimate:
+        """One time step: prediction, weighting, resampling, estimation (section III, 1-4)."""
+        self.predict(dx, bend, turn)
+        self.weigh(bool(z_node))
+        a = self.resample()
+        self.last_estimate = self._estimate(a)
+        return self.last_estimate
+
+    # ------------------------------------------------------------ estimate
+    def estimate(self) -> Estimate:
+        """The estimate of the current particles (the median particle, section III-4)."""
+        _, first, counts = np.unique(np.column_stack([self.xy, self.theta]), axis=0, return_index=True, return_counts=True)
+        return self._estimate_from(first, counts)
+
+    def _estimate(self, ancestors: np.ndarray) -> Estimate:
+        # Copies of one ancestor are identical: the total distance runs over distinct ancestors with counts.
+        a = ancestors
+        if len(a) > 1 and np.all(a[1:] >= a[:-1]):
+            first = np.flatnonzero(np.concatenate([[True], a[1:] != a[:-1]]))
+            counts = np.diff(np.append(first, len(a)))
+        else:
+            _, first, counts = np.unique(a, return_index=True, return_counts=True)
+        return self._estimate_from(first, counts)
+
+    def _estimate_from(self, first: np.ndarray, counts: np.ndarray) -> Estimate:
+        k = first[median_particle(self.xy[first], counts)] if len(first) > 1 else first[0]
+        p = self.xy[k]
+        theta = float(self.theta[k])
+        link, x, _, seg = self._dist.locate(p[None, :])
+        # d: the median particle's heading against the link's forward heading at the nearest point.
+        forward = float(self.hmap.seg_heading[seg[0]])
+        d = 1 if np.cos(theta - forward) >= 0.0 else -1
+        spread = float(np.median(np.hypot(self.xy[:, 0] - p[0], self.xy[:, 1] - p[1])))
+        return Estimate(
+            is_node=False, index=int(link[0]), x=float(x[0]), d=d, gx=float(p[0]), gy=float(p[1]), theta=theta, spread=spread
+        )
+
+    # ------------------------------------------------------------ outputs
+    def particles_xyt(self) -> np.ndarray:
+        """(M, 3) particle poses x, y, theta (for the particles topic)."""
+        return np.column_stack([self.xy, self.theta])

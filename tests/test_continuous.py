@@ -1,0 +1,314 @@
+"""The continuous 2-D particle filter (paper section III, eq. 13-17)."""
+
+from __future__ import annotations
+
+import ast
+import inspect
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import stats
+
+from pipeloc_cli.filters import continuous as continuous_module
+from pipeloc_cli.filters.base import StartPose
+from pipeloc_cli.filters.continuous import ContinuousFilter
+from pipeloc_cli.filters.spatial import _direction_bounds, _median_particle, median_particle, total_distance
+from pipeloc_cli.network.model import HybridMap, wrap_angle
+
+NOISE_FREE = dict(sigma_psi=0.0, sigma_omega=0.0, sigma_omega_min=0.0, sigma_l=5.0, sigma_n=5.0)
+DX = 5.0
+
+
+def corner_and_curve_map():
+    """A -> B straight east (20 m), a left corner at B, B -> C north (10 m), C -> D a curved polyline.
+
+    C -> D has segments of dx/2, dx, dx, dx/2 with bends at the vertices, so
+    that steps of dx from C cross each vertex half-way.
+    """
+    a, b, c = np.array([0.0, 0.0]), np.array([20.0, 0.0]), np.array([20.0, 10.0])
+    headings = np.pi / 2 - 0.5 + np.cumsum([0.0, -0.3, -0.4, 0.2])
+    lengths = [DX / 2, DX, DX, DX / 2]
+    pts = [c]
+    for h, s in zip(headings, lengths):
+        pts.append(pts[-1] + s * np.array([np.cos(h), np.sin(h)]))
+    curve = np.array(pts)
+    d = curve[-1]
+    hmap = HybridMap.from_parts([a, b, c, d], [0, 1, 2], [1, 2, 3], geometries=[None, None, curve])
+    return hmap, headings
+
+
+def scripted_run(hmap, headings):
+    """Noise-free measurements and the true global pose after each step, derived from the map."""
+    bends = np.diff(headings)
+    steps = []  # (dx, bend, turn, z_node, true (x, y, theta))
+    for k in (1, 2, 3):  # along A -> B
+        xy, h = hmap.point_on_link(0, k * DX)
+        steps.append((DX, 0.0, None, False, (*xy, h)))
+    steps.append((DX, 0.0, np.pi / 2, True, (20.0, 0.0, np.pi / 2)))  # arrive at B, turn left
+    steps.append((DX, 0.0, None, False, (20.0, 5.0, np.pi / 2)))
+    steps.append((DX, 0.0, headings[0] - np.pi / 2, True, (20.0, 10.0, headings[0])))  # arrive at C, turn
+    for k, bend in enumerate(bends[:2], start=1):  # along the curve, each vertex crossed mid-step
+        xy, h = hmap.point_on_link(2, k * DX)
+        steps.append((DX, bend, None, False, (*xy, h)))
+    d = hmap.node_xy[3]
+    steps.append((DX, bends[2], np.pi, True, (d[0], d[1], wrap_angle(headings[3] + np.pi))))  # dead end, back
+    for k, bend in ((1, -bends[2]), (2, -bends[1])):  # back along the curve
+        xy, h = hmap.point_on_link(2, hmap.link_length[2] - k * DX)
+        steps.append((DX, bend, None, False, (*xy, wrap_angle(h + np.pi))))
+    return steps
+
+
+def test_noise_free_motion_tracks_exactly():
+    hmap, headings = corner_and_curve_map()
+    f = ContinuousFilter(hmap, NOISE_FREE, np.random.default_rng(0), 50)
+    f.init_known(StartPose(False, 0, 0.0, 1))
+    for dx, bend, turn, z_node, (tx, ty, tth) in scripted_run(hmap, headings):
+        e = f.step(dx, bend, turn, z_node)
+        p = f.particles_xyt()
+        np.testing.assert_allclose(p[:, 0], tx, atol=1e-9)
+        np.testing.assert_allclose(p[:, 1], ty, atol=1e-9)
+        np.testing.assert_allclose(wrap_angle(p[:, 2] - tth), 0.0, atol=1e-9)
+        assert (e.gx, e.gy) == pytest.approx((tx, ty), abs=1e-9)
+        # The hybrid pose of the estimate is the same place (eq. 2).
+        g = hmap.to_global(e.is_node, e.index, e.x, e.d)
+        assert g[:2] == pytest.approx((tx, ty), abs=1e-9)
+        if not z_node:  # inside a link: the direction too
+            assert abs(wrap_angle(g[2] - tth)) < 1e-9
+        assert e.spread == pytest.approx(0.0, abs=1e-9)
+        assert f.estimate() == e
+    assert f.n_recoveries == 0
+
+
+def test_weights_follow_eq_16():
+    """alpha = exp(-zeta^2 / sigma^2), sigma_l for the nearest link (z = L), sigma_n for the nearest node (z = N)."""
+    hmap = HybridMap.from_parts([[0.0, 0.0], [100.0, 0.0]], [0], [1])
+    params = dict(NOISE_FREE, sigma_l=4.0, sigma_n=9.0)
+    f = ContinuousFilter(hmap, params, np.random.default_rng(0), 6)
+    off = np.array([0.0, 1.0, 2.0, 4.0, 6.0, 10.0])
+    f.init_particles(np.column_stack([np.full(6, 50.0), off, np.zeros(6)]))
+    f.step(0.0, 0.0, None, False)  # dx = 0 and no heading noise: the particles stay where they are
+    expected = np.exp(-(off**2) / 4.0**2)
+    np.testing.assert_allclose(f.weights, expected / expected.sum(), rtol=1e-12)
+    np.testing.assert_allclose(f.log_weights, -(off**2) / 16.0, rtol=1e-12)
+
+    along = np.array([0.0, 3.0, 9.0, 20.0, 97.0, 100.0])  # nearest node: min(x, 100 - x)
+    f.init_particles(np.column_stack([along, np.zeros(6), np.zeros(6)]))
+    f.step(0.0, 0.0, None, True)
+    zeta = np.minimum(along, 100.0 - along)
+    expected = np.exp(-(zeta**2) / 9.0**2)
+    np.testing.assert_allclose(f.weights, expected / expected.sum(), rtol=1e-12)
+
+
+def test_zero_sigma_is_the_limit_and_collapse_recovers_with_uniform_weights():
+    hmap = HybridMap.from_parts([[0.0, 0.0], [100.0, 0.0]], [0], [1])
+    f = ContinuousFilter(hmap, dict(NOISE_FREE, sigma_l=0.0), np.random.default_rng(0), 4)
+    f.init_particles([[10.0, 0.0, 0.0], [20.0, 0.0, 0.0], [30.0, 1.0, 0.0], [40.0, 2.0, 0.0]])
+    f.step(0.0, 0.0, None, False)
+    np.testing.assert_allclose(f.weights, [0.5, 0.5, 0.0, 0.0])
+    assert f.n_recoveries == 0
+    # Every particle off the link with sigma_l = 0: all impossible.
+    f.init_particles([[10.0, 1.0, 0.0], [20.0, 1.0, 0.0], [30.0, 1.0, 0.0], [40.0, 2.0, 0.0]])
+    f.step(0.0, 0.0, None, False)
+    assert f.n_recoveries == 1
+    np.testing.assert_array_equal(f.weights, np.full(4, 0.25))
+
+    # Every particle far from the map: exp(-zeta^2/sigma^2) underflows for all of them.
+    m = 200
+    g = ContinuousFilter(hmap, dict(NOISE_FREE, sigma_l=1.0, sigma_omega_min=0.01), np.random.default_rng(1), m)
+    rng = np.random.default_rng(2)
+    g.init_particles(np.column_stack([rng.uniform(0, 100, m), rng.uniform(1e3, 1e4, m), rng.uniform(-3, 3, m)]))
+    e = g.step(5.0, 0.0, None, False)
+    assert g.n_recoveries == 1
+    assert np.all(np.isfinite(g.weights))
+    np.testing.assert_array_equal(g.weights, np.full(m, 1.0 / m))
+    assert np.all(np.isfinite(g.particles_xyt()))
+    assert all(np.isfinite([e.gx, e.gy, e.theta, e.x, e.spread]))
+
+
+@st.composite
+def point_sets(draw):
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    n = draw(st.sampled_from([1, 2, 3, 17, 150, 400, 1200]))
+    kind = draw(st.sampled_from(["blob", "line", "two", "grid", "dup"]))
+    if kind == "blob":
+        xy = rng.normal(0, 10, (n, 2))
+    elif kind == "line":  # particles along a pipe
+        xy = np.column_stack([rng.normal(0, 30, n), rng.normal(0, 0.3, n)])
+    elif kind == "two":  # two modes of nearly the same mass
+        xy = rng.normal(0, 3, (n, 2)) + np.where(rng.random(n) < 0.5, 0.0, 200.0)[:, None]
+    elif kind == "grid":  # many exact ties
+        xy = np.column_stack([rng.integers(0, 4, n), rng.integers(0, 4, n)]).astype(float)
+    else:  # resampled copies
+        base = rng.normal(0, 5, (max(1, n // 5), 2))
+        xy = base[rng.integers(0, len(base), n)]
+    xy = xy + rng.uniform(-3000, 3000, 2)  # map coordinates: far from the origin
+    counts = rng.integers(1, 6, n) if draw(st.booleans()) else None
+    k = draw(st.sampled_from([None, 4, 8, 16]))
+    return xy, counts, k
+
+
+@settings(max_examples=80, deadline=None, derandomize=True)
+@given(point_sets())
+def test_median_particle_is_the_brute_force_argmin(case):
+    xy, counts, k = case
+    w = np.ones(len(xy)) if counts is None else counts.astype(float)
+    d = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=-1)
+    total = d @ w  # brute force: the full M x M matrix
+    i = median_particle(xy, counts, n_directions=k)
+    assert total[i] <= total.min() * (1 + 1e-12) + 1e-9
+
+
+def test_median_particle_needs_few_exact_totals():
+    rng = np.random.default_rng(4)
+    xy = rng.normal(0, 10, (4000, 2)) + 1000.0
+    i, n_exact = _median_particle(xy, None, None, 128)
+    assert n_exact < 400  # the projection bounds rule out more than 90 % of the particles
+    f = total_distance(xy - xy.mean(axis=0), np.ones(len(xy)), np.arange(len(xy)))
+    assert f[i] <= f.min() * (1 + 1e-12)
+
+
+def test_direction_bound_holds_for_every_direction():
+    rng = np.random.default_rng(5)
+    for k in (4, 8, 16, 32):
+        u, c_max = _direction_bounds(k)
+        v = rng.normal(size=(50_000, 2))
+        ratio = np.abs(v @ u.T).sum(axis=1) / np.linalg.norm(v, axis=1)
+        assert ratio.max() <= c_max
+        assert c_max <= ratio.max() * (1 + 1e-3)  # and the bound is tight
+        assert ratio.min() >= ratio.max() * np.cos(np.pi / (2 * k)) * (1 - 1e-9)  # within 1 / cos(pi / 2K)
+
+
+def run_measurements(f, measurements):
+    out = []
+    for dx, bend, turn, z in measurements:
+        e = f.step(dx, bend, turn, z)
+        out.append((e, f.particles_xyt().copy()))
+    return out
+
+
+def random_measurements(n, seed):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        z = bool(rng.random() < 0.2)
+        out.append((float(rng.uniform(0, 5)), float(rng.normal(0, 0.1)), float(rng.choice([-1.5, 0, 1.5])) if z else None, z))
+    return out
+
+
+def test_same_seed_same_output_different_seed_different():
+    hmap, _ = corner_and_curve_map()
+    params = dict(sigma_psi=0.24, sigma_omega=0.12, sigma_omega_min=0.1, sigma_l=5.0, sigma_n=5.0)
+    meas = random_measurements(30, 0)
+
+    def run(seed):
+        f = ContinuousFilter(hmap, params, np.random.default_rng(seed), 300)
+        f.init_global()
+        return run_measurements(f, meas)
+
+    a, b, c = run(7), run(7), run(8)
+    for (ea, pa), (eb, pb) in zip(a, b):
+        assert ea == eb
+        np.testing.assert_array_equal(pa, pb)
+    assert any(not np.array_equal(pa, pc) for (_, pa), (_, pc) in zip(a, c))
+
+
+def test_the_filter_only_takes_measurements():
+    """No ground truth can reach the filter: step takes the four measurements, and nothing imports sim or logs."""
+    assert list(inspect.signature(ContinuousFilter.step).parameters) == ["self", "dx", "bend", "turn", "z_node"]
+    for path in (Path(continuous_module.__file__), Path(continuous_module.__file__).with_name("spatial.py")):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                mod = ("." * node.level) + (node.module or "")
+                assert not any(part in mod.split(".") for part in ("sim", "logs", "commands")), mod
+            elif isinstance(node, ast.Import):
+                assert not any(".sim" in a.name or ".logs" in a.name for a in node.names)
+
+
+# ------------------------------------------------------------------ eq. 14 noise statistics
+CHI_LO, CHI_HI = 1e-4, 1 - 1e-4
+
+
+def assert_variance(sample, var):
+    """Sample variance (known zero mean) within a two-sided chi-square bound at 1e-4 each side."""
+    n = len(sample)
+    q = float(np.sum(sample**2) / var)
+    assert stats.chi2.ppf(CHI_LO, n) < q < stats.chi2.ppf(CHI_HI, n), (q, n)
+
+
+@pytest.mark.parametrize("reading", ["variance", "std"])
+def test_prediction_noise_matches_eq_14(reading):
+    hmap = HybridMap.from_parts([[0.0, 0.0], [1000.0, 0.0]], [0], [1])
+    params = dict(sigma_psi=0.24, sigma_omega=0.12, sigma_omega_min=0.1, sigma_l=5.0, sigma_n=5.0, noise_reading=reading)
+    m = 20000
+    f = ContinuousFilter(hmap, params, np.random.default_rng(11), m)
+    for bend, turn in ((0.0, np.pi / 2), (0.3, -1.2), (0.0, None)):
+        f.init_particles(np.column_stack([np.full(m, 500.0), np.zeros(m), np.zeros(m)]))
+        f.predict(DX, bend, turn)
+        t = 0.0 if turn is None else turn
+        # The move: (dx + psi) cos(bend / 2) along bend / 2 (heading 0 before the step).
+        along = np.array([np.cos(bend / 2), np.sin(bend / 2)])
+        move = f.xy - [500.0, 0.0]
+        np.testing.assert_allclose(move @ [-along[1], along[0]], 0.0, atol=1e-9)  # no sideways motion
+        psi = (move @ along) / np.cos(bend / 2) - DX
+        omega = wrap_angle(f.theta - (bend + t))
+        if reading == "variance":
+            var_psi = 0.24 * DX
+            var_omega = 0.12 * (abs(bend) + abs(t)) + 0.1
+        else:
+            var_psi = (0.24 * DX) ** 2
+            var_omega = (0.12 * np.hypot(bend, t) + 0.1) ** 2
+        assert_variance(psi, var_psi)
+        assert_variance(omega, var_omega)
+
+
+def test_init_global_is_uniform_by_length_along_the_links():
+    # Links of very different lengths, one curved.
+    node_xy = [[0.0, 0.0], [100.0, 0.0], [100.0, 300.0], [400.0, 300.0]]
+    curve = np.array([[100.0, 300.0], [200.0, 250.0], [300.0, 350.0], [400.0, 300.0]])
+    hmap = HybridMap.from_parts(node_xy, [0, 1, 2], [1, 2, 3], geometries=[None, None, curve])
+    m = 30000
+    f = ContinuousFilter(hmap, NOISE_FREE, np.random.default_rng(3), m)
+    f.init_global()
+    link, x, dist = hmap.locate(f.xy)
+    assert dist.max() < 1e-9  # on the network
+    counts = np.bincount(link, minlength=3)
+    expected = m * hmap.link_length / hmap.total_length
+    chi2 = float(np.sum((counts - expected) ** 2 / expected))
+    assert chi2 < stats.chi2.ppf(1 - 1e-4, 2)
+    # Uniform along each link: x / length ~ U(0, 1) (Kolmogorov-Smirnov at 1e-4).
+    assert stats.kstest(x / hmap.link_length[link], "uniform").pvalue > 1e-4
+    # Headings along the link, both directions equally often.
+    _, forward = hmap.point_on_link(link, x)
+    c = np.cos(f.theta - forward)
+    assert np.all(np.abs(np.abs(c) - 1.0) < 1e-9)
+    n_back = int(np.sum(c < 0))
+    assert stats.binom.ppf(1e-4, m, 0.5) < n_back < stats.binom.ppf(1 - 1e-4, m, 0.5)
+
+
+def test_init_known_at_a_node_with_unknown_direction():
+    hmap, _ = corner_and_curve_map()
+    f = ContinuousFilter(hmap, NOISE_FREE, np.random.default_rng(0), 500)
+    f.init_known(StartPose(True, 1, 0.0, 0))  # node B, leaving west (to A) or north (to C)
+    np.testing.assert_allclose(f.xy, np.tile([20.0, 0.0], (500, 1)))
+    heads = set(np.round(f.theta, 9).tolist())
+    assert heads == {round(float(wrap_angle(np.pi)), 9), round(np.pi / 2, 9)}
+    f.init_known(StartPose(False, 2, 7.5, -1))
+    xy, h = hmap.point_on_link(2, 7.5)
+    np.testing.assert_allclose(f.particles_xyt(), np.tile([*xy, wrap_angle(h + np.pi)], (500, 1)))
+
+
+def test_bad_parameters_are_refused():
+    hmap, _ = corner_and_curve_map()
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="sigma_l"):
+        ContinuousFilter(hmap, {k: v for k, v in NOISE_FREE.items() if k != "sigma_l"}, rng, 10)
+    with pytest.raises(ValueError, match="sigma_psi"):
+        ContinuousFilter(hmap, dict(NOISE_FREE, sigma_psi=-1.0), rng, 10)
+    with pytest.raises(ValueError, match="noise_reading"):
+        ContinuousFilter(hmap, dict(NOISE_FREE, noise_reading="sd"), rng, 10)
+    with pytest.raises(ValueError, match="resampling"):
+        ContinuousFilter(hmap, NOISE_FREE, rng, 10, resampling="bogus")
