@@ -1,0 +1,121 @@
+"""What a log holds, in numbers: steps, distance, nodes, detections, maps.
+
+``summarize_log`` reads a log once, in order (a file or a stream), and
+returns a plain dict for ``pipeloc info LOG --json``; ``render_log_summary``
+turns it into a table for people.
+"""
+
+from __future__ import annotations
+
+from .mcap_io import LogReader, open_log
+
+
+def _map_summary(hmap, h: str) -> dict:
+    return {
+        "nodes": int(hmap.n_nodes),
+        "links": int(hmap.n_links),
+        "total_length_m": float(hmap.total_length),
+        "hash": h,
+    }
+
+
+def summarize_log(source) -> dict:
+    """Summarize a pipeloc log (path, "-", a binary stream, or an open LogReader).
+
+    Counts are over time steps. ``nodes_passed`` counts the steps in which the
+    robot reached or passed at least one node (truth events "node" and
+    "missed_node"); ``detections`` the steps with z = node; ``false_positives``
+    the steps with z = node inside a link; ``false_negatives`` the steps in
+    which a node was passed undetected. Ground-truth counts are None for a
+    log without truth. Raises TruncatedLogError (naming the complete steps)
+    on a log that stops early.
+    """
+    reader = source if isinstance(source, LogReader) else open_log(source)
+    meta = reader.metadata
+    n = 0
+    odometry = 0.0
+    detections = 0
+    with_truth = 0
+    distance = 0.0
+    events = {"none": 0, "node": 0, "missed_node": 0, "false_positive": 0}
+    filters: set[str] = set()
+    first_step = last_step = None
+    for st in reader.steps():
+        n += 1
+        if first_step is None:
+            first_step = st.step
+        last_step = st.step
+        m = st.measurement
+        odometry += float(m.get("dx", 0.0))
+        if m.get("z") == "node":
+            detections += 1
+        tr = st.truth
+        if tr is not None:
+            with_truth += 1
+            distance += float(tr.get("distance", 0.0))
+            ev = tr.get("event", "none")
+            events[ev] = events.get(ev, 0) + 1
+        filters.update(st.estimates)
+    have_truth = with_truth > 0
+    mh = meta.get("maps", {})
+    true_hash = (mh.get("true") or {}).get("hash")
+    believed_hash = (mh.get("believed") or {}).get("hash")
+    return {
+        "path": reader.path,
+        "format": meta.get("format"),
+        "format_version": meta.get("format_version"),
+        "pipeloc_version": meta.get("pipeloc_version"),
+        "seed": meta.get("seed"),
+        "trajectory": meta.get("trajectory"),
+        "steps": n,
+        "first_step": first_step,
+        "last_step": last_step,
+        "odometry_m": odometry,
+        "distance_m": distance if have_truth else None,
+        "nodes_passed": events["node"] + events["missed_node"] if have_truth else None,
+        "detections": detections,
+        "false_positives": events["false_positive"] if have_truth else None,
+        "false_negatives": events["missed_node"] if have_truth else None,
+        "truth_steps": with_truth,
+        "start_pose": meta.get("start_pose"),
+        "filters": sorted(filters),
+        "maps": {
+            "true": _map_summary(reader.true_map, true_hash),
+            "believed": _map_summary(reader.believed_map, believed_hash),
+            "distorted": true_hash != believed_hash,
+        },
+    }
+
+
+def render_log_summary(d: dict):
+    """A rich table of a summarize_log dict."""
+    from rich.table import Table
+
+    def num(v, fmt="{:,}"):
+        return "-" if v is None else fmt.format(v)
+
+    t = Table(title=f"log {d.get('path', '')}", show_header=False, box=None, pad_edge=False)
+    t.add_column(style="bold")
+    t.add_column()
+    t.add_row("format", f"{d.get('format')} v{d.get('format_version')} (pipeloc {d.get('pipeloc_version')})")
+    t.add_row("seed / trajectory", f"{num(d.get('seed'), '{}')} / {num(d.get('trajectory'), '{}')}")
+    t.add_row("steps", num(d["steps"]))
+    t.add_row("distance (true)", num(d["distance_m"], "{:,.1f} m"))
+    t.add_row("odometry", num(d["odometry_m"], "{:,.1f} m"))
+    t.add_row("nodes passed", num(d["nodes_passed"]))
+    t.add_row("detections (z = node)", num(d["detections"]))
+    t.add_row("false positives", num(d["false_positives"]))
+    t.add_row("false negatives", num(d["false_negatives"]))
+    sp = d.get("start_pose")
+    if sp:
+        t.add_row("start (believed map)", f"{sp.get('element')} {sp.get('link_id', sp.get('index'))} x={sp.get('x', 0.0):.2f} m d={sp.get('d')}")
+    t.add_row("filters", ", ".join(d["filters"]) or "-")
+    for key in ("true", "believed"):
+        m = d["maps"][key]
+        t.add_row(
+            f"{key} map",
+            f"{m['nodes']:,} nodes, {m['links']:,} links, {m['total_length_m'] / 1000:,.2f} km, {m['hash'][:19] if m['hash'] else '-'}",
+        )
+    if not d["maps"]["distorted"]:
+        t.add_row("", "believed map = true map")
+    return t
