@@ -52,10 +52,12 @@ paper's four steps, all vectorized over the M particles:
    resampled set. Resampling makes copies, so the total is taken over the
    distinct ancestors with their copy counts, and the argmin is found by
    :func:`pipeloc_cli.filters.spatial.median_particle`: lower bounds for
-   all particles from 16-32 projections (a sort and prefix sums each,
-   O(M log M)), then exact totals (blocked distances, memory O(256 M)) only
-   for the few particles whose bound does not rule them out. Exact, with no
-   M x M matrix and far less than O(M^2) time in practice.
+   all particles from 8 or 16 projections (a sort and prefix sums each,
+   O(M log M)), then exact totals (blocked distances, memory about 10^5
+   distances at a time) only for the few particles whose bound does not
+   rule them out (a few per cent). Exact, with no M x M matrix, and far
+   less than O(M^2) time in practice (benchmarks/bench_filters_speed.py
+   times it against the blocked brute force).
 
    The hybrid pose of the estimate is the nearest point of the map
    (``locate``: link, x along it); d = +1 when the median particle's
@@ -94,6 +96,12 @@ class ContinuousFilter:
     ``resolved_filter_params(scenario, "continuous")``; other keys are
     ignored. ``resampling`` names a scheme of
     :mod:`pipeloc_cli.filters.resampling`.
+
+    State: ``xy`` (M, 2) and ``theta`` (M,), the particles after the last
+    resampling; ``log_weights`` and ``weights``, the eq. 16 log-likelihoods
+    and normalised weights of the last step's predicted particles (before
+    resampling); ``n_recoveries``, the number of steps whose weights
+    collapsed; ``last_estimate``.
     """
 
     name = "continuous"
@@ -171,7 +179,7 @@ class ContinuousFilter:
         xyt = np.asarray(xyt, dtype=np.float64).reshape(-1, 3)
         if len(xyt) != self.n_particles:
             raise ValueError(f"expected {self.n_particles} particles, got {len(xyt)}")
-        self.xy = np.ascontiguousarray(xyt[:, :2])
+        self.xy = np.array(xyt[:, :2], dtype=np.float64, order="C", copy=True)
         self.theta = wrap_angle(xyt[:, 2])
         self._reset_weights()
 
@@ -263,16 +271,19 @@ class ContinuousFilter:
 
     def _estimate_from(self, first: np.ndarray, counts: np.ndarray) -> Estimate:
         k = first[median_particle(self.xy[first], counts)] if len(first) > 1 else first[0]
-        p = self.xy[k]
+        px, py = float(self.xy[k, 0]), float(self.xy[k, 1])
         theta = float(self.theta[k])
-        link, x, _, seg = self._dist.locate(p[None, :])
+        link, x, _, seg = self._dist.locate_point(px, py)
         # d: the median particle's heading against the link's forward heading at the nearest point.
-        forward = float(self.hmap.seg_heading[seg[0]])
-        d = 1 if np.cos(theta - forward) >= 0.0 else -1
-        spread = float(np.median(np.hypot(self.xy[:, 0] - p[0], self.xy[:, 1] - p[1])))
-        return Estimate(
-            is_node=False, index=int(link[0]), x=float(x[0]), d=d, gx=float(p[0]), gy=float(p[1]), theta=theta, spread=spread
-        )
+        d = 1 if np.cos(theta - float(self.hmap.seg_heading[seg])) >= 0.0 else -1
+        dist = np.hypot(self.xy[:, 0] - px, self.xy[:, 1] - py)
+        half = len(dist) // 2
+        if len(dist) % 2:
+            spread = float(np.partition(dist, half)[half])
+        else:  # the median of an even count: the mean of the two middle distances, as numpy.median
+            lo_hi = np.partition(dist, (half - 1, half))
+            spread = 0.5 * float(lo_hi[half - 1] + lo_hi[half])
+        return Estimate(is_node=False, index=link, x=x, d=d, gx=px, gy=py, theta=theta, spread=spread)
 
     # ------------------------------------------------------------ outputs
     def particles_xyt(self) -> np.ndarray:

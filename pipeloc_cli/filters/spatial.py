@@ -283,6 +283,35 @@ class MapDistance:
         """Distance to the nearest link, eq. 7 with z = L (the function g)."""
         return np.sqrt(self.link_sq(xy))
 
+    def locate_point(self, x: float, y: float):
+        """locate() of one point, without the array machinery: (link, x along it, distance, segment)."""
+        g = self.links
+        if g is None:
+            raise ValueError("map has no links")
+        gx = (x - g.origin[0]) * g._inv_cell
+        gy = (y - g.origin[1]) * g._inv_cell
+        if not (0.0 <= gx < g._nx and 0.0 <= gy < g._ny):
+            link, xa, dist, seg = self.locate(np.array([[x, y]]))
+            return int(link[0]), float(xa[0]), float(dist[0]), int(seg[0])
+        c = int(gy) * g._nx + int(gx)
+        lo, hi = int(g.ptr[c]), int(g.ptr[c + 1])
+        apx = x - g._ax[lo:hi]
+        apy = y - g._ay[lo:hi]
+        abx, aby = g._abx[lo:hi], g._aby[lo:hi]
+        t = np.clip((apx * abx + apy * aby) * g._inv[lo:hi], 0.0, 1.0)
+        ex = apx - t * abx
+        ey = apy - t * aby
+        j = int(np.argmin(ex * ex + ey * ey))
+        h = self.hmap
+        seg = int(self.seg_end[g.cand[lo + j]])
+        tj = float(t[j])
+        link = int(h.seg_link[seg])
+        s0 = float(h.geom_s[seg - 1])
+        s = s0 + tj * (float(h.geom_s[seg]) - s0)
+        poly = float(h.poly_length[link])
+        xa = s * float(h.link_length[link]) / poly if poly > 0 else 0.0
+        return link, xa, float(np.hypot(ex[j], ey[j])), seg
+
     def locate(self, xy):
         """Nearest point of the network (link, x along it, distance), as HybridMap.locate, exact.
 
@@ -356,7 +385,7 @@ def total_distance(xy, w, rows, block_entries: int = 1 << 17) -> np.ndarray:
     Memory O(block_entries); blocks that fit in cache are also the fastest.
     """
     out = np.empty(len(rows))
-    block = int(np.clip(block_entries // max(len(xy), 1), 1, 1024))
+    block = min(max(block_entries // max(len(xy), 1), 1), 1024)
     for s in range(0, len(rows), block):
         r = rows[s : s + block]
         out[s : s + block] = cdist(xy[r], xy) @ w
@@ -395,7 +424,7 @@ def _median_particle(xy, counts, n_directions, brute_below):
     if n == 0:
         raise ValueError("no points")
     w = np.ones(n) if counts is None else np.asarray(counts, dtype=np.float64).reshape(-1)
-    xy = xy - xy.mean(axis=0)  # small magnitudes: the prefix sums below lose nothing to cancellation
+    xy = xy - xy[0]  # small magnitudes: the prefix sums below lose nothing to cancellation
     if n <= brute_below:
         return int(np.argmin(total_distance(xy, w, np.arange(n)))), n
     if n_directions is None:
@@ -408,13 +437,14 @@ def _median_particle(xy, counts, n_directions, brute_below):
     flat = (order + (np.arange(n_directions) * n)[:, None]).ravel()
     ss = np.take(s.ravel(), flat).reshape(n_directions, n)
     ws = w[order]
-    cw = np.cumsum(ws, axis=1)
-    cs = np.cumsum(ws * ss, axis=1)
+    cw = np.cumsum(ws, axis=1)  # prefix weights
+    cs = np.cumsum(ws * ss, axis=1)  # prefix weighted projections
     # 1-D total distance at sorted position r: s_r (W_<=r) - S_<=r + (S_total - S_<=r) - s_r (W_total - W_<=r).
     f_sorted = ss * (2.0 * cw - cw[:, -1:]) - 2.0 * cs + cs[:, -1:]
     g = np.bincount(order.ravel(), weights=f_sorted.ravel(), minlength=n)  # sum over the K directions
     # Rounding: the prefix sums carry an absolute error far below this slack.
-    scale = float(np.abs(cs).max() + np.abs(ss).max() * cw[0, -1]) * n_directions
+    # |S_<=r| <= W max|s|, so every term above is at most 3 W max|s| in magnitude.
+    scale = 3.0 * float(cw[0, -1]) * float(max(-ss[:, 0].min(), ss[:, -1].max())) * n_directions
     lower = g / c_max - 1e-12 * scale
     first = int(np.argmin(g))
     best = total_distance(xy, w, np.array([first]))[0]

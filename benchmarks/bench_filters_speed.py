@@ -1,0 +1,172 @@
+"""Filter speed: time per particle-step at 100, 400, 1000 and 10 000 particles on L-Town.
+
+One trajectory of the default scenario (Tables I and II) is simulated once,
+in memory; each filter then runs over its measurements at each particle
+count from the known start, and every ``step`` is timed on its own. The
+median over steps, divided by the particle count, is the time per
+particle-step. Building the map's spatial indexes happens before the clock
+starts (reported as ``setup_seconds``). For the continuous filter the exact
+median particle (its estimate, section III-4) is also timed against the
+blocked brute force on snapshots of its particles, and checked equal.
+
+    python benchmarks/bench_filters_speed.py                                 # continuous
+    python benchmarks/bench_filters_speed.py --filters continuous hybrid     # and the ratio
+    python benchmarks/bench_filters_speed.py --particles 1000 --steps 200    # a quick look
+
+A filter is any class with ``init_known(StartPose)`` and
+``step(dx, bend, turn, z_node) -> Estimate``; add it to FILTERS by name.
+Writes benchmarks/results/filters_speed.json (or --out).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from pipeloc_cli.filters.base import StartPose  # noqa: E402
+from pipeloc_cli.network.bundled import bundled_map  # noqa: E402
+from pipeloc_cli.network.mapfile import read_map  # noqa: E402
+from pipeloc_cli.sim import robot  # noqa: E402
+from pipeloc_cli.sim.scenario import load_scenario, resolved_filter_params  # noqa: E402
+
+
+def _continuous(hmap, params, rng, n):
+    from pipeloc_cli.filters.continuous import ContinuousFilter
+
+    return ContinuousFilter(hmap, params, rng, n)
+
+
+def _hybrid(hmap, params, rng, n):
+    from pipeloc_cli.filters.hybrid import HybridFilter
+
+    return HybridFilter(hmap, params, rng, n)
+
+
+# name -> factory(hmap, params, rng, n_particles); the scenario section of the same name gives the parameters.
+FILTERS = {"continuous": _continuous, "hybrid": _hybrid}
+
+
+def filter_params(scenario: dict, name: str) -> dict:
+    params = dict(resolved_filter_params(scenario, name))
+    params.setdefault("beta_p", float(scenario["robot"]["beta_p"]))  # eq. 20-21 weigh the detector's error rates
+    params.setdefault("beta_n", float(scenario["robot"]["beta_n"]))
+    return params
+
+
+def simulate(hmap, scenario, seed: int, steps: int):
+    rng = np.random.default_rng(seed)
+    start = robot.draw_start(hmap, scenario, rng)
+    meas = [(m["dx"], m["bend"], m["turn"], m["z"] == "node") for m, _ in robot.run(hmap, scenario, rng, steps, start)]
+    return start, meas
+
+
+def time_median_particle(snapshots) -> dict:
+    """The exact median particle (section III-4) against the blocked brute force, on the filter's own particles."""
+    from pipeloc_cli.filters.spatial import median_particle, total_distance
+
+    fast, brute, n_unique = [], [], []
+    for xy in snapshots:
+        u, counts = np.unique(xy, axis=0, return_counts=True)
+        n_unique.append(len(u))
+        t = time.perf_counter()
+        i = median_particle(u, counts)
+        fast.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        f = total_distance(u - u[0], counts.astype(float), np.arange(len(u)))
+        brute.append(time.perf_counter() - t)
+        assert f[i] <= f.min() * (1 + 1e-12), "median particle differs from brute force"
+    return {"median_particle_ms": 1e3 * float(np.median(fast)), "brute_force_ms": 1e3 * float(np.median(brute)),
+            "distinct_particles": float(np.median(n_unique)), "snapshots": len(snapshots)}
+
+
+def time_filter(name: str, hmap, scenario, start: StartPose, meas, n: int, seed: int, every: int = 0) -> dict:
+    t0 = time.perf_counter()
+    f = FILTERS[name](hmap, filter_params(scenario, name), np.random.default_rng(seed), n)
+    f.init_known(start)
+    setup = time.perf_counter() - t0
+    clock = time.perf_counter_ns
+    ns = np.empty(len(meas), dtype=np.int64)
+    snapshots = []
+    for i, (dx, bend, turn, z) in enumerate(meas):
+        t = clock()
+        f.step(dx, bend, turn, z)
+        ns[i] = clock() - t
+        if every and i % every == every - 1:
+            snapshots.append(f.particles_xyt()[:, :2].copy())
+    med = float(np.median(ns))
+    extra = time_median_particle(snapshots) if snapshots else {}
+    return {
+        "filter": name,
+        "particles": n,
+        "steps": len(meas),
+        "median_step_us": med / 1e3,
+        "p90_step_us": float(np.quantile(ns, 0.9)) / 1e3,
+        "mean_step_us": float(ns.mean()) / 1e3,
+        "ns_per_particle_step": med / n,
+        "setup_seconds": setup,
+        "recoveries": int(getattr(f, "n_recoveries", 0)),
+        **extra,
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--filters", nargs="+", default=["continuous"], choices=sorted(FILTERS))
+    ap.add_argument("--particles", nargs="+", type=int, default=[100, 400, 1000, 10000])
+    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=2021)
+    ap.add_argument("--map", default=None, help="map file (default: the bundled L-Town)")
+    ap.add_argument("--set", dest="overrides", nargs="*", default=[])
+    ap.add_argument("--medoid-every", type=int, default=100,
+                    help="time the continuous filter's median particle against brute force every N steps (0: never)")
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "filters_speed.json"))
+    a = ap.parse_args(argv)
+    map_path = Path(a.map) if a.map else bundled_map()
+    hmap = read_map(map_path)
+    scenario = load_scenario(None, tuple(a.overrides))
+    start, meas = simulate(hmap, scenario, a.seed, a.steps)
+    rows = []
+    for name in a.filters:
+        for n in a.particles:
+            every = a.medoid_every if name == "continuous" else 0
+            r = time_filter(name, hmap, scenario, start, meas, n, a.seed + 1, every)
+            rows.append(r)
+            medoid = (f"  (median particle {r['median_particle_ms']:.2f} ms, brute force {r['brute_force_ms']:.1f} ms)"
+                      if "median_particle_ms" in r else "")
+            print(f"{name:11s} M={n:6d}  median step {r['median_step_us']:9.1f} us  "
+                  f"{r['ns_per_particle_step']:7.1f} ns/particle-step{medoid}", flush=True)
+    by = {(r["filter"], r["particles"]): r for r in rows}
+    ratios = [
+        {"particles": n, "hybrid_over_continuous": by[("hybrid", n)]["median_step_us"] / by[("continuous", n)]["median_step_us"]}
+        for n in a.particles
+        if ("hybrid", n) in by and ("continuous", n) in by
+    ]
+    doc = {
+        "command": "python benchmarks/bench_filters_speed.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
+                    "numpy": np.__version__},
+        "map": str(map_path.name), "map_links": hmap.n_links, "map_nodes": hmap.n_nodes,
+        "steps": a.steps, "seed": a.seed, "overrides": a.overrides, "init": "known",
+        "results": rows, "ratios": ratios,
+    }
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(out.suffix + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    tmp.replace(out)
+    for r in ratios:
+        print(f"hybrid / continuous step time at M={r['particles']}: {r['hybrid_over_continuous']:.2f}")
+    print(f"-> {out}")
+
+
+if __name__ == "__main__":
+    main()
