@@ -107,3 +107,16 @@ def test_bad_log_is_one_line_error(tmp_path):
     assert r.exit_code == 2
     assert r.output.count("\n") == 1 and r.output.startswith("error: ") and str(bad) in r.output
     assert not (tmp_path / "o.mcap").exists()
+
+
+def test_outputs_follow_the_umask(log, tmp_path):
+    import os
+    import stat
+
+    out = tmp_path / "perm.mcap"
+    old = os.umask(0o022)
+    try:
+        run_cli("localize", log, "-o", out)
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o644
