@@ -271,8 +271,11 @@ def _default_label(flat: dict) -> str:
     return ", ".join(f"{k.rsplit('.', 1)[-1]}={_value_text(v)}" for k, v in flat.items())
 
 
-def load_sweep(path, trajectories: int | None = None, steps: int | None = None) -> Sweep:
+def load_sweep(path, trajectories: int | None = None, steps: int | None = None, overrides=()) -> Sweep:
     """Read and validate a sweep file -> Sweep; ``trajectories``/``steps`` override the file's.
+
+    ``overrides`` (``section.key=value``, as ``--set``) change the base
+    scenario under every condition, e.g. ``noise_reading=std``.
 
     Every mistake raises a PipelocError naming the file and the key.
     """
@@ -341,7 +344,7 @@ def load_sweep(path, trajectories: int | None = None, steps: int | None = None) 
     sc_path = data.get("scenario")
     if sc_path is not None and not isinstance(sc_path, str):
         raise InputError(f"scenario: must be a path to a scenario file, got {_show(sc_path)}", where)
-    base = load_scenario(None if sc_path is None else here / sc_path)
+    base = load_scenario(None if sc_path is None else here / sc_path, tuple(overrides))
     base["seed"], base["steps"] = seed, n_steps
     map_path = data.get("map")
     if map_path is None:
@@ -377,6 +380,7 @@ def load_sweep(path, trajectories: int | None = None, steps: int | None = None) 
             raise InputError(f"{loc}.name: panel {pname!r} is named twice", where)
         names.add(pname)
         common = _overrides(p.get("set"), where, f"{loc}.set")
+        _resolve(base, common, where, f"{loc}.set")  # the panel's own mistakes, named as such
         conds_raw = p.get("conditions")
         if not isinstance(conds_raw, list) or not conds_raw:
             raise InputError(f"{loc}.conditions: must be a list of scenario overrides, got {_show(conds_raw)}", where)

@@ -53,8 +53,10 @@ def render_medians(sweep, rows):
 @click.option("--trajectories", "-k", type=click.IntRange(min=1), default=None,
               help="Trajectories per condition (default: the sweep file's).")
 @click.option("--steps", type=click.IntRange(min=1), default=None, help="Time steps per trajectory (default: the sweep file's).")
+@click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
+              help="Override a key of the base scenario under every condition, e.g. --set noise_reading=std.")
 @click.option("--force", is_flag=True, help="Discard the results already in the directory and start over.")
-def sweep(sweep_file, out_dir, workers, dask_address, trajectories, steps, force):
+def sweep(sweep_file, out_dir, workers, dask_address, trajectories, steps, overrides, force):
     """Run a sweep: scenarios x filters x particle counts x trajectories.
 
     \b
@@ -65,6 +67,7 @@ def sweep(sweep_file, out_dir, workers, dask_address, trajectories, steps, force
     \b
       pipeloc sweep scenarios/fig4.yaml -o fig4/
       pipeloc sweep scenarios/fig4.yaml -o quick/ --trajectories 2 --steps 100
+      pipeloc sweep scenarios/fig4.yaml -o fig4-std/ --set noise_reading=std
       pipeloc sweep scenarios/fig4.yaml -o fig4/ --dask tcp://scheduler:8786
       pipeloc plot fig4/ -o fig4.png
     """
@@ -72,14 +75,17 @@ def sweep(sweep_file, out_dir, workers, dask_address, trajectories, steps, force
 
     from ..experiments import load_sweep, run_sweep
 
-    sw = load_sweep(sweep_file, trajectories=trajectories, steps=steps)
+    sw = load_sweep(sweep_file, trajectories=trajectories, steps=steps, overrides=overrides)
     with sigterm_unwinds(), progress_bar(None, "sweep") as bar:
         run = run_sweep(sw, out_dir, workers=workers, dask=dask_address, force=force,
                         progress=lambda done, total: bar(done, total))
     skipped = f", {run.jobs_skipped} already done" if run.jobs_skipped else ""
     click.echo(f"{run.jobs_run} jobs run{skipped} ({run.jobs_total} in the sweep) in {run.seconds:.1f} s; "
                f"results in {run.out_dir / 'results.csv'}", err=True)
-    Console().print(render_medians(sw, run.rows))
+    out = Console()
+    if not out.is_terminal:
+        out = Console(width=max(100, 24 + 40 + 13 * len(sw.filters) * len(sw.particles)))  # a file: no wrapping
+    out.print(render_medians(sw, run.rows))
 
 
 COMMANDS = [sweep]
