@@ -163,6 +163,34 @@ def _broken(x: np.ndarray, y: np.ndarray, jump: float) -> tuple[np.ndarray, np.n
     return np.insert(x, cut, np.nan), np.insert(y, cut, np.nan)
 
 
+def _view(tr: LogTracks, filters) -> tuple[float, float, float, float]:
+    """The map panel's window: the whole network, or the part the trajectories cover when that is small.
+
+    Dead reckoning is left out: it may leave the network altogether.
+    """
+    ext = np.array(tr.believed_map.extent, dtype=np.float64)
+    if tr.true_map is not tr.believed_map:
+        a = np.array(tr.true_map.extent)
+        ext = np.array([min(ext[0], a[0]), min(ext[1], a[1]), max(ext[2], a[2]), max(ext[3], a[3])])
+    pad = 0.03 * max(ext[2] - ext[0], ext[3] - ext[1], 1.0)
+    full = ext + np.array([-pad, -pad, pad, pad])
+    xs, ys = [], []
+    for t in [tr.truth] + [tr.estimates[f] for f in filters if f != BASELINE]:
+        if len(t.step):
+            _, x, y = t.arrays()
+            xs.append(x)
+            ys.append(y)
+    if not xs:
+        return tuple(full)
+    x, y = np.concatenate(xs), np.concatenate(ys)
+    lo, hi = np.array([x.min(), y.min()]), np.array([x.max(), y.max()])
+    margin = max(0.15 * float(np.max(hi - lo)), 0.08 * float(np.max(full[2:] - full[:2])))
+    box = np.concatenate([np.maximum(lo - margin, full[:2]), np.minimum(hi + margin, full[2:])])
+    if np.prod(box[2:] - box[:2]) > 0.4 * np.prod(full[2:] - full[:2]):
+        return tuple(full)  # most of the network is visited: show all of it
+    return tuple(box)
+
+
 def _symlog_ticks(threshold: float, top: float) -> list[float]:
     """Ticks of the error axis: five even steps up to the threshold, then 1-2.5-5 decades."""
     ticks = [threshold * k / 5 for k in range(6)]
@@ -227,10 +255,7 @@ def make_figure(tr: LogTracks, threshold: float = DEFAULT_THRESHOLD):
     styles = {f: _style(f, k) for k, f in enumerate(f for f in filters if f not in FILTER_STYLE)}
     styles.update({f: FILTER_STYLE[f] for f in filters if f in FILTER_STYLE})
 
-    xmin, ymin, xmax, ymax = believed.extent
-    if not same_map:
-        a = true_map.extent
-        xmin, ymin, xmax, ymax = min(xmin, a[0]), min(ymin, a[1]), max(xmax, a[2]), max(ymax, a[3])
+    xmin, ymin, xmax, ymax = _view(tr, filters)
     w, h = max(xmax - xmin, 1.0), max(ymax - ymin, 1.0)
     aspect = min(max(w / h, 0.5), 2.0)
 
@@ -283,9 +308,8 @@ def make_figure(tr: LogTracks, threshold: float = DEFAULT_THRESHOLD):
             bx, by = _broken(x, y, jump)
             ax_map.plot(bx, by, color=st["color"], ls=st["linestyle"], lw=1.6 + 1.4 * min(later, 3),
                         solid_capstyle="round", zorder=4 + 0.1 * k)
-    pad = 0.03 * max(w, h)
-    ax_map.set_xlim(xmin - pad, xmax + pad)
-    ax_map.set_ylim(ymin - pad, ymax + pad)
+    ax_map.set_xlim(xmin, xmax)
+    ax_map.set_ylim(ymin, ymax)
     ax_map.set_aspect("equal", adjustable="box")
     ax_map.set_anchor("N")
     ax_map.set_xlabel("x (m)")
