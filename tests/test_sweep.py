@@ -34,7 +34,7 @@ GRID = {
     "seed": 3,
     "trajectories": 2,
     "steps": 50,
-    "filters": ["hybrid"],
+    "filters": ["hybrid", "continuous"],
     "particles": [20, 40],
     "panels": [
         {"name": "(a) motion", "conditions": [{"robot.sigma_x": 0.2}, {"robot.sigma_x": 1.0}]},
@@ -250,7 +250,7 @@ def test_interrupted_sweep_resumes_without_losing_or_repeating_runs(reference, t
 
 def test_killed_sweep_process_resumes(reference, tmp_path):
     sw, ref = reference
-    path = write_sweep(tmp_path / "long.yaml", steps=400)
+    path = write_sweep(tmp_path / "long.yaml", steps=300, filters=["hybrid"])
     out = tmp_path / "out"
     exe = [sys.executable, "-c", "from pipeloc_cli.cli import main; main()"]
     proc = subprocess.Popen([*exe, "sweep", str(path), "-o", str(out), "-j", "1"], stderr=subprocess.DEVNULL,
@@ -266,7 +266,7 @@ def test_killed_sweep_process_resumes(reference, tmp_path):
     finally:
         proc.wait(30)
     n_partial = len(read_results(out))
-    assert 0 < n_partial < 4 * 2 * len(sw.particles) * len(sw.filters)
+    assert 0 < n_partial < 4 * 2 * len(sw.particles)
     r = invoke("sweep", path, "-o", out, "-j", "1")
     assert r.exit_code == 0, r.output
     uninterrupted = run_sweep(load_sweep(path), tmp_path / "clean", workers=2)
