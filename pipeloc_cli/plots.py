@@ -230,7 +230,8 @@ def _subtitle(tr: LogTracks) -> str:
         dxm = float(mapd.get("dx_M", 0.0))
         parts.append(f"map error $\\Delta x_M$={_g(dxm)} m" + (f", $k_M$={_g(mapd.get('k_M', 0))}" if dxm else ""))
     m = tr.believed_map
-    parts.append(f"{m.n_nodes} nodes, {m.n_links} links, {m.total_length / 1000:.1f} km")
+    parts.append(f"{m.n_nodes} node{'s' * (m.n_nodes != 1)}, {m.n_links} link{'s' * (m.n_links != 1)}, "
+                 f"{m.total_length / 1000:.1f} km")
     return "  ·  ".join(parts)
 
 
