@@ -17,7 +17,7 @@ from jsonschema import Draft202012Validator
 from mcap.reader import make_reader
 
 from pipeloc_cli.logs import schema as S
-from pipeloc_cli.logs.mcap_io import LogWriter, pose_in_frame, poses_in_frame_json, scene_update
+from pipeloc_cli.logs.mcap_io import LogWriter, pose_in_frame, pose_in_frame_json, poses_in_frame_json, scene_update
 from pipeloc_cli.network.mapfile import map_to_bytes
 from pipeloc_cli.network.model import HybridMap
 
@@ -95,9 +95,13 @@ def test_scene_update_valid_and_draws_every_segment():
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.floats(-10, 10), st.floats(-1e4, 1e4), st.floats(-1e4, 1e4), st.integers(1, 10**6))
+@given(st.floats(-10, 10), st.floats(allow_nan=False, allow_infinity=False), st.floats(allow_nan=False, allow_infinity=False),
+       st.integers(1, 10**6))
 def test_pose_in_frame_valid_and_rotates_by_theta(theta, x, y, step):
-    msg = json.loads(S.dumps(pose_in_frame(step, x, y, theta)))
+    text = pose_in_frame_json(step, x, y, theta)
+    assert text == S.dumps(pose_in_frame(step, x, y, theta))  # the template writes what the encoder writes
+    assert pose_in_frame_json(np.int64(step), np.float64(x), np.float64(y), np.float64(theta)) == text
+    msg = json.loads(text)
     validator("foxglove.PoseInFrame").validate(msg)
     assert msg["timestamp"] == {"sec": step, "nsec": 0} and msg["frame_id"] == "map"
     q = msg["pose"]["orientation"]
@@ -118,6 +122,8 @@ def test_poses_in_frame_valid():
     assert json.loads(S.dumps({"timestamp": {"sec": 9, "nsec": 0}, "frame_id": "map", "poses": poses})) == msg
     with pytest.raises(ValueError):
         poses_in_frame_json(1, np.array([[0.0, np.nan, 0.0]]))
+    with pytest.raises(ValueError):
+        pose_in_frame_json(1, 0.0, float("inf"), 0.0)
 
 
 def test_every_foxglove_message_of_a_log_validates():

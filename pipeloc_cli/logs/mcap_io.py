@@ -61,6 +61,20 @@ def pose_in_frame(step: int, gx: float, gy: float, theta: float) -> dict:
     }
 
 
+def pose_in_frame_json(step: int, gx: float, gy: float, theta: float) -> str:
+    """pose_in_frame encoded by a template: the same bytes as dumps(), a quarter of the time.
+
+    Written with every truth and estimate, it is the hottest message of a log.
+    """
+    x, y, h = float(gx), float(gy), 0.5 * float(theta)
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(h)):
+        raise ValueError(f"non-finite pose ({gx}, {gy}, {theta})")
+    return (
+        f'{{"frame_id":"{S.FRAME_ID}","pose":{{"orientation":{{"w":{math.cos(h)!r},"x":0.0,"y":0.0,"z":{math.sin(h)!r}}},'
+        f'"position":{{"x":{x!r},"y":{y!r},"z":0.0}}}},"timestamp":{{"nsec":0,"sec":{int(step)}}}}}'
+    )
+
+
 def poses_in_frame_json(step: int, xyt: np.ndarray) -> str:
     """A foxglove.PosesInFrame of particles (M, 3) [x, y, theta], encoded directly.
 
@@ -252,15 +266,14 @@ class LogWriter:
             if int(truth["step"]) != t:
                 raise ValueError(f"truth of step {truth['step']} written with measurement of step {t}")
             self._add(S.TOPIC_TRUTH, ns, S.dumps(truth).encode())
-            pose = pose_in_frame(t, truth["gx"], truth["gy"], truth["theta"])
-            self._add(S.TOPIC_TRUTH_POSE, ns, S.dumps(pose).encode())
+            self._add(S.TOPIC_TRUTH_POSE, ns, pose_in_frame_json(t, truth["gx"], truth["gy"], truth["theta"]).encode())
 
     def write_estimate(self, filter_name: str, step: int, estimate_msg: dict, particles_xyt: np.ndarray | None = None) -> None:
         """A filter's estimate of step ``step`` (Estimate.to_message), its pose, and optionally its particles."""
         ns = int(step) * S.NS_PER_STEP
         self._add(S.estimate_topic(filter_name), ns, S.dumps(estimate_msg).encode())
-        pose = pose_in_frame(step, estimate_msg["gx"], estimate_msg["gy"], estimate_msg["theta"])
-        self._add(S.estimate_pose_topic(filter_name), ns, S.dumps(pose).encode())
+        pose = pose_in_frame_json(step, estimate_msg["gx"], estimate_msg["gy"], estimate_msg["theta"])
+        self._add(S.estimate_pose_topic(filter_name), ns, pose.encode())
         if particles_xyt is not None:
             self._add(S.estimate_particles_topic(filter_name), ns, poses_in_frame_json(step, particles_xyt).encode())
 
