@@ -296,8 +296,8 @@ def make_figure(tr: LogTracks, threshold: float = DEFAULT_THRESHOLD):
     if has_truth:
         ax_map.plot([tr.truth.x[-1]], [tr.truth.y[-1]], marker="s", ms=7, mfc="black", mec="white", mew=1.2, ls="none", zorder=8)
         handles.append(Line2D([], [], marker="s", ms=7, mfc="black", mec="white", ls="none", label="true end"))
-    # Drawn under the truth, the filters' own first: where an estimate follows the truth it shows as a coloured
-    # border around the black line, where it strays it shows on its own.
+    # Estimates go under the truth, the last filter first and widest: where an estimate follows the truth it
+    # shows as a coloured border around the black line, where it strays it shows on its own.
     later = len([f for f in filters if f != BASELINE])
     for k, f in enumerate(reversed(filters)):
         _, x, y = tr.estimates[f].arrays()
