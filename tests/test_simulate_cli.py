@@ -197,3 +197,11 @@ def test_killed_simulate_leaves_no_file(tmp_path, sig):
         with pytest.raises(TruncatedLogError):
             list(open_log(part).steps())
     p.stderr.close()
+
+
+def test_map_defaults_to_the_bundled_l_town(tmp_path):
+    from pipeloc_cli.network.bundled import bundled_map
+
+    r = run("simulate", "--steps", 5, "-o", tmp_path / "b.mcap")
+    assert r.exit_code == 0, r.stderr
+    assert open_log(tmp_path / "b.mcap").true_map_bytes == bundled_map().read_bytes()

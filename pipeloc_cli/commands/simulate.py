@@ -216,7 +216,7 @@ def simulate(map_path, scenario_path, seed, steps, trajectories, overrides, work
 
     \b
       pipeloc simulate --map town.map --seed 1 -o run.mcap
-      pipeloc simulate --map town.map --set robot.beta_n=0.1 -o - | pipeloc localize - ...
+      pipeloc simulate --map town.map --set robot.beta_n=0.1 -o - | pipeloc localize - -o run.est.mcap
       pipeloc simulate --map town.map --trajectories 100 -o runs/
     """
     if map_path is None:
