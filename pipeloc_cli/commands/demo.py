@@ -62,16 +62,14 @@ def demo(quick, trajectories, steps, seed, out_dir, workers):
       pipeloc demo
       pipeloc demo --quick
     """
-    from rich.console import Console
-
     from ..network.bundled import bundled_map
     from ..network.mapfile import map_from_bytes
     from ..scoring import score_log, summarize
     from ..sim.scenario import load_scenario
     from .maps import _map_info_table, map_summary
-    from .score import render_per_log, render_table
+    from .score import console, render_per_log, render_table
 
-    con = Console()
+    con = console()
     t0 = time.perf_counter()
     k = trajectories or (2 if quick else 6)
     n_steps = steps or (200 if quick else 1000)

@@ -39,6 +39,13 @@ def score_many(logs, threshold: float, baseline: bool) -> dict:
     return summarize(per_log, threshold)
 
 
+def console():
+    """stdout for tables: the terminal's width, or 120 columns in a pipe or a CI log."""
+    from rich.console import Console
+
+    return Console() if sys.stdout.isatty() else Console(width=120)
+
+
 def _pct(x: float) -> str:
     return f"{100 * x:.1f}%"
 
@@ -64,6 +71,12 @@ def render_table(doc: dict):
     return t
 
 
+def _short(path: str) -> str:
+    """The last two parts of a path: enough to tell logs apart in a table."""
+    parts = Path(path).parts
+    return str(Path(*parts[-2:])) if len(parts) > 2 else path
+
+
 def render_per_log(doc: dict):
     from rich.table import Table
 
@@ -73,7 +86,7 @@ def render_per_log(doc: dict):
     for r in doc["per_log"]:
         for name, s in r["filters"].items():
             first = "-" if s["first_over_step"] is None else f"step {s['first_over_step']}"
-            t.add_row(r["path"], name, str(s["steps"]), _pct(s["error_rate"]), f"{s['rmse_m']:.1f} m",
+            t.add_row(_short(r["path"]), name, str(s["steps"]), _pct(s["error_rate"]), f"{s['rmse_m']:.1f} m",
                       f"{s['median_m']:.1f} m", f"{s['max_m']:.1f} m", first)
     return t
 
@@ -108,9 +121,7 @@ def score(logs, threshold, as_json, as_csv, baseline, fail_above):
                 w.writerow([r["path"], name, s["steps"], s["error_rate"], s["rmse_m"], s["median_m"], s["mean_m"], s["max_m"],
                             "" if s["first_over_step"] is None else s["first_over_step"]])
     else:
-        from rich.console import Console
-
-        con = Console()
+        con = console()
         if len(doc["per_log"]) <= 10:
             con.print(render_per_log(doc))
         con.print(render_table(doc))
