@@ -509,6 +509,8 @@ class LogReader:
                     if rem:
                         raise InputError(f"{topic}: log_time {rec.log_time} ns is not a whole step", self.path)
                     if t == 0:
+                        if cur is not None:
+                            raise InputError(f"messages out of order: {topic} at time 0 after step {cur.step}", self.path)
                         if kind != _K_SKIP:
                             self.preamble.append(self._raw(arg, rec))
                         continue
