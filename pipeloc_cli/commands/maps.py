@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import sys
 from pathlib import Path
@@ -137,6 +139,26 @@ def _map_info_table(d: dict, name: str):
     return t
 
 
+class _Prefixed(io.RawIOBase):
+    """A stream that gives back bytes already read from it, then the rest."""
+
+    def __init__(self, head: bytes, rest):
+        self._head, self._rest = head, rest
+
+    def readable(self):
+        return True
+
+    def readinto(self, b):
+        if self._head:
+            n = min(len(b), len(self._head))
+            b[:n] = self._head[:n]
+            self._head = self._head[n:]
+            return n
+        data = self._rest.read(len(b))
+        b[: len(data)] = data
+        return len(data)
+
+
 @click.command("info")
 @click.argument("file", type=click.Path(path_type=Path, allow_dash=True))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of a table.")
@@ -157,32 +179,39 @@ def info(file, as_json):
     from ..network.mapfile import map_from_bytes, map_hash
 
     name = "-" if str(file) == "-" else str(file)
+    # Only the first bytes tell a log from a map: a log is streamed, never read whole.
     if name == "-":
-        data = sys.stdin.buffer.read()
+        stream = sys.stdin.buffer
+        head = stream.read(len(MCAP_MAGIC))
     else:
         try:
-            data = file.read_bytes()
+            stream = open(file, "rb")
         except FileNotFoundError:
             raise InputError("no such file", file) from None
         except IsADirectoryError:
             raise InputError("is a directory, not a file", file) from None
         except OSError as e:
             raise InputError(e.strerror or str(e), file) from None
-    if data.startswith(MCAP_MAGIC):
-        if name == "-":
-            raise InputError("give a log as a file name, not on stdin", name)
+        head = stream.read(len(MCAP_MAGIC))
+    if head == MCAP_MAGIC:
         try:
             from ..logs.summary import render_log_summary, summarize_log
         except ModuleNotFoundError as e:
             if e.name != "pipeloc_cli.logs.summary":
                 raise
             raise InputError("is an MCAP log; this pipeloc cannot summarize logs yet", file) from None
-        d = summarize_log(file)
+        if name == "-":
+            d = summarize_log(_Prefixed(head, stream))
+        else:
+            stream.close()
+            d = summarize_log(file)
         if as_json:
             click.echo(json.dumps(d, indent=2, sort_keys=False, default=str))
         else:
             Console(highlight=False).print(render_log_summary(d))
         return
+    with stream if name != "-" else contextlib.nullcontext(stream):
+        data = head + stream.read()
     hmap = map_from_bytes(data, name)
     d = map_summary(hmap)
     d["hash"] = map_hash(data)
