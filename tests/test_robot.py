@@ -380,3 +380,24 @@ def test_false_positives_do_not_change_the_path():
     b = simulate(m, scenario(beta_p=0.4), 400, start, seed=8)
     assert [t for _, t in a] == [dict(t, event="none" if t["event"] == "false_positive" else t["event"]) for _, t in b]
     assert any(t["event"] == "false_positive" for _, t in b)
+
+
+def test_missed_count_matches_the_false_negative_rate():
+    """Every node reached is either detected or counted in `missed`; the share missed is beta_n
+    within a binomial 5-sigma bound."""
+    import math
+
+    from pipeloc_cli.network.mapfile import read_map
+    from pipeloc_cli.sim import robot as R
+    from pipeloc_cli.sim.scenario import load_scenario
+
+    m = read_map("maps/l-town.map")
+    beta_n = 0.3
+    sc = load_scenario(None, ("robot.beta_n=0.3",))
+    rng = np.random.default_rng(4)
+    steps = list(R.run(m, sc, rng, 4000, R.draw_start(m, sc, rng)))
+    detected = sum(t["event"] == "node" for _, t in steps)
+    missed = sum(t["missed"] for _, t in steps)
+    assert all(t["missed"] == 0 for _, t in steps if t["event"] in ("none", "false_positive"))
+    n = detected + missed
+    assert abs(missed - beta_n * n) <= 5 * math.sqrt(n * beta_n * (1 - beta_n))

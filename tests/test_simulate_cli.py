@@ -144,8 +144,10 @@ def test_info_json_keys_and_counts(tmp_path):
     assert d["detections"] == sum(m["z"] == "node" for m, _ in steps)
     # a false positive is z = node while the robot is inside a link
     assert d["false_positives"] == sum(m["z"] == "node" and t["element"] == "link" for m, t in steps)
-    assert d["false_negatives"] == sum(t["event"] == "missed_node" for _, t in steps)
-    assert d["nodes_passed"] >= d["detections"] - d["false_positives"]
+    # every missed node counts, also in a step that then stops at a detected one
+    assert d["false_negatives"] == sum(t["missed"] for _, t in steps)
+    assert d["false_negatives"] >= sum(t["event"] == "missed_node" for _, t in steps)
+    assert d["nodes_passed"] == d["detections"] - d["false_positives"] + d["false_negatives"]
     for key in ("seed", "maps", "filters"):
         assert key in d
     assert d["maps"]["true"]["nodes"] == read_map(TINY).n_nodes and d["maps"]["true"]["links"] == read_map(TINY).n_links

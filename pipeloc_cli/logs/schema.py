@@ -111,6 +111,11 @@ TRUTH_SCHEMA = {
             "description": "what happened at nodes during the step",
         },
         "distance": {"type": "number", "minimum": 0, "description": "true distance travelled in the step, m"},
+        "missed": {
+            "type": "integer",
+            "minimum": 0,
+            "description": "nodes passed undetected during the step (false negatives); absent means 0",
+        },
     },
     "required": ["step", "element", "index", "x", "d", "gx", "gy", "theta", "event", "distance"],
     "additionalProperties": False,

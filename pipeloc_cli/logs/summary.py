@@ -22,11 +22,10 @@ def _map_summary(hmap, h: str) -> dict:
 def summarize_log(source) -> dict:
     """Summarize a pipeloc log (path, "-", a binary stream, or an open LogReader).
 
-    Counts are over time steps. ``nodes_passed`` counts the steps in which the
-    robot reached or passed at least one node (truth events "node" and
-    "missed_node"); ``detections`` the steps with z = node; ``false_positives``
-    the steps with z = node inside a link; ``false_negatives`` the steps in
-    which a node was passed undetected. Ground-truth counts are None for a
+    ``nodes_passed`` counts the nodes the robot reached or passed (detected
+    arrivals plus the truth's ``missed`` count); ``detections`` the steps with
+    z = node; ``false_positives`` the steps with z = node inside a link;
+    ``false_negatives`` the nodes passed undetected (a step can miss several). Ground-truth counts are None for a
     log without truth. Raises TruncatedLogError (naming the complete steps)
     on a log that stops early.
     """
@@ -38,6 +37,7 @@ def summarize_log(source) -> dict:
     with_truth = 0
     distance = 0.0
     events = {"none": 0, "node": 0, "missed_node": 0, "false_positive": 0}
+    missed = 0
     filters: set[str] = set()
     first_step = last_step = None
     for st in reader.steps():
@@ -55,6 +55,7 @@ def summarize_log(source) -> dict:
             distance += float(tr.get("distance", 0.0))
             ev = tr.get("event", "none")
             events[ev] = events.get(ev, 0) + 1
+            missed += int(tr.get("missed", 1 if ev == "missed_node" else 0))
         filters.update(st.estimates)
     have_truth = with_truth > 0
     mh = meta.get("maps", {})
@@ -72,10 +73,10 @@ def summarize_log(source) -> dict:
         "last_step": last_step,
         "odometry_m": odometry,
         "distance_m": distance if have_truth else None,
-        "nodes_passed": events["node"] + events["missed_node"] if have_truth else None,
+        "nodes_passed": events["node"] + missed if have_truth else None,
         "detections": detections,
         "false_positives": events["false_positive"] if have_truth else None,
-        "false_negatives": events["missed_node"] if have_truth else None,
+        "false_negatives": missed if have_truth else None,
         "truth_steps": with_truth,
         "start_pose": meta.get("start_pose"),
         "filters": sorted(filters),

@@ -289,6 +289,7 @@ def _steps(g: _Geometry, p: dict, rng, steps, l, x, d):
             truth = {
                 "step": t, "element": "node", "index": n, "x": 0.0, "d": stop - first + 1,
                 "gx": node_x[n], "gy": node_y[n], "theta": h_out, "event": "node", "distance": dist,
+                "missed": passed,
             }  # fmt: skip
         else:
             if passed:
@@ -302,5 +303,6 @@ def _steps(g: _Geometry, p: dict, rng, steps, l, x, d):
             truth = {
                 "step": t, "element": "link", "index": l, "x": x, "d": d,
                 "gx": gx, "gy": gy, "theta": theta, "event": event, "distance": s,
+                "missed": passed,
             }  # fmt: skip
         yield meas, truth
