@@ -10,11 +10,14 @@ clusters trigger.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from pipeloc_cli.filters import spatial
 from pipeloc_cli.filters.spatial import CandidateGrid, MapDistance, nearest_link_distance, nearest_node_distance
 from pipeloc_cli.network.model import HybridMap
 
@@ -82,11 +85,25 @@ def maps_and_points(draw):
     return hmap, np.vstack(pts), cell
 
 
+@contextmanager
+def small_blocks(on: bool):
+    """Build the grid in tiny chunks and gather through the candidate index (the large-map layout)."""
+    saved = spatial._BUILD_CHUNK, spatial._DIRECT_MAX
+    if on:
+        spatial._BUILD_CHUNK, spatial._DIRECT_MAX = 5, 0
+    try:
+        yield
+    finally:
+        spatial._BUILD_CHUNK, spatial._DIRECT_MAX = saved
+
+
 @settings(max_examples=60, deadline=None, derandomize=True)
-@given(maps_and_points())
-def test_distances_equal_brute_force(case):
+@given(maps_and_points(), st.booleans())
+def test_distances_equal_brute_force(case, large_layout):
     hmap, pts, cell = case
-    md = MapDistance(hmap, cell_nodes=cell, cell_links=cell)
+    with small_blocks(large_layout):
+        md = MapDistance(hmap, cell_nodes=cell, cell_links=cell)
+    assert md.links._direct != large_layout
     a, b, _ = segments_of(hmap)
     scale = max(1.0, float(np.abs(pts).max()))
     tol = 1e-9 * scale
@@ -97,11 +114,14 @@ def test_distances_equal_brute_force(case):
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
-@given(maps_and_points())
-def test_locate_is_a_nearest_point(case):
+@given(maps_and_points(), st.booleans())
+def test_locate_is_a_nearest_point(case, large_layout):
     hmap, pts, cell = case
-    md = MapDistance(hmap, cell_links=cell)
+    with small_blocks(large_layout):
+        md = MapDistance(hmap, cell_links=cell)
     link, x, dist, seg = md.locate(pts)
+    one = [md.locate_point(float(px), float(py)) for px, py in pts]
+    np.testing.assert_allclose([o[2] for o in one], dist, rtol=0, atol=1e-9 * max(1.0, float(np.abs(pts).max())))
     a, b, _ = segments_of(hmap)
     scale = max(1.0, float(np.abs(pts).max()))
     np.testing.assert_allclose(dist, brute_segments(pts, a, b).min(axis=1), rtol=0, atol=1e-9 * scale)
@@ -126,11 +146,11 @@ def test_network_segment_index_equals_brute_force(case):
 
 def test_grid_candidates_are_few_and_points_off_grid_are_answered():
     rng = np.random.default_rng(3)
-    # A 20 x 20 street grid of 10 m blocks.
+    # A 20 x 20 street grid of 10 m blocks, and one pipe 3 km away: a wide empty region inside the box.
     ij = np.array([(i, j) for i in range(20) for j in range(20)])
-    node_xy = ij * 10.0
+    node_xy = np.vstack([ij * 10.0, [[3000.0, 3000.0], [3010.0, 3000.0]]])
     idx = {tuple(p): k for k, p in enumerate(ij.tolist())}
-    u, v = [], []
+    u, v = [400], [401]
     for (i, j), k in idx.items():
         if (i + 1, j) in idx:
             u.append(k), v.append(idx[(i + 1, j)])
@@ -138,9 +158,15 @@ def test_grid_candidates_are_few_and_points_off_grid_are_answered():
             u.append(k), v.append(idx[(i, j + 1)])
     hmap = HybridMap.from_parts(node_xy, u, v)
     md = MapDistance(hmap)
-    assert md.links.mean_candidates < 8  # a query scores a handful of segments, not all 760
-    far = rng.uniform(-5000, 5000, (50, 2))
-    assert np.any(md.links.cell_of(far) < 0)
+    # A point on the network scores a handful of segments, not all 761.
+    link = rng.integers(0, hmap.n_links, 500)
+    on, _ = hmap.point_on_link(link, rng.random(500) * hmap.link_length[link])
+    cells = md.links.cell_of(on + rng.normal(0, 1.0, on.shape))
+    assert np.mean(np.diff(md.links.ptr)[cells]) < 8
+    assert md.links.n_far > 0
+    far = np.vstack([rng.uniform(-5000, 5000, (50, 2)), rng.uniform(500, 2500, (50, 2))])
+    assert np.any(md.links.cell_of(far[:50]) < 0)
+    assert np.all(md.links.cell_of(far[50:]) < 0)  # inside the box, far from every pipe: no list
     a, b, _ = segments_of(hmap)
     np.testing.assert_allclose(md.link(far), brute_segments(far, a, b).min(axis=1), atol=1e-8)
     np.testing.assert_allclose(nearest_link_distance(hmap, far), md.link(far))
