@@ -40,6 +40,45 @@ def wrap_angle(a):
     return (np.asarray(a) + np.pi) % TWO_PI - np.pi
 
 
+def _build_polylines(node_xy, link_u, link_v, geometries):
+    """Concatenated polylines whose ends are the links' nodes, without repeated vertices.
+
+    A link without geometry (None, or fewer than 2 vertices) is straight. A
+    polyline that collapses to one point (a zero-length self-loop) keeps its
+    two end vertices as a degenerate segment.
+    """
+    n_links = len(link_u)
+    if n_links == 0:
+        return np.zeros((0, 2)), np.zeros(1, dtype=np.int64)
+    a, b = node_xy[link_u], node_xy[link_v]
+    if geometries is None:
+        pts = np.stack([a, b], axis=1).reshape(-1, 2)
+        counts = np.full(n_links, 2, dtype=np.int64)
+    else:
+        parts = []
+        for l, g in enumerate(geometries):
+            g = None if g is None else np.asarray(g, dtype=np.float64).reshape(-1, 2)
+            parts.append(np.stack([a[l], b[l]]) if g is None or len(g) < 2 else g)
+        counts = np.fromiter((len(p) for p in parts), dtype=np.int64, count=n_links)
+        pts = np.concatenate(parts).copy()
+    ptr = np.concatenate([[0], np.cumsum(counts)])
+    pts[ptr[:-1]] = a  # geometry and topology always agree
+    pts[ptr[1:] - 1] = b
+    keep = np.ones(len(pts), dtype=bool)
+    keep[1:] = np.any(pts[1:] != pts[:-1], axis=1)
+    keep[ptr[:-1]] = True  # every link keeps its first vertex
+    link_of = np.repeat(np.arange(n_links), counts)
+    kept = np.bincount(link_of[keep], minlength=n_links)
+    short = kept < 2
+    if np.any(short):  # collapsed to a point: keep the first and last vertex
+        keep[np.isin(link_of, np.flatnonzero(short))] = False
+        keep[ptr[:-1][short]] = True
+        keep[ptr[1:][short] - 1] = True
+        kept = np.bincount(link_of[keep], minlength=n_links)
+    geom_ptr = np.concatenate([[0], np.cumsum(kept)]).astype(np.int64)
+    return np.ascontiguousarray(pts[keep]), geom_ptr
+
+
 @dataclass(frozen=True, eq=False)
 class HybridMap:
     """An immutable pipe network.
@@ -79,31 +118,14 @@ class HybridMap:
             raise ValueError("link end node out of range")
         if not np.all(np.isfinite(node_xy)):
             raise ValueError("non-finite node position")
-        parts, ptr = [], [0]
-        for l in range(n_links):
-            a, b = node_xy[link_u[l]], node_xy[link_v[l]]
-            g = None if geometries is None else geometries[l]
-            if g is None or len(g) < 2:
-                pts = np.array([a, b])
-            else:
-                pts = np.asarray(g, dtype=np.float64).reshape(-1, 2).copy()
-                pts[0], pts[-1] = a, b
-            keep = np.ones(len(pts), dtype=bool)
-            keep[1:] = np.any(np.diff(pts, axis=0) != 0.0, axis=1)
-            pts = pts[keep]
-            if len(pts) < 2:  # a zero-length self-loop, kept as a degenerate segment
-                pts = np.array([a, b])
-            parts.append(pts)
-            ptr.append(ptr[-1] + len(pts))
-        geom_xy = np.concatenate(parts) if parts else np.zeros((0, 2))
-        geom_ptr = np.asarray(ptr, dtype=np.int64)
+        geom_xy, geom_ptr = _build_polylines(node_xy, link_u, link_v, geometries)
         m = cls(
             node_xy=node_xy,
             link_u=link_u,
             link_v=link_v,
             link_length=np.zeros(n_links),
             geom_ptr=geom_ptr,
-            geom_xy=np.ascontiguousarray(geom_xy),
+            geom_xy=geom_xy,
             node_id=tuple(str(i) for i in (node_id if node_id is not None else range(n_nodes))),
             link_id=tuple(str(i) for i in (link_id if link_id is not None else range(n_links))),
         )
