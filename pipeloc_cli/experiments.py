@@ -605,8 +605,8 @@ def _dask_job(ctx: JobContext, job):
     return job, run_job(ctx, *job)
 
 
-def dask_client(address):
-    """A dask.distributed Client for ADDRESS (``local`` starts a LocalCluster); clear errors."""
+def dask_client(address, workers: int | None = None):
+    """A dask.distributed Client for ADDRESS (``local``: a LocalCluster of ``workers`` processes); clear errors."""
     try:
         from dask.distributed import Client
     except ImportError:
@@ -614,7 +614,8 @@ def dask_client(address):
             "--dask needs Dask distributed, an optional dependency: pip install 'pipeloc[dask]'"
         ) from None
     if address == "local":
-        return Client(processes=True)
+        # One thread per process: a filter step is mostly Python, which holds the GIL.
+        return Client(processes=True, n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, dashboard_address=None)
     try:
         return Client(address, timeout="10s")
     except (OSError, TimeoutError, ValueError) as e:
@@ -854,7 +855,7 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, dask=None, forc
             if dask is None:
                 _run_local(ctx, todo, max(1, min(workers or os.cpu_count() or 1, len(todo))), on_done)
             else:
-                client = dask_client(dask) if isinstance(dask, str) else dask
+                client = dask_client(dask, workers) if isinstance(dask, str) else dask
                 try:
                     _run_dask(ctx, todo, client, on_done)
                 finally:

@@ -47,7 +47,7 @@ def render_medians(sweep, rows):
 @click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Directory for results.csv and sweep.yaml; rerunning into it resumes.")
 @click.option("--workers", "-j", type=click.IntRange(min=1), default=None,
-              help="Local worker processes (default: number of CPUs).")
+              help="Local worker processes, also those of --dask local (default: number of CPUs).")
 @click.option("--dask", "dask_address", metavar="ADDRESS", default=None,
               help="Run on a Dask distributed scheduler (tcp://host:8786, or 'local'); needs pipeloc[dask].")
 @click.option("--trajectories", "-k", type=click.IntRange(min=1), default=None,
