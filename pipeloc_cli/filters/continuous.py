@@ -203,16 +203,15 @@ class ContinuousFilter:
             sd_psi = self.sigma_psi * abs(dx)
             sd_omega = self.sigma_omega * np.hypot(bend, turn) + self.sigma_omega_min
         # Always draw both, so the random stream does not depend on the parameter values.
-        psi = self.rng.standard_normal(m)
-        psi *= sd_psi
-        omega = self.rng.standard_normal(m)
-        omega *= sd_omega
-        advance = (dx + psi) * np.cos(0.5 * bend)
+        psi, omega = self.rng.standard_normal((2, m))
+        advance = (dx + sd_psi * psi) * np.cos(0.5 * bend)
         heading = self.theta + 0.5 * bend
         self.xy[:, 0] += advance * np.cos(heading)
         self.xy[:, 1] += advance * np.sin(heading)
-        theta = self.theta + (bend + turn) + omega
-        self.theta = (theta + np.pi) % TWO_PI - np.pi
+        theta = self.theta + (bend + turn)
+        theta += sd_omega * omega
+        theta -= TWO_PI * np.rint(theta * (1.0 / TWO_PI))  # to [-pi, pi], cheaper than a modulo
+        self.theta = theta
 
     def log_likelihood(self, z_node: bool) -> np.ndarray:
         """Eq. 15-16 (decision 2) on the log scale, without the constant: -zeta^2 / sigma^2."""
@@ -272,7 +271,7 @@ class ContinuousFilter:
     def _estimate_from(self, first: np.ndarray, counts: np.ndarray) -> Estimate:
         k = first[median_particle(self.xy[first], counts)] if len(first) > 1 else first[0]
         px, py = float(self.xy[k, 0]), float(self.xy[k, 1])
-        theta = float(self.theta[k])
+        theta = float(wrap_angle(self.theta[k]))
         link, x, _, seg = self._dist.locate_point(px, py)
         # d: the median particle's heading against the link's forward heading at the nearest point.
         d = 1 if np.cos(theta - float(self.hmap.seg_heading[seg])) >= 0.0 else -1
@@ -288,4 +287,4 @@ class ContinuousFilter:
     # ------------------------------------------------------------ outputs
     def particles_xyt(self) -> np.ndarray:
         """(M, 3) particle poses x, y, theta (for the particles topic)."""
-        return np.column_stack([self.xy, self.theta])
+        return np.column_stack([self.xy, wrap_angle(self.theta)])
