@@ -4,8 +4,10 @@ One trajectory of the default scenario (Tables I and II) is simulated once,
 in memory; each filter then runs over its measurements at each particle
 count from the known start, and every ``step`` is timed on its own. The
 median over steps, divided by the particle count, is the time per
-particle-step. Building the map's spatial indexes happens before the clock
-starts (reported as ``setup_seconds``). For the continuous filter the exact
+particle-step. Constructing and initialising a filter happens before the
+clock starts (``construct_seconds``; per-map indexes such as the continuous
+filter's candidate grid are built by the first construction on a map and
+shared by the later ones). For the continuous filter the exact
 median particle (its estimate, section III-4) is also timed against the
 blocked brute force on snapshots of its particles, and checked equal.
 
@@ -92,7 +94,7 @@ def time_filter(name: str, hmap, scenario, start: StartPose, meas, n: int, seed:
     t0 = time.perf_counter()
     f = FILTERS[name](hmap, filter_params(scenario, name), np.random.default_rng(seed), n)
     f.init_known(start)
-    setup = time.perf_counter() - t0
+    construct = time.perf_counter() - t0
     clock = time.perf_counter_ns
     ns = np.empty(len(meas), dtype=np.int64)
     snapshots = []
@@ -112,7 +114,7 @@ def time_filter(name: str, hmap, scenario, start: StartPose, meas, n: int, seed:
         "p90_step_us": float(np.quantile(ns, 0.9)) / 1e3,
         "mean_step_us": float(ns.mean()) / 1e3,
         "ns_per_particle_step": med / n,
-        "setup_seconds": setup,
+        "construct_seconds": construct,
         "recoveries": int(getattr(f, "n_recoveries", 0)),
         **extra,
     }

@@ -441,7 +441,7 @@ def total_distance(xy, w, rows, block_entries: int = 1 << 17) -> np.ndarray:
     return out
 
 
-def median_particle(xy, counts=None, n_directions: int | None = None, brute_below: int = 128) -> int:
+def median_particle(xy, counts=None, n_directions: int | None = None, brute_below: int = 256) -> int:
     """Index of the point with the smallest total (count-weighted) distance to all points, exact.
 
     The total ``f(i) = sum_j w_j |p_i - p_j|`` is bounded below for every
