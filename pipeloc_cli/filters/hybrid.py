@@ -59,7 +59,8 @@ from ..network.model import HybridMap, wrap_angle
 from .base import Estimate, StartPose
 from .resampling import resample
 
-_MAX_PASSES = 10_000  # cycles of zero-length links cannot trap a particle forever
+_MAX_PASSES = 10_000
+_DENSE_FACTOR = 16  # a bincount over 16 keys per particle costs about what sorting them does  # cycles of zero-length links cannot trap a particle forever
 
 
 class HybridFilter:
@@ -439,27 +440,48 @@ def _ragged_arange(counts: np.ndarray) -> np.ndarray:
     return np.arange(total) - starts
 
 
+def _key_span(keys: np.ndarray, n_keys: int = 0):
+    """(offset, width) of a dense table for keys, or None when sorting them is cheaper.
+
+    Particles gather on a few links, so their keys usually span a narrow range
+    even on a map of 100 000 links: a table over that range costs what the
+    particles cost, not what the map does.
+    """
+    if len(keys) == 0:
+        return None
+    lo, hi = int(keys.min()), int(keys.max())
+    if hi - lo < _DENSE_FACTOR * len(keys):
+        return lo, hi - lo + 1
+    return None
+
+
 def _dense_unique(keys: np.ndarray, n_keys: int):
-    """(sorted distinct keys, inverse): by a mark table when the key space is small, else by sorting."""
-    if n_keys <= 4 * len(keys):
-        mark = np.zeros(n_keys, dtype=bool)
-        mark[keys] = True
-        u = np.flatnonzero(mark)
-        pos = np.empty(n_keys, dtype=np.int64)
-        pos[u] = np.arange(len(u))
-        return u, pos[keys]
-    return np.unique(keys, return_inverse=True)
+    """(sorted distinct keys, inverse): by a mark table when the key span is small, else by sorting."""
+    span = _key_span(keys, n_keys)
+    if span is None:
+        return np.unique(keys, return_inverse=True)
+    lo, width = span
+    k = keys - lo if lo else keys
+    mark = np.zeros(width, dtype=bool)
+    mark[k] = True
+    u = np.flatnonzero(mark)
+    pos = np.empty(width, dtype=np.int64)
+    pos[u] = np.arange(len(u))
+    return u + lo, pos[k]
 
 
 def _group_sum(keys: np.ndarray, weights, n_keys: int):
     """Sorted distinct keys and the sum of weights (or the count) per key.
 
-    A dense bincount when the key space is small against the data, a sort
-    otherwise, so the cost follows the particles and not the map's size.
+    A dense bincount (cost ~ keys + span) when the keys' span is small
+    against the sort it replaces (cost ~ keys log keys), so the cost follows
+    the particles and not the map's size.
     """
-    if n_keys <= 4 * len(keys):
-        s = np.bincount(keys, weights=weights, minlength=n_keys)
-        nz = np.flatnonzero(s)
-        return nz, s[nz]
-    u, inv = np.unique(keys, return_inverse=True)
-    return u, np.bincount(inv, weights=weights, minlength=len(u))
+    span = _key_span(keys, n_keys)
+    if span is None:
+        u, inv = np.unique(keys, return_inverse=True)
+        return u, np.bincount(inv, weights=weights, minlength=len(u))
+    lo, width = span
+    s = np.bincount(keys - lo if lo else keys, weights=weights, minlength=width)
+    nz = np.flatnonzero(s)
+    return nz + lo, s[nz]
