@@ -166,8 +166,10 @@ def fig4_figure(resolved: dict, rows: list[dict]):
     leg_ax.legend(handles=handles, loc="center", frameon=False, fontsize=10, title="left to right in each group",
                   title_fontsize=10)
     n_text = "no runs yet" if not n_traj else (f"{n_traj[0]}" if len(n_traj) == 1 else f"{n_traj[0]}-{n_traj[-1]}")
+    reading = resolved.get("scenario", {}).get("noise_reading")
     fig.suptitle(
-        f"{resolved.get('name', 'sweep')}: error rate per trajectory, {n_text} trajectories of {resolved['steps']} steps per cell",
+        f"{resolved.get('name', 'sweep')}: error rate per trajectory, {n_text} trajectories of {resolved['steps']} steps per cell"
+        + (f"; noise parameters read as {'variances' if reading == 'variance' else 'standard deviations'}" if reading else ""),
         fontsize=12,
     )
     fig.pipeloc_axes = axes  # the panels' axes, in order (for tests and callers)
