@@ -43,6 +43,18 @@ def cpu_seconds() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def commit() -> str | None:
+    """The commit measured: git's HEAD, or a COMMIT file in an exported tree (git archive)."""
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        f = ROOT / "COMMIT"
+        return f.read_text().strip() if f.is_file() else None
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trajectories", type=int, default=10, help="trajectories per condition (100: the full grid)")
@@ -76,6 +88,7 @@ def main(argv=None) -> int:
         per_filter.setdefault(key, []).append(r["run_time_s"])
     doc = {
         "benchmark": "pipeloc sweep scenarios/fig4.yaml",
+        "commit": commit(),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
         "workers": args.workers,
         "grid": {
