@@ -9,7 +9,7 @@ filter (tests check that a log without truth gives byte-identical estimates).
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -34,7 +34,6 @@ class LocalizeSpec:
     overrides: tuple = ()
     mixture: bool | None = None
     particles_topic: int = 0  # particles per step to log (0: none)
-    extra: dict = field(default_factory=dict)
 
 
 def make_filter(name: str, hmap, params: dict, rng: np.random.Generator, n_particles: int):
@@ -49,9 +48,10 @@ def make_filter(name: str, hmap, params: dict, rng: np.random.Generator, n_parti
     raise ValueError(f"unknown filter {name!r}")
 
 
-def filter_rng(seed: int, name: str) -> np.random.Generator:
-    """Each filter's own stream, independent of the robot's and of the other filter's."""
-    return np.random.default_rng(np.random.SeedSequence([int(seed), zlib.crc32(name.encode())]))
+def filter_rng(seed: int, name: str, trajectory: int = 0) -> np.random.Generator:
+    """Each filter's own stream: independent of the robot's, of the other filter's, and of the
+    other trajectories of the same seed (so K logs of one simulate run are K independent runs)."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), int(trajectory), zlib.crc32(name.encode())]))
 
 
 def scenario_for(meta: dict, spec: LocalizeSpec, where: str) -> dict:
@@ -80,12 +80,21 @@ def filter_params(scenario: dict, name: str, spec: LocalizeSpec) -> tuple[dict, 
     return params, n
 
 
-def start_pose(meta: dict, where: str) -> StartPose:
+def start_pose(meta: dict, where: str, hmap=None) -> StartPose:
+    """The start pose of the log's metadata, checked against the believed map when given."""
     sp = meta.get("start_pose")
     try:
-        return StartPose(sp["element"] == "node", int(sp["index"]), float(sp["x"]), int(sp["d"]))
+        pose = StartPose(sp["element"] == "node", int(sp["index"]), float(sp["x"]), int(sp["d"]))
     except (TypeError, KeyError, ValueError):
         raise InputError("log metadata has no usable start_pose (needed by --init known)", where) from None
+    if hmap is not None:
+        n = hmap.n_nodes if pose.is_node else hmap.n_links
+        ok = 0 <= pose.index < n and (
+            abs(pose.d) <= hmap.degree[pose.index] if pose.is_node else (abs(pose.d) == 1 and np.isfinite(pose.x))
+        )
+        if not ok:
+            raise InputError(f"start_pose {sp} is not a pose of the believed map", where)
+    return pose
 
 
 def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None, progress=None) -> dict:
@@ -99,18 +108,19 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
     meta = reader.metadata
     scenario = scenario_for(meta, spec, where)
     seed = spec.seed if spec.seed is not None else int(meta.get("seed", 0))
+    trajectory = int(meta.get("trajectory", 0))
     hmap = reader.believed_map
     runs = []
     record = {}
     for fname in spec.filters:
         params, n = filter_params(scenario, fname, spec)
-        f = make_filter(fname, hmap, params, filter_rng(seed, fname), n)
+        f = make_filter(fname, hmap, params, filter_rng(seed, fname, trajectory), n)
         if spec.init == "known":
-            f.init_known(start_pose(meta, where))
+            f.init_known(start_pose(meta, where, hmap))
         else:
             f.init_global()
         runs.append((fname, f))
-        record[fname] = {"particles": n, "init": spec.init, "seed": seed, "params": params}
+        record[fname] = {"particles": n, "init": spec.init, "seed": seed, "trajectory": trajectory, "params": params}
     out_meta = {k: v for k, v in meta.items() if k not in ("format", "format_version", "maps")}
     out_meta["localize"] = {**meta.get("localize", {}), **record}
     replaced = tuple(S.estimate_topic(f) for f in spec.filters) + tuple(

@@ -120,3 +120,55 @@ def test_outputs_follow_the_umask(log, tmp_path):
     finally:
         os.umask(old)
     assert stat.S_IMODE(out.stat().st_mode) == 0o644
+
+
+def test_continuous_filter_logs_its_particles(log, tmp_path):
+    out = tmp_path / "c.mcap"
+    run_cli("localize", log, "--filter", "continuous", "--particles-topic", 20, "-o", out)
+    first = list(open_log(out).steps())[0]
+    parts = [r for r in first.raw if r.topic == "/estimate/continuous/particles"]
+    assert len(parts) == 1 and len(parts[0].decode()["poses"]) == 20
+
+
+def test_trajectories_of_one_run_get_independent_filter_streams(tmp_path):
+    """Two logs of one simulate run share the seed; their filters must not share the noise."""
+    runs = tmp_path / "runs"
+    run_cli("simulate", "--map", TINY, "--seed", 2, "--steps", 5, "--trajectories", 2, "-o", runs)
+    out = tmp_path / "est"
+    run_cli("localize", *sorted(runs.glob("*.mcap")), "--init", "global", "--particles-topic", 50, "-o", out)
+    p = [[r.data for r in list(open_log(q).steps())[0].raw if r.topic.endswith("/particles")] for q in sorted(out.glob("*.mcap"))]
+    assert p[0] != p[1]
+
+
+def rewrite(src, dst, edit_meta=None, edit_meas=None):
+    r = open_log(src)
+    meta = dict(r.metadata)
+    if edit_meta:
+        edit_meta(meta)
+    with open(dst, "wb") as f, LogWriter(f, meta, r.true_map_bytes, r.believed_map_bytes) as w:
+        for s in r.steps():
+            m = dict(s.measurement)
+            if edit_meas and s.step == 3:
+                edit_meas(m)
+            w.write_step(m, s.truth)
+
+
+@pytest.mark.parametrize(
+    "edit_meta, edit_meas, what",
+    [
+        (None, lambda m: m.update(dx="abc"), "dx"),
+        (None, lambda m: m.pop("z"), "z"),
+        (None, lambda m: m.update(turn="left"), "turn"),
+        (lambda md: md["start_pose"].update(index=99999), None, "start_pose"),
+    ],
+)
+def test_corrupt_log_fields_are_one_line_errors(log, tmp_path, edit_meta, edit_meas, what):
+    bad = tmp_path / "bad.mcap"
+    rewrite(log, bad, edit_meta, edit_meas)
+    for args in (["localize", str(bad), "-o", str(tmp_path / "o.mcap")], ["score", str(bad)], ["info", str(bad)]):
+        if what == "start_pose" and args[0] != "localize":
+            continue
+        r = CliRunner().invoke(main, args)
+        assert r.exit_code == 2, (args, r.output)
+        assert r.output.startswith("error: ") and r.output.count("\n") == 1 and what in r.output
+    assert not (tmp_path / "o.mcap").exists()

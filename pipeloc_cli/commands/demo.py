@@ -51,7 +51,7 @@ def _demo_job(job):
 @click.option("--quick", is_flag=True, help="A smaller run for CI: 2 trajectories of 200 steps.")
 @click.option("--trajectories", "-k", type=click.IntRange(min=1), default=None, help="Trajectories (default 6; 2 with --quick).")
 @click.option("--steps", type=click.IntRange(min=1), default=None, help="Steps per trajectory (default 1000; 200 with --quick).")
-@click.option("--seed", type=int, default=1, show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=1, show_default=True)
 @click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("pipeloc-demo"),
               show_default=True, help="Folder for the demo's logs and figures (its files are replaced on every run).")
 @click.option("--workers", "-j", type=click.IntRange(min=1), default=None, help="Parallel processes (default: number of CPUs).")

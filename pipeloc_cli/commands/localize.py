@@ -28,7 +28,7 @@ def _localize_file(job):
               help="Particles per filter (default: the scenario's, Table II).")
 @click.option("--init", type=click.Choice(["known", "global"]), default="known", show_default=True,
               help="known: start at the log's start pose; global: uniform over the network.")
-@click.option("--seed", type=int, default=None, help="Seed of the filters (default: the log's seed).")
+@click.option("--seed", type=click.IntRange(min=0), default=None, help="Seed of the filters (default: the log's seed).")
 @click.option("--scenario", "scenario_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Take filter parameters from this scenario instead of the log's.")
 @click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",

@@ -196,7 +196,7 @@ def _sigterm_unwinds():
               help="Map file (pipeloc import-map). Default: the bundled L-Town map.")
 @click.option("--scenario", "scenario_path", type=click.Path(path_type=Path), default=None,
               help="Scenario YAML (default: the paper's Tables I and II).")
-@click.option("--seed", type=int, default=None, help="Seed (default: the scenario's).")
+@click.option("--seed", type=click.IntRange(min=0), default=None, help="Seed (default: the scenario's).")
 @click.option("--steps", type=click.IntRange(min=1), default=None, help="Time steps per trajectory (default: the scenario's).")
 @click.option("--trajectories", "-k", type=click.IntRange(min=1), default=None,
               help="Write K trajectories into the directory OUT, one file each.")

@@ -285,6 +285,7 @@ class ContinuousFilter:
         return Estimate(is_node=False, index=link, x=x, d=d, gx=px, gy=py, theta=theta, spread=spread)
 
     # ------------------------------------------------------------ outputs
-    def particles_xyt(self) -> np.ndarray:
-        """(M, 3) particle poses x, y, theta (for the particles topic)."""
-        return np.column_stack([self.xy, wrap_angle(self.theta)])
+    def particles_xyt(self, n: int | None = None) -> np.ndarray:
+        """(M, 3) particle poses x, y, theta, or a strided subsample of at most n (the particles topic)."""
+        s = slice(None) if not n or self.n_particles <= n else np.linspace(0, self.n_particles - 1, n).astype(np.int64)
+        return np.column_stack([self.xy[s], wrap_angle(self.theta[s])])

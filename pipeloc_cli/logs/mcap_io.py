@@ -299,6 +299,19 @@ class LogWriter:
 
 
 # ====================================================================== reader
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+_MEAS_FIELDS = {
+    "dx": _finite,
+    "bend": lambda v: v is None or _finite(v),
+    "turn": lambda v: v is None or _finite(v),
+    "z": lambda v: v in ("node", "link"),
+}
+_POSE_FIELDS = {"gx": _finite, "gy": _finite, "theta": _finite}
+
+
 @dataclass(frozen=True)
 class RawMessage:
     """A message passed through as it is: its channel, schema and bytes."""
@@ -521,11 +534,11 @@ class LogReader:
                             yield self._finish_step(cur)
                         cur = Step(t)
                     if kind == _K_MEAS:
-                        cur.measurement = self._decode(rec, topic, t)
+                        cur.measurement = self._decode(rec, topic, t, _MEAS_FIELDS)
                     elif kind == _K_TRUTH:
-                        cur.truth = self._decode(rec, topic, t)
+                        cur.truth = self._decode(rec, topic, t, _POSE_FIELDS)
                     elif kind == _K_EST:
-                        cur.estimates[arg[1]] = self._decode(rec, topic, t)
+                        cur.estimates[arg[1]] = self._decode(rec, topic, t, _POSE_FIELDS)
                         cur.raw.append(self._raw(arg[0], rec))
                     elif kind == _K_RAW:
                         cur.raw.append(self._raw(arg, rec))
@@ -577,13 +590,17 @@ class LogReader:
         topic, sname, senc, sdata, menc = chan
         return RawMessage(topic, sname, senc, sdata, menc, rec.log_time, rec.data)
 
-    def _decode(self, rec: Message, topic: str, t: int) -> dict:
+    def _decode(self, rec: Message, topic: str, t: int, fields: dict) -> dict:
         try:
             doc = json.loads(rec.data)
         except (json.JSONDecodeError, UnicodeDecodeError):
             raise InputError(f"step {t}: message on {topic} is not valid JSON", self.path) from None
         if not isinstance(doc, dict) or doc.get("step") != t:
             raise InputError(f"step {t}: message on {topic} does not belong to step {t}", self.path)
+        # The fields the filters and the scoring read: checked here, so a corrupt log is one line.
+        for key, check in fields.items():
+            if not check(doc.get(key)):
+                raise InputError(f"corrupt log: step {t}: {topic}: {key} = {doc.get(key)!r} is not valid", self.path)
         return doc
 
     def _finish_step(self, step: Step) -> Step:
