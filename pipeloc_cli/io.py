@@ -16,6 +16,9 @@ from .errors import InputError
 
 def check_output(path, force: bool) -> Path:
     """Refuse to overwrite an existing file without force; check the folder exists."""
+    raw = os.fspath(path)
+    if raw.endswith(("/", os.sep)):
+        raise InputError("names a directory (ends with /), not a file", raw)
     path = Path(path)
     if path.exists() and not force:
         raise InputError("exists; use --force to replace it", path)

@@ -66,7 +66,8 @@ class DeadReckoning:
     """Odometry and gyro integrated from the start pose, no map: the baseline for scale.
 
     The same integration as the continuous filter's eq. 14 without noise:
-    move ``dx`` along the heading at mid-bend, then turn by bend + turn.
+    move ``dx cos(bend / 2)`` along the heading at mid-bend (the chord of a
+    bend taken half-way through the step), then turn by bend + turn.
     """
 
     def __init__(self, x: float, y: float, theta: float):
@@ -74,8 +75,9 @@ class DeadReckoning:
 
     def step(self, dx: float, bend: float, turn: float | None) -> tuple[float, float]:
         h = self.theta + 0.5 * bend
-        self.x += dx * math.cos(h)
-        self.y += dx * math.sin(h)
+        chord = dx * math.cos(0.5 * bend)
+        self.x += chord * math.cos(h)
+        self.y += chord * math.sin(h)
         self.theta += bend + (turn or 0.0)
         return self.x, self.y
 

@@ -172,3 +172,11 @@ def test_corrupt_log_fields_are_one_line_errors(log, tmp_path, edit_meta, edit_m
         assert r.exit_code == 2, (args, r.output)
         assert r.output.startswith("error: ") and r.output.count("\n") == 1 and what in r.output
     assert not (tmp_path / "o.mcap").exists()
+
+
+def test_output_with_a_trailing_slash_is_a_directory(log, tmp_path):
+    out = tmp_path / "est"
+    run_cli("localize", log, "-o", f"{out}/")
+    assert (out / log.name).is_file()
+    r = CliRunner().invoke(main, ["simulate", "--map", TINY, "--steps", 5, "-o", f"{tmp_path / 'new'}/"])
+    assert r.exit_code == 2 and "directory" in r.output and not (tmp_path / "new").exists()

@@ -82,8 +82,10 @@ def demo(quick, trajectories, steps, seed, out_dir, workers):
     filters = _available_filters()
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("exists and is not a directory", out_dir)
-    (out_dir / "logs").mkdir(parents=True, exist_ok=True)
-    (out_dir / "estimates").mkdir(parents=True, exist_ok=True)
+    for sub in ("logs", "estimates"):
+        (out_dir / sub).mkdir(parents=True, exist_ok=True)
+        for old in (out_dir / sub).glob("traj-*.mcap"):  # a previous run's: not mixed into this one's
+            old.unlink()
     jobs = [
         (map_bytes, scenario, seed, j, n_steps, filters, out_dir / "logs" / f"traj-{j:04d}.mcap", out_dir / "estimates" / f"traj-{j:04d}.mcap")
         for j in range(k)

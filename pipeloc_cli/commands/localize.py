@@ -64,7 +64,7 @@ def localize(logs, filters, particles, init, seed, scenario_path, overrides, no_
         particles_topic=particles_topic,
     )
     with sigterm_unwinds():
-        if len(logs) == 1 and not Path(output).is_dir():
+        if len(logs) == 1 and not (Path(output).is_dir() or output.endswith(("/", os.sep))):
             _one(logs[0], output, spec, force)
         else:
             _many(logs, Path(output), spec, force, workers)
@@ -97,7 +97,9 @@ def _many(logs, out_dir: Path, spec, force, workers):
     for p in logs:
         if not Path(p).is_file():
             raise InputError("no such file", p)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if not out_dir.parent.is_dir():
+        raise InputError("folder does not exist", out_dir.parent)
+    out_dir.mkdir(exist_ok=True)
     jobs = [(p, out_dir / n, spec, force) for p, n in zip(logs, names)]
     for _, dst, _, _ in jobs:  # refuse before any work is done
         check_output(dst, force)

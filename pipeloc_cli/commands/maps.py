@@ -193,6 +193,8 @@ def info(file, as_json):
         except OSError as e:
             raise InputError(e.strerror or str(e), file) from None
         head = stream.read(len(MCAP_MAGIC))
+    if not head:
+        raise InputError("is empty: neither a map file nor a log", name)
     if head == MCAP_MAGIC:
         try:
             from ..logs.summary import render_log_summary, summarize_log

@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 
 from ..errors import InputError
-from ..scoring import DEFAULT_THRESHOLD, score_log, summarize
+from ..scoring import BASELINE, DEFAULT_THRESHOLD, score_log, summarize
 
 
 def expand_logs(logs) -> list[str]:
@@ -126,7 +126,7 @@ def score(logs, threshold, as_json, as_csv, baseline, fail_above):
             con.print(render_per_log(doc))
         con.print(render_table(doc))
     if fail_above is not None:
-        bad = [n for n, f in doc["filters"].items() if n != "dead-reckoning" and f["error_rate_mean"] > fail_above]
+        bad = [n for n, f in doc["filters"].items() if n != BASELINE and f["error_rate_mean"] > fail_above]
         if bad:
             click.echo(f"error rate above {fail_above:g}: {', '.join(bad)}", err=True)
             sys.exit(1)

@@ -111,6 +111,25 @@ class RawNetwork:
 
 
 # ----------------------------------------------------------------- dispatch
+def _columns_text(header, limit: int = 120) -> str:
+    """The header's column names for a message, cut short if the 'header' is not one."""
+    text = ", ".join(h.strip() for h in header)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def _refuse_pipeloc_file(path) -> None:
+    """A map file or a log given as import input: say what it is instead of parsing it as CSV."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(64)
+    except OSError:
+        return  # _read_table reports it
+    if head.startswith(b"\x89MCAP"):
+        raise InputError("is an MCAP log, not a network to import", path)
+    if head.lstrip().startswith(b'{"format":"pipeloc-map"'):
+        raise InputError("is already a pipeloc map file (pipeloc info shows it); import reads CSV or EPANET", path)
+
+
 def read_network(sources, units: str | None = None, snap: float = 0.5) -> RawNetwork:
     """Read one input form, recognised from the files: see the module docstring.
 
@@ -130,6 +149,8 @@ def read_network(sources, units: str | None = None, snap: float = 0.5) -> RawNet
         if len(paths) != 1:
             raise InputError("an EPANET file is read on its own; give it as the only SOURCE", epanet[0])
         return read_epanet(paths[0], units)
+    for p in paths:
+        _refuse_pipeloc_file(p)
     tables = [_read_table(p) for p in paths]
     kinds = [_classify(t) for t in tables]
     if all(k == "pipes" for k in kinds):
@@ -141,7 +162,7 @@ def read_network(sources, units: str | None = None, snap: float = 0.5) -> RawNet
         if k is None:
             raise InputError(
                 "neither a node table (id, x, y), a link table (start_node, end_node) nor a pipe table "
-                f"with a WKT column (columns found: {', '.join(t.header)})",
+                f"with a WKT column (columns found: {_columns_text(t.header)})",
                 t.path,
             )
     if len(tables) == 1:

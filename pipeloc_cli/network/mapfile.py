@@ -82,6 +82,8 @@ def map_from_dict(doc, where: str = "map") -> HybridMap:
 def map_from_bytes(data: bytes, where: str = "map") -> HybridMap:
     if not data.strip():
         raise InputError("map file is empty", where)
+    if data.startswith(b"\x89MCAP"):
+        raise InputError("is an MCAP log, not a map file", where)
     try:
         doc = json.loads(data)
     except (json.JSONDecodeError, UnicodeDecodeError):

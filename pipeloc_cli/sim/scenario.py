@@ -64,7 +64,9 @@ class _Float(_Leaf):
         v = _as_number(value)
         if v is None:
             raise ValueError(f"must be a number, got {_show(value)}")
-        if not math.isfinite(v) or not self.in_range(v):
+        if not math.isfinite(v):
+            raise ValueError(f"must be a finite number, got {_show(value)}")
+        if not self.in_range(v):
             raise ValueError(f"{self.range_text()}, got {_show(value)}")
         return v
 
