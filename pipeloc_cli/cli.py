@@ -43,17 +43,9 @@ def main():
 
 
 def _register():
-    from .commands import maps as maps_cmds
+    from .commands import demo, localize, maps, plot, score, simulate, sweep
 
-    for cmd in maps_cmds.COMMANDS:
-        main.add_command(cmd)
-    for modname in ("simulate", "localize", "score", "plot", "sweep", "demo"):
-        try:
-            mod = __import__(f"pipeloc_cli.commands.{modname}", fromlist=["COMMANDS"])
-        except ModuleNotFoundError as e:
-            if e.name != f"pipeloc_cli.commands.{modname}":
-                raise
-            continue
+    for mod in (maps, simulate, localize, score, plot, sweep, demo):
         for cmd in mod.COMMANDS:
             main.add_command(cmd)
 

@@ -68,10 +68,11 @@ def curved_map():
 
 
 def test_packaged_schemas_are_foxglove_files():
-    for name, fname in FILES.items():
-        if (SHARED / fname).exists():
-            assert S.schema_bytes(name) == (SHARED / fname).read_bytes()
     assert resources.files("pipeloc_cli").joinpath("data", "foxglove", "LICENSE").read_text().startswith("MIT License")
+    if not all((SHARED / fname).exists() for fname in FILES.values()):
+        pytest.skip(f"Foxglove's schemas are not beside the repository ({SHARED})")
+    for name, fname in FILES.items():
+        assert S.schema_bytes(name) == (SHARED / fname).read_bytes()
 
 
 def test_scene_update_valid_and_draws_every_segment():

@@ -131,13 +131,14 @@ def test_eq23_turn_at_a_tee_picks_the_matching_branch():
 
 def test_eq23_backwards_transition_gets_one_half():
     m = tee()
-    f = filt(m, M=1, mixture=False, sigma_n=50.0)
+    f = filt(m, M=200, mixture=False, sigma_n=1e4)
     f.init_known(StartPose(False, 1, 0.0, 1))  # leaving the centre eastwards; node 0 stays behind
     f.step(1.0, 0.0, 0.3, True)
-    # With sigma_n = 50 m the particle 1 m past the centre transitions back with probability ~1.
-    if f.is_node[0]:
-        assert f.last_w_reg[0] == pytest.approx(0.5)
-        assert m.adj_link[m.adj_ptr[0] + f.d[0] - 1] == 1  # still leaving by the link it was in
+    # With sigma_n = 10 km every particle 1 m past the centre transitions (eq. 19: p = 1 - 5e-9) ...
+    assert f.is_node.all() and np.all(f.idx == 0)
+    # ... backwards: weight 1/2 (eq. 23, d > 0), still leaving by the link it was in.
+    np.testing.assert_allclose(f.last_w_reg, 0.5)
+    assert np.all(m.adj_link[m.adj_ptr[0] + f.d - 1] == 1)
 
 
 def test_mixture_proposals_cover_every_direction_of_adjacent_nodes():

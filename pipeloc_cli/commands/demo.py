@@ -20,17 +20,6 @@ from ..parallel import progress_bar, run_parallel, sigterm_unwinds
 DEMO_FILTERS = ("hybrid", "continuous")
 
 
-def _available_filters():
-    out = []
-    for name in DEMO_FILTERS:
-        try:
-            __import__(f"pipeloc_cli.filters.{name}")
-        except ModuleNotFoundError:
-            continue
-        out.append(name)
-    return tuple(out)
-
-
 def _demo_job(job):
     """Simulate trajectory j and localize it: one log with truth and estimates."""
     from ..localization import LocalizeSpec, localize_log
@@ -79,7 +68,7 @@ def demo(quick, trajectories, steps, seed, out_dir, workers):
     con.print(_map_info_table(map_summary(hmap), "L-Town (bundled default map)"))
     scenario = load_scenario(None)
     scenario["steps"] = n_steps
-    filters = _available_filters()
+    filters = DEMO_FILTERS
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("exists and is not a directory", out_dir)
     for sub in ("logs", "estimates"):
@@ -97,18 +86,13 @@ def demo(quick, trajectories, steps, seed, out_dir, workers):
     if len(doc["per_log"]) <= 4:
         con.print(render_per_log(doc))
     con.print(render_table(doc))
-    figure = None
-    try:
-        from ..plots import plot_log
-    except ModuleNotFoundError:
-        plot_log = None
-    if plot_log is not None:
-        figure = out_dir / "traj-0000.png"
-        plot_log(est_paths[0], figure)
+    from ..plots import plot_log
+
+    figure = out_dir / "traj-0000.png"
+    plot_log(est_paths[0], figure)
     con.print(f"logs:      {out_dir / 'logs'}/ (simulated: measurements, truth, maps; open in Foxglove)")
     con.print(f"estimates: {out_dir / 'estimates'}/ (the same plus each filter's estimates)")
-    if figure is not None:
-        con.print(f"figure:    {figure}")
+    con.print(f"figure:    {figure} (the map, the true and estimated trajectories, the error over time)")
     con.print(f"next:      pipeloc score {out_dir / 'estimates'} --json   |   pipeloc info {jobs[0][7]}")
     con.print(f"done in {time.perf_counter() - t0:.1f} s")
 

@@ -196,12 +196,8 @@ def info(file, as_json):
     if not head:
         raise InputError("is empty: neither a map file nor a log", name)
     if head == MCAP_MAGIC:
-        try:
-            from ..logs.summary import render_log_summary, summarize_log
-        except ModuleNotFoundError as e:
-            if e.name != "pipeloc_cli.logs.summary":
-                raise
-            raise InputError("is an MCAP log; this pipeloc cannot summarize logs yet", file) from None
+        from ..logs.summary import render_log_summary, summarize_log
+
         if name == "-":
             d = summarize_log(_Prefixed(head, stream))
         else:

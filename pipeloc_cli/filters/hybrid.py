@@ -59,8 +59,9 @@ from ..network.model import HybridMap, wrap_angle
 from .base import Estimate, StartPose
 from .resampling import resample
 
-_MAX_PASSES = 10_000
-_DENSE_FACTOR = 16  # a bincount over 16 keys per particle costs about what sorting them does  # cycles of zero-length links cannot trap a particle forever
+_MAX_PASSES = 10_000  # cycles of zero-length links cannot trap a particle forever
+_DENSE_FACTOR = 16  # a table over 16 keys per particle costs about what sorting them does
+_REQUIRED = ("sigma_psi", "sigma_n", "sigma_rho", "sigma_g")
 
 
 class HybridFilter:
@@ -84,10 +85,15 @@ class HybridFilter:
         self.M = int(n_particles)
         self.resampling = resampling
         p = dict(params)
-        self.sigma_psi = float(p.get("sigma_psi", 0.24))
-        self.sigma_n = float(p.get("sigma_n", 5.0))
-        self.sigma_rho = float(p.get("sigma_rho", 1.0))
-        self.sigma_g = float(p.get("sigma_g", 5.0))
+        missing = [k for k in _REQUIRED if k not in p]
+        if missing:  # Table II's values come from the scenario (resolved_filter_params), not from here
+            raise ValueError(f"missing hybrid filter parameters: {', '.join(missing)}")
+        self.sigma_psi = float(p["sigma_psi"])
+        self.sigma_n = float(p["sigma_n"])
+        self.sigma_rho = float(p["sigma_rho"])
+        self.sigma_g = float(p["sigma_g"])
+        if self.sigma_psi < 0 or min(self.sigma_n, self.sigma_rho, self.sigma_g) <= 0:
+            raise ValueError("sigma_psi must be >= 0 and sigma_n, sigma_rho, sigma_g > 0")
         self.epsilon_alpha = float(p.get("epsilon_alpha", 0.1))
         self.beta_p = float(p.get("beta_p", 0.0))
         self.beta_n = float(p.get("beta_n", 0.0))
@@ -244,7 +250,7 @@ class HybridFilter:
         """
         if turn is None:
             return np.ones(len(arr_row)), self._other_link(self._row_node[arr_row], arr_row)
-        rows_u, inv = _dense_unique(arr_row, len(self._alink))
+        rows_u, inv = _dense_unique(arr_row)
         n = self._row_node[rows_u]
         deg = self._deg[n]
         K = max(self._maxdeg, 1)
@@ -358,7 +364,7 @@ class HybridFilter:
         k_u = c0 * np.exp(-0.5 * np.square(x) / s2)
         k_v = c0 * np.exp(-0.5 * np.square(L - x) / s2)
         keys = np.concatenate([self._u[idx], self._v[idx]])
-        nodes, mass = _group_sum(keys, np.concatenate([k_u, k_v]), self.map.n_nodes)
+        nodes, mass = _group_sum(keys, np.concatenate([k_u, k_v]))
         keep = mass > 1e-9 * mass.max() if len(mass) else mass > 0
         nodes, mass = nodes[keep], mass[keep] / self.M
         deg = self._deg[nodes]
@@ -385,7 +391,7 @@ class HybridFilter:
         share. Far-apart modes are never averaged.
         """
         cell = self._cells()
-        keys, counts = _group_sum(cell, None, self._n_link_cells + self.map.n_nodes)
+        keys, counts = _group_sum(cell, None)
         score = counts.astype(np.float64)
         if len(keys) > 1:
             # Neighbouring cells of one link: consecutive ids, not across a link's last cell.
@@ -440,7 +446,7 @@ def _ragged_arange(counts: np.ndarray) -> np.ndarray:
     return np.arange(total) - starts
 
 
-def _key_span(keys: np.ndarray, n_keys: int = 0):
+def _key_span(keys: np.ndarray):
     """(offset, width) of a dense table for keys, or None when sorting them is cheaper.
 
     Particles gather on a few links, so their keys usually span a narrow range
@@ -455,9 +461,9 @@ def _key_span(keys: np.ndarray, n_keys: int = 0):
     return None
 
 
-def _dense_unique(keys: np.ndarray, n_keys: int):
+def _dense_unique(keys: np.ndarray):
     """(sorted distinct keys, inverse): by a mark table when the key span is small, else by sorting."""
-    span = _key_span(keys, n_keys)
+    span = _key_span(keys)
     if span is None:
         return np.unique(keys, return_inverse=True)
     lo, width = span
@@ -470,14 +476,14 @@ def _dense_unique(keys: np.ndarray, n_keys: int):
     return u + lo, pos[k]
 
 
-def _group_sum(keys: np.ndarray, weights, n_keys: int):
+def _group_sum(keys: np.ndarray, weights):
     """Sorted distinct keys and the sum of weights (or the count) per key.
 
     A dense bincount (cost ~ keys + span) when the keys' span is small
     against the sort it replaces (cost ~ keys log keys), so the cost follows
     the particles and not the map's size.
     """
-    span = _key_span(keys, n_keys)
+    span = _key_span(keys)
     if span is None:
         u, inv = np.unique(keys, return_inverse=True)
         return u, np.bincount(inv, weights=weights, minlength=len(u))
