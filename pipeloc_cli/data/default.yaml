@@ -37,7 +37,7 @@ filters:                      # Table II
     particles: 100            # M
     sigma_psi: 1.2 * sigma_x  # σ_ψ, eq. 14 motion model noise: variance sigma_psi*dx (m²/m)
     sigma_omega: 1.2 * sigma_theta  # σ_ω, eq. 14 angular motion model noise: variance sigma_omega*|dtheta| + sigma_omega_min
-    sigma_omega_min: 0.1      # σ_ω,min, eq. 14 (rad)
+    sigma_omega_min: 0.1      # σ_ω,min, eq. 14 floor: rad² added to the variance (rad added to the std under noise_reading: std)
     sigma_l: dx               # σ_l, eq. 16 link measurement std, distance to the nearest link when z = L (m) (decision 2)
     sigma_n: dx               # σ_n, eq. 16 node measurement std, distance to the nearest node when z = N (m) (decision 2)
   map_error:                  # section V: replaces the keys above, in whichever filter has them, when map.dx_M > 0
