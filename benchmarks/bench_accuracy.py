@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import sys
@@ -28,7 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeloc_cli.commands.simulate import believed_map_of, believed_start_pose, trajectory_seed  # noqa: E402
+from pipeloc_cli.simulation import believed_map_of, believed_start_pose, trajectory_seed  # noqa: E402
 from pipeloc_cli.filters.base import StartPose  # noqa: E402
 from pipeloc_cli.localization import filter_params, filter_rng, LocalizeSpec, make_filter  # noqa: E402
 from pipeloc_cli.network.bundled import bundled_map  # noqa: E402

@@ -81,7 +81,7 @@ def bench_trajectories(repeat: int, k: int, steps: int) -> dict:
 def bench_split(steps: int, n: int = 10) -> dict:
     import numpy as np
 
-    from pipeloc_cli.commands.simulate import load_inputs, trajectory_seed, write_trajectory
+    from pipeloc_cli.simulation import load_inputs, trajectory_seed, write_trajectory
     from pipeloc_cli.sim import robot
 
     tm, tb, bm, bb, sc = load_inputs(MAP, None, (), 0, steps)

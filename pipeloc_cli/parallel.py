@@ -17,7 +17,9 @@ from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 
 
 def on_sigterm(signum, frame):
-    # A terminated run unwinds like Ctrl-C, so atomic_output removes its temp file.
+    # A terminated run unwinds like Ctrl-C, so atomic_output removes its temp file;
+    # a second SIGTERM (the pool stopping its workers) must not cut that short.
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise SystemExit(128 + signum)
 
 
@@ -62,6 +64,14 @@ def _init_worker(initializer, initargs):
         initializer(*initargs)
 
 
+def _call_in_worker(fn, item):
+    try:
+        return fn(item)
+    except SystemExit as e:
+        # Terminated: its temporary files are gone; leave now rather than take the next queued job.
+        os._exit(e.code if isinstance(e.code, int) else 1)
+
+
 def run_parallel(fn, items, workers: int | None = None, initializer=None, initargs=(), progress=None) -> list:
     """``[fn(item) for item in items]`` in worker processes; ``progress(n_done)`` after each."""
     items = list(items)
@@ -79,7 +89,7 @@ def run_parallel(fn, items, workers: int | None = None, initializer=None, initar
     ok = False
     results = [None] * len(items)
     try:
-        pending = {pool.submit(fn, item): i for i, item in enumerate(items)}
+        pending = {pool.submit(_call_in_worker, fn, item): i for i, item in enumerate(items)}
         waiting = set(pending)
         n_done = 0
         while waiting:

@@ -192,8 +192,6 @@ def test_ky4_map_is_in_metres():
 
 
 def test_info_on_a_log_prints_its_summary(tmp_path):
-    pytest.importorskip("pipeloc_cli.logs.summary")
-    pytest.importorskip("pipeloc_cli.commands.simulate")
     log = tmp_path / "run.mcap"
     r = invoke("simulate", "--map", MAPS / "tiny.map", "--seed", "3", "--steps", "20", "-o", log)
     assert r.exit_code == 0, r.output

@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from jsonschema import Draft202012Validator
 from mcap.reader import make_reader
-from mcap.records import Attachment, Header, Message, Metadata
+from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -17,12 +16,12 @@ from jsonschema import Draft202012Validator
 from mcap.reader import make_reader
 
 from pipeloc_cli.cli import main
-from pipeloc_cli.commands.simulate import trajectory_seed
+from pipeloc_cli.simulation import trajectory_seed
 from pipeloc_cli.errors import TruncatedLogError
 from pipeloc_cli.logs import schema as S
 from pipeloc_cli.logs.mcap_io import open_log
 from pipeloc_cli.network.distortion import distort
-from pipeloc_cli.network.mapfile import map_hash, map_to_bytes, read_map
+from pipeloc_cli.network.mapfile import map_hash, read_map
 from pipeloc_cli.sim import robot
 from pipeloc_cli.sim.scenario import load_scenario
 

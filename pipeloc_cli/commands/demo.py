@@ -24,7 +24,7 @@ def _demo_job(job):
     """Simulate trajectory j and localize it: one log with truth and estimates."""
     from ..localization import LocalizeSpec, localize_log
     from ..network.mapfile import map_from_bytes
-    from .simulate import believed_map_of, write_trajectory
+    from ..simulation import believed_map_of, write_trajectory
 
     map_bytes, scenario, seed, j, steps, filters, raw_path, est_path = job
     true_map = map_from_bytes(map_bytes)

@@ -9,186 +9,44 @@ trajectory of the same seed, byte for byte (docs/log-format.md, "Seeds").
 
 from __future__ import annotations
 
-import contextlib
 import os
-import signal
 import sys
-from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from pathlib import Path
 
 import click
-import numpy as np
 
 from ..errors import InputError
 from ..io import atomic_output, check_output
-from ..logs.mcap_io import LogWriter
-from ..network.mapfile import map_from_bytes, map_to_bytes, read_map
-
-PROGRESS_EVERY = 250  # steps between progress callbacks
-
-
-# ------------------------------------------------------------------ library
-def trajectory_seed(seed: int, j: int) -> np.random.SeedSequence:
-    """The seed of trajectory j: SeedSequence(seed).spawn(K)[j], for any K > j."""
-    return np.random.SeedSequence(seed, spawn_key=(j,))
-
-
-def believed_start_pose(start, true_map, believed_map) -> dict:
-    """The start pose an operator would know: the true start, read in the believed map.
-
-    Same element and direction; in a link the distance from its start node
-    scales with the link's length (eq. 29 stretches links, it keeps topology).
-    """
-    index = int(start.index)
-    if start.is_node:
-        return {"element": "node", "index": index, "node_id": believed_map.node_id[index], "x": 0.0, "d": int(start.d)}
-    true_len = float(true_map.link_length[index])
-    new_len = float(believed_map.link_length[index])
-    x = float(start.x) * (new_len / true_len) if true_len > 0 else 0.0
-    return {"element": "link", "index": index, "link_id": believed_map.link_id[index], "x": x, "d": int(start.d)}
-
-
-def believed_map_of(true_map, true_bytes: bytes, scenario: dict):
-    """The map the filters are given: eq. 29 distortion of the true map (the same bytes when dx_M = 0)."""
-    dx_m = float(scenario["map"]["dx_M"])
-    if dx_m == 0.0:
-        return true_map, true_bytes
-    from ..network.distortion import distort
-
-    k_m = float(scenario["map"]["k_M"])
-    believed = distort(true_map, dx_m, k_m)
-    provenance = {"distortion": {"equation": 29, "dx_M": dx_m, "k_M": k_m}, "true_map": _hash(true_bytes)}
-    return believed, map_to_bytes(believed, provenance)
-
-
-def _hash(data: bytes) -> str:
-    from ..network.mapfile import map_hash
-
-    return map_hash(data)
-
-
-def write_trajectory(stream, true_map, true_bytes, believed_map, believed_bytes, scenario, seed, j, steps, progress=None):
-    """Simulate trajectory j and write its log to a binary stream.
-
-    ``progress(done_steps)`` is called every PROGRESS_EVERY steps.
-    """
-    from ..sim import robot
-
-    rng = np.random.default_rng(trajectory_seed(seed, j))
-    start = robot.draw_start(true_map, scenario, rng)
-    metadata = {
-        "generator": "pipeloc simulate",
-        "scenario": scenario,
-        "seed": int(seed),
-        "trajectory": int(j),
-        "seed_spawn_key": [int(j)],
-        "steps": int(steps),
-        "start_pose": believed_start_pose(start, true_map, believed_map),
-    }
-    with LogWriter(stream, metadata, true_bytes, believed_bytes) as w:
-        for n, (measurement, truth) in enumerate(robot.run(true_map, scenario, rng, steps, start), 1):
-            w.write_step(measurement, truth)
-            if progress is not None and n % PROGRESS_EVERY == 0:
-                progress(n)
-
-
-def load_inputs(map_path, scenario_path, overrides, seed, steps):
-    """Map bytes (validated), believed map, scenario dict with seed and steps set."""
-    from ..sim.scenario import load_scenario
-
-    true_map = read_map(map_path)  # the user's errors: missing file, not a map, corrupt
-    true_bytes = Path(map_path).read_bytes()
-    scenario = load_scenario(scenario_path, tuple(overrides))
-    if seed is not None:
-        scenario["seed"] = int(seed)
-    if steps is not None:
-        scenario["steps"] = int(steps)
-    believed_map, believed_bytes = believed_map_of(true_map, true_bytes, scenario)
-    return true_map, true_bytes, believed_map, believed_bytes, scenario
+from ..network.mapfile import map_from_bytes
+from ..parallel import progress_bar, run_parallel, sigterm_unwinds
+from ..simulation import believed_map_of, believed_start_pose  # noqa: F401  (still imported from here by experiments)
+from ..simulation import load_inputs, trajectory_path, write_trajectory
 
 
 # -------------------------------------------------------- worker processes
 _CTX: dict = {}
 
 
-def _on_sigterm(signum, frame):
-    # A terminated run unwinds like Ctrl-C, so atomic_output removes its temp file;
-    # a second SIGTERM (the pool stopping its workers) must not cut that short.
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    raise SystemExit(128 + signum)
-
-
-def _worker_init(true_bytes, believed_bytes, scenario, seed, steps, out_dir, force, in_pool=True):
-    if in_pool:
-        signal.signal(signal.SIGTERM, _on_sigterm)
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
+def _worker_init(true_bytes, believed_bytes, scenario, seed, steps, out_dir, force):
     true_map = map_from_bytes(true_bytes)
     believed_map = true_map if believed_bytes == true_bytes else map_from_bytes(believed_bytes)
-    _CTX.update(
-        true_map=true_map,
-        true_bytes=true_bytes,
-        believed_map=believed_map,
-        believed_bytes=believed_bytes,
-        scenario=scenario,
-        seed=seed,
-        steps=steps,
-        out_dir=Path(out_dir),
-        force=force,
-        in_pool=in_pool,
-    )
-
-
-def trajectory_path(out_dir, j: int) -> Path:
-    return Path(out_dir) / f"traj-{j:04d}.mcap"
+    _CTX.update(true_map=true_map, true_bytes=true_bytes, believed_map=believed_map, believed_bytes=believed_bytes,
+                scenario=scenario, seed=seed, steps=steps, out_dir=Path(out_dir), force=force)
 
 
 def _worker_run(j: int) -> int:
     c = _CTX
-    try:
-        with atomic_output(trajectory_path(c["out_dir"], j), c["force"]) as f:
-            write_trajectory(
-                f, c["true_map"], c["true_bytes"], c["believed_map"], c["believed_bytes"], c["scenario"], c["seed"], j, c["steps"]
-            )
-    except SystemExit as e:
-        if _CTX.get("in_pool"):
-            # Terminated: the temporary file is gone; leave now rather than take the next queued trajectory.
-            os._exit(e.code if isinstance(e.code, int) else 1)
-        raise
+    with atomic_output(trajectory_path(c["out_dir"], j), c["force"]) as f:
+        write_trajectory(f, c["true_map"], c["true_bytes"], c["believed_map"], c["believed_bytes"], c["scenario"],
+                         c["seed"], j, c["steps"])
     return j
 
 
 # ------------------------------------------------------------------ command
 def _default_map():
-    try:
-        from ..network.bundled import bundled_map
-    except ImportError:
-        raise click.UsageError("--map is required (no bundled map in this installation)") from None
+    from ..network.bundled import bundled_map
+
     return bundled_map()
-
-
-@contextlib.contextmanager
-def _progress(total: int, label: str):
-    """A rich progress bar on stderr when it is a terminal; a no-op callback otherwise."""
-    if not sys.stderr.isatty():
-        yield lambda done: None
-        return
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    with Progress(
-        TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), console=Console(stderr=True), transient=True
-    ) as bar:
-        task = bar.add_task(label, total=total)
-        yield lambda done: bar.update(task, completed=done)
-
-
-@contextlib.contextmanager
-def _sigterm_unwinds():
-    old = signal.signal(signal.SIGTERM, _on_sigterm)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 @click.command("simulate")
@@ -226,7 +84,7 @@ def simulate(map_path, scenario_path, seed, steps, trajectories, overrides, work
     true_map, true_bytes, believed_map, believed_bytes, scenario = load_inputs(map_path, scenario_path, overrides, seed, steps)
     seed, steps = int(scenario["seed"]), int(scenario["steps"])
 
-    with _sigterm_unwinds():
+    with sigterm_unwinds():
         if trajectories is None:
             _simulate_one(output, force, true_map, true_bytes, believed_map, believed_bytes, scenario, seed, steps)
         else:
@@ -235,7 +93,7 @@ def simulate(map_path, scenario_path, seed, steps, trajectories, overrides, work
 
 def _simulate_one(output, force, true_map, true_bytes, believed_map, believed_bytes, scenario, seed, steps):
     args = (true_map, true_bytes, believed_map, believed_bytes, scenario, seed, 0, steps)
-    with _progress(steps, "simulate") as cb:
+    with progress_bar(steps, "simulate") as cb:
         if output == "-":
             out = sys.stdout.buffer
             if out.isatty():
@@ -256,41 +114,9 @@ def _simulate_many(out_dir: Path, k: int, workers, force, true_bytes, believed_b
         raise InputError(f"cannot create the directory: {e.strerror or e}", out_dir) from None
     for j in range(k):  # refuse before any work is done
         check_output(trajectory_path(out_dir, j), force)
-    workers = min(workers or os.cpu_count() or 1, k)
     init = (true_bytes, believed_bytes, scenario, seed, steps, os.fspath(out_dir), force)
-    with _progress(k, "simulate") as cb:
-        if workers == 1:
-            _worker_init(*init, in_pool=False)
-            for j in range(k):
-                _worker_run(j)
-                cb(j + 1)
-            return
-        pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=init)
-        ok = False
-        try:
-            pending = {pool.submit(_worker_run, j) for j in range(k)}
-            done_count = 0
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_EXCEPTION)
-                for fut in done:
-                    fut.result()  # re-raises a worker's error (a PipelocError keeps its message)
-                    done_count += 1
-                cb(done_count)
-            ok = True
-        finally:
-            if not ok:
-                # Stop at once: queued trajectories are dropped; running ones get SIGTERM
-                # and remove their temporary files.
-                procs = list(getattr(pool, "_processes", {}).values())
-                pool.shutdown(wait=False, cancel_futures=True)
-                for p in procs:
-                    with contextlib.suppress(Exception):
-                        p.terminate()
-                for p in procs:
-                    with contextlib.suppress(Exception):
-                        p.join(5)
-            else:
-                pool.shutdown(wait=True)
+    with progress_bar(k, "simulate") as cb:
+        run_parallel(_worker_run, range(k), workers, initializer=_worker_init, initargs=init, progress=cb)
 
 
 COMMANDS = [simulate]
