@@ -84,7 +84,7 @@ def sweep(sweep_file, out_dir, workers, dask_address, trajectories, steps, overr
                f"results in {run.out_dir / 'results.csv'}", err=True)
     out = Console()
     if not out.is_terminal:
-        out = Console(width=max(100, 24 + 40 + 13 * len(sw.filters) * len(sw.particles)))  # a file: no wrapping
+        out = Console(width=1000)  # a file or a pipe: the table as wide as its content, never wrapped
     out.print(render_medians(sw, run.rows))
 
 
