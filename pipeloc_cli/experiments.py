@@ -464,7 +464,7 @@ _MAPS: dict = {}  # per worker process: decoded maps, so each is read (and index
 
 def _maps_for(ctx: JobContext, scenario: dict):
     """(true map, believed map) of a scenario, cached: the believed map keeps its spatial index."""
-    from .commands.simulate import believed_map_of
+    from .simulation import believed_map_of
     from .network.mapfile import map_from_bytes
 
     true = _MAPS.get(ctx.map_hash)
@@ -513,7 +513,7 @@ def run_job(ctx: JobContext, job_key: str, j: int) -> list[dict]:
 
     Returns one dict per run: filter, particles, error_rate, rmse_m, median_m, steps, run_time_s.
     """
-    from .commands.simulate import believed_start_pose
+    from .simulation import believed_start_pose
     from .localization import LocalizeSpec, filter_params
     from .localization import start_pose as start_from_meta
     from .scoring import score_errors

@@ -25,7 +25,7 @@ from pipeloc_cli.experiments import (
     run_sweep,
 )
 
-LTOWN = Path("maps/l-town.map").resolve()
+LTOWN = Path(__file__).resolve().parents[1] / "maps" / "l-town.map"
 
 GRID = {
     "format": "pipeloc-sweep/1",
