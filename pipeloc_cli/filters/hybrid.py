@@ -61,6 +61,7 @@ from .resampling import resample
 
 _MAX_PASSES = 10_000  # cycles of zero-length links cannot trap a particle forever
 _DENSE_FACTOR = 16  # a table over 16 keys per particle costs about what sorting them does
+_DENSE_MIN = 1024  # below this a table is cheaper than any sort's overhead
 _REQUIRED = ("sigma_psi", "sigma_n", "sigma_rho", "sigma_g")
 
 
@@ -133,7 +134,8 @@ class HybridFilter:
         # Cell centres in global coordinates (nodes after the link cells), for the spread.
         ci = np.arange(self._n_link_cells) - self._cell_off[self._cell_link]
         cxy, _ = m.point_on_link(self._cell_link, (ci + 0.5) * self._cell_h[self._cell_link])
-        self._cell_xy = np.concatenate([cxy.reshape(-1, 2), m.node_xy])
+        cell_xy = np.concatenate([cxy.reshape(-1, 2), m.node_xy])
+        self._cell_x, self._cell_y = cell_xy[:, 0].copy(), cell_xy[:, 1].copy()
         self._link_p = self._L / self._L.sum() if self._L.sum() > 0 else np.full(m.n_links, 1.0 / m.n_links)
 
         self.is_node = np.zeros(self.M, dtype=bool)
@@ -411,12 +413,13 @@ class HybridFilter:
             lo = max(best - 1, int(self._cell_off[link]))
             hi = min(best + 1, int(self._cell_last[link]))
             sel = (cell >= lo) & (cell <= hi)
-            xm = float(self.x[sel].mean())
+            xs = self.x[sel]
+            xm = float(xs.sum()) / len(xs)
             dd = 1 if self.d[sel].sum() >= 0 else -1
             est = (False, link, xm, dd) + self.map.pose_at(False, link, xm, dd)
         # Spread: median distance of (at most 256) particles' cells to the estimate, to half a cell.
         c = cell[self._subsample(256)]
-        r = np.sort(np.hypot(self._cell_xy[c, 0] - est[4], self._cell_xy[c, 1] - est[5]))
+        r = np.sort(np.hypot(self._cell_x[c] - est[4], self._cell_y[c] - est[5]))
         return Estimate(*est, spread=float(r[len(r) // 2]))
 
     def _cells(self) -> np.ndarray:
@@ -456,7 +459,7 @@ def _key_span(keys: np.ndarray):
     if len(keys) == 0:
         return None
     lo, hi = int(keys.min()), int(keys.max())
-    if hi - lo < _DENSE_FACTOR * len(keys):
+    if hi - lo < _DENSE_FACTOR * len(keys) + _DENSE_MIN:
         return lo, hi - lo + 1
     return None
 
@@ -485,8 +488,12 @@ def _group_sum(keys: np.ndarray, weights):
     """
     span = _key_span(keys)
     if span is None:
-        u, inv = np.unique(keys, return_inverse=True)
-        return u, np.bincount(inv, weights=weights, minlength=len(u))
+        order = np.argsort(keys, kind="stable")
+        s = keys[order]
+        first = np.flatnonzero(np.concatenate(([True], s[1:] != s[:-1])))
+        if weights is None:
+            return s[first], np.diff(np.append(first, len(s)))
+        return s[first], np.add.reduceat(np.asarray(weights)[order], first)
     lo, width = span
     s = np.bincount(keys - lo if lo else keys, weights=weights, minlength=width)
     nz = np.flatnonzero(s)

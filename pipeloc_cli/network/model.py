@@ -330,21 +330,25 @@ class HybridMap:
         if is_node:
             gx, gy = self.node_xy[index]
             return float(gx), float(gy), float(self.node_heading(np.array([index]), np.array([int(d)]))[0])
-        a, b = int(self.geom_ptr[index]), int(self.geom_ptr[index + 1])
-        length = float(self.link_length[index])
-        poly = float(self.poly_length[index])
+        ptr, length_l, poly_l, gs, gx, gy, hd = self._scalar_tables
+        a, b = ptr[index], ptr[index + 1]
+        length, poly = length_l[index], poly_l[index]
         s = min(max(float(x), 0.0), length) * (poly / length if length > 0 else 1.0)
-        gs = self.geom_s
         v = bisect.bisect_right(gs, s, a + 1, b - 1) if b - a > 2 else a + 1
         v = min(max(v, a + 1), b - 1)
-        s0, s1 = float(gs[v - 1]), float(gs[v])
+        s0, s1 = gs[v - 1], gs[v]
         f = (s - s0) / (s1 - s0) if s1 > s0 else 0.0
         f = min(max(f, 0.0), 1.0)
-        (x0, y0), (x1, y1) = self.geom_xy[v - 1], self.geom_xy[v]
-        h = float(self.seg_heading[v])
+        h = hd[v]
         if d < 0:
-            h = float(wrap_angle(h + np.pi))
-        return float(x0 + (x1 - x0) * f), float(y0 + (y1 - y0) * f), h
+            h = (h + 2.0 * np.pi) % TWO_PI - np.pi  # wrap_angle(h + pi)
+        return gx[v - 1] + (gx[v] - gx[v - 1]) * f, gy[v - 1] + (gy[v] - gy[v - 1]) * f, h
+
+    @cached_property
+    def _scalar_tables(self):
+        # Python lists: indexing them costs a fraction of a numpy scalar access.
+        return (self.geom_ptr.tolist(), self.link_length.tolist(), self.poly_length.tolist(), self.geom_s.tolist(),
+                self.geom_xy[:, 0].tolist(), self.geom_xy[:, 1].tolist(), self.seg_heading.tolist())
 
     @cached_property
     def segment_index(self):
