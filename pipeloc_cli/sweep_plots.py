@@ -176,20 +176,18 @@ def fig4_figure(resolved: dict, rows: list[dict]):
     return fig
 
 
-def plot_fig4(sweep_dir, out_path, force: bool = True, dpi: int = 150) -> Path:
+def plot_fig4(sweep_dir, out_path, force: bool = True) -> Path:
     """Draw the Fig. 4 violins of a sweep directory to ``out_path`` (.png, .pdf or .svg) -> the path.
 
-    Written atomically; an existing file is replaced only with ``force``.
+    Written atomically (plots.save_figure: the same bytes every time); an
+    existing file is replaced only with ``force``.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    from .io import atomic_output
+    from .plots import figure_format, save_figure
 
+    figure_format(out_path)  # a bad suffix is refused before the sweep is read
     resolved, rows = load_sweep_dir(sweep_dir)
     fig = fig4_figure(resolved, rows)
     FigureCanvasAgg(fig)
-    out = Path(out_path)
-    fmt = out.suffix.lstrip(".").lower() or "png"
-    with atomic_output(out, force) as f:
-        fig.savefig(f, format=fmt, dpi=dpi)
-    return out
+    return save_figure(fig, out_path, force)

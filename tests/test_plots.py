@@ -1,7 +1,5 @@
 """pipeloc plot: figures written whole and valid, from files and pipes; bad input is one line and exit 2."""
 
-import sys
-import types
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -155,30 +153,16 @@ def test_truncated_log_leaves_no_figure(logs, tmp_path):
 
 
 # ------------------------------------------------------------- sweep dirs
-def test_sweep_directory_goes_to_plot_fig4_atomically(tmp_path, monkeypatch):
+def test_sweep_directory_draws_fig4_reproducibly(tmp_path):
     sweep = tmp_path / "sweep"
-    sweep.mkdir()
-    (sweep / "results.csv").write_text("filter,error_rate\nhybrid,0.1\n")
-    seen = {}
-
-    def plot_fig4(sweep_dir, out_path):
-        seen["args"] = (Path(sweep_dir), Path(out_path))
-        Path(out_path).write_bytes(PNG_MAGIC + b"fig4")
-        return Path(out_path)
-
-    monkeypatch.setitem(sys.modules, "pipeloc_cli.sweep_plots", types.SimpleNamespace(plot_fig4=plot_fig4))
-    out = tmp_path / "fig4.png"
-    ok("plot", sweep, "-o", out)
-    assert out.read_bytes() == PNG_MAGIC + b"fig4"
-    assert seen["args"][0] == sweep and seen["args"][1] != out  # drawn beside the target, then renamed
+    ok("sweep", "scenarios/fig4.yaml", "--trajectories", "1", "--steps", "20", "-o", sweep)
+    a, b = tmp_path / "a.svg", tmp_path / "b.svg"
+    ok("plot", sweep, "-o", a)
+    ok("plot", sweep, "-o", b)
+    assert a.read_bytes() == b.read_bytes() and a.read_bytes().lstrip().startswith(b"<?xml")
+    png = tmp_path / "fig4.png"
+    ok("plot", sweep, "-o", png)
+    assert png.read_bytes().startswith(PNG_MAGIC)
+    one_line_error(cli("plot", sweep, "-o", png))  # exists, no --force
     assert no_leftovers(tmp_path, "fig4.png")
-    one_line_error(cli("plot", sweep, "-o", out))  # exists, no --force
 
-
-def test_sweep_without_the_sweep_plots_module(tmp_path, monkeypatch):
-    sweep = tmp_path / "sweep"
-    sweep.mkdir()
-    (sweep / "results.csv").write_text("")
-    monkeypatch.setitem(sys.modules, "pipeloc_cli.sweep_plots", None)
-    assert "sweep_plots" in one_line_error(cli("plot", sweep, "-o", tmp_path / "fig4.png"))
-    assert not (tmp_path / "fig4.png").exists()

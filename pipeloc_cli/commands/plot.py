@@ -6,10 +6,7 @@ a sweep output directory (it holds results.csv) gives Fig. 4.
 
 from __future__ import annotations
 
-import os
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import click
@@ -22,25 +19,10 @@ SWEEP_RESULTS = "results.csv"
 
 
 def plot_sweep(sweep_dir: Path, out: Path, force: bool) -> Path:
-    """Fig. 4 of a sweep directory, written atomically whatever plot_fig4 does inside."""
-    try:
-        from ..sweep_plots import plot_fig4
-    except ModuleNotFoundError as e:
-        if e.name != "pipeloc_cli.sweep_plots":
-            raise
-        raise InputError("plotting a sweep needs pipeloc_cli.sweep_plots, which this installation lacks", sweep_dir) from None
-    out = check_output(out, force)
-    # plot_fig4 writes into a private folder beside the target; the finished file is renamed over it.
-    tmp_dir = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent))
-    try:
-        made = plot_fig4(sweep_dir, tmp_dir / out.name)
-        made = Path(made) if made is not None else tmp_dir / out.name
-        if not made.is_file():
-            raise InputError("the sweep plot wrote no figure", sweep_dir)
-        os.replace(made, out)
-    finally:
-        shutil.rmtree(tmp_dir, ignore_errors=True)
-    return out
+    """Fig. 4 of a sweep directory (written atomically by plot_fig4)."""
+    from ..sweep_plots import plot_fig4
+
+    return plot_fig4(sweep_dir, out, force)
 
 
 @click.command("plot")

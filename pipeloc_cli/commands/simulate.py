@@ -19,7 +19,6 @@ from ..errors import InputError
 from ..io import atomic_output, check_output
 from ..network.mapfile import map_from_bytes
 from ..parallel import progress_bar, run_parallel, sigterm_unwinds
-from ..simulation import believed_map_of, believed_start_pose  # noqa: F401  (still imported from here by experiments)
 from ..simulation import load_inputs, trajectory_path, write_trajectory
 
 
