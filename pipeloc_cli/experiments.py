@@ -44,10 +44,8 @@ import io
 import json
 import math
 import os
-import signal
 import time
 import zlib
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -55,6 +53,7 @@ import numpy as np
 import yaml
 
 from .errors import InputError, PipelocError, ScenarioError
+from .sim.scenario import show_value as _show
 
 FORMAT = "pipeloc-sweep/1"
 FILTERS = ("hybrid", "continuous")
@@ -181,20 +180,6 @@ def filter_seed(seed: int, world_crc: int, j: int, name: str, particles: int) ->
 
 
 # ------------------------------------------------------------- sweep file
-def _show(value) -> str:
-    if value is None:
-        return "nothing"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return repr(value)
-    if isinstance(value, dict):
-        return "a mapping"
-    if isinstance(value, list):
-        return "a list"
-    return str(value)
-
-
 def _int(data, key, where, lo, default):
     v = data.get(key, default)
     if isinstance(v, bool) or not isinstance(v, int) or v < lo:
@@ -553,10 +538,6 @@ _LOCAL: dict = {}
 
 
 def _local_init(ctx: JobContext):
-    from .parallel import on_sigterm
-
-    signal.signal(signal.SIGTERM, on_sigterm)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
     _LOCAL["ctx"] = ctx
 
 
@@ -565,40 +546,9 @@ def _local_job(job):
 
 
 def _run_local(ctx: JobContext, jobs, workers: int, on_done):
-    if workers <= 1 or len(jobs) <= 1:
-        for job in jobs:
-            on_done(job, run_job(ctx, *job))
-        return
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_local_init, initargs=(ctx,))
-    ok = False
-    try:
-        # Keep a few jobs queued per worker, not all: Ctrl-C then has little to cancel.
-        todo = iter(jobs)
-        pending = set()
-        for job in todo:
-            pending.add(pool.submit(_local_job, job))
-            if len(pending) >= 2 * workers:
-                break
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                on_done(*fut.result())  # re-raises a worker's error
-                nxt = next(todo, None)
-                if nxt is not None:
-                    pending.add(pool.submit(_local_job, nxt))
-        ok = True
-    finally:
-        if not ok:
-            procs = list(getattr(pool, "_processes", {}).values())
-            pool.shutdown(wait=False, cancel_futures=True)
-            for p in procs:
-                with contextlib.suppress(Exception):
-                    p.terminate()
-            for p in procs:
-                with contextlib.suppress(Exception):
-                    p.join(5)
-        else:
-            pool.shutdown(wait=True)
+    from .parallel import run_parallel
+
+    run_parallel(_local_job, jobs, workers, initializer=_local_init, initargs=(ctx,), on_done=lambda job, r: on_done(*r))
 
 
 def _dask_job(ctx: JobContext, job):

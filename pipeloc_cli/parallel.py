@@ -13,7 +13,7 @@ import contextlib
 import os
 import signal
 import sys
-from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 
 def on_sigterm(signum, frame):
@@ -72,44 +72,70 @@ def _call_in_worker(fn, item):
         os._exit(e.code if isinstance(e.code, int) else 1)
 
 
-def run_parallel(fn, items, workers: int | None = None, initializer=None, initargs=(), progress=None) -> list:
-    """``[fn(item) for item in items]`` in worker processes; ``progress(n_done)`` after each."""
+def stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Stop at once: queued jobs are dropped, running ones get SIGTERM and remove their temporary files."""
+    procs = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.terminate()
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.join(5)
+
+
+def run_parallel(fn, items, workers: int | None = None, initializer=None, initargs=(), progress=None, on_done=None) -> list:
+    """``[fn(item) for item in items]`` in worker processes, results in item order.
+
+    ``progress(n_done)`` after each job; ``on_done(item, result)`` in this
+    process as each job completes (in completion order), for results that
+    must be saved as they come. A few jobs per worker are queued at a time,
+    not all, so that stopping has little to cancel.
+    """
     items = list(items)
     workers = max(1, min(workers or os.cpu_count() or 1, len(items) or 1))
+    results = [None] * len(items)
     if workers == 1:
         if initializer is not None:
             initializer(*initargs)
-        out = []
         for i, item in enumerate(items):
-            out.append(fn(item))
+            results[i] = fn(item)
+            if on_done is not None:
+                on_done(item, results[i])
             if progress is not None:
                 progress(i + 1)
-        return out
+        return results
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(initializer, initargs))
     ok = False
-    results = [None] * len(items)
     try:
-        pending = {pool.submit(_call_in_worker, fn, item): i for i, item in enumerate(items)}
-        waiting = set(pending)
+        todo = iter(enumerate(items))
+        index = {}
+
+        def submit_next():
+            nxt = next(todo, None)
+            if nxt is not None:
+                index[pool.submit(_call_in_worker, fn, nxt[1])] = nxt[0]
+
+        for _ in range(2 * workers):
+            submit_next()
+        waiting = set(index)
         n_done = 0
         while waiting:
-            done, waiting = wait(waiting, return_when=FIRST_EXCEPTION)
+            done, waiting = wait(waiting, return_when=FIRST_COMPLETED)
             for fut in done:
-                results[pending[fut]] = fut.result()  # re-raises a worker's error, PipelocError included
+                i = index.pop(fut)
+                results[i] = fut.result()  # re-raises a worker's error, PipelocError included
+                if on_done is not None:
+                    on_done(items[i], results[i])
                 n_done += 1
+                submit_next()
+            waiting = set(index)
             if progress is not None:
                 progress(n_done)
         ok = True
     finally:
-        if not ok:
-            procs = list(getattr(pool, "_processes", {}).values())
-            pool.shutdown(wait=False, cancel_futures=True)
-            for p in procs:
-                with contextlib.suppress(Exception):
-                    p.terminate()
-            for p in procs:
-                with contextlib.suppress(Exception):
-                    p.join(5)
-        else:
+        if ok:
             pool.shutdown(wait=True)
+        else:
+            stop_pool(pool)
     return results

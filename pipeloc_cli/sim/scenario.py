@@ -63,11 +63,11 @@ class _Float(_Leaf):
     def check(self, value):
         v = _as_number(value)
         if v is None:
-            raise ValueError(f"must be a number, got {_show(value)}")
+            raise ValueError(f"must be a number, got {show_value(value)}")
         if not math.isfinite(v):
-            raise ValueError(f"must be a finite number, got {_show(value)}")
+            raise ValueError(f"must be a finite number, got {show_value(value)}")
         if not self.in_range(v):
-            raise ValueError(f"{self.range_text()}, got {_show(value)}")
+            raise ValueError(f"{self.range_text()}, got {show_value(value)}")
         return v
 
 
@@ -77,7 +77,7 @@ class _Int(_Leaf):
 
     def check(self, value):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"must be an integer, got {_show(value)}")
+            raise ValueError(f"must be an integer, got {show_value(value)}")
         if value < self.lo:
             raise ValueError(f"must be >= {self.lo}, got {value}")
         return int(value)
@@ -86,7 +86,7 @@ class _Int(_Leaf):
 class _Bool(_Leaf):
     def check(self, value):
         if not isinstance(value, bool):
-            raise ValueError(f"must be true or false, got {_show(value)}")
+            raise ValueError(f"must be true or false, got {show_value(value)}")
         return value
 
 
@@ -97,7 +97,7 @@ class _Choice(_Leaf):
     def check(self, value):
         if value not in self.choices or not isinstance(value, str):
             names = ", ".join(f"'{c}'" for c in self.choices)
-            raise ValueError(f"must be one of {names}, got {_show(value)}")
+            raise ValueError(f"must be one of {names}, got {show_value(value)}")
         return value
 
 
@@ -107,7 +107,7 @@ class _Const(_Leaf):
 
     def check(self, value):
         if value != self.value:
-            raise ValueError(f"unsupported scenario format {_show(value)}, expected '{self.value}'")
+            raise ValueError(f"unsupported scenario format {show_value(value)}, expected '{self.value}'")
         return value
 
 
@@ -128,7 +128,7 @@ class _Start(_Leaf):
         if value == "random":
             return value
         if not isinstance(value, dict):
-            raise ValueError(f"must be 'random' or {{link: ID, x: METRES, d: 1 or -1}}, got {_show(value)}")
+            raise ValueError(f"must be 'random' or {{link: ID, x: METRES, d: 1 or -1}}, got {show_value(value)}")
         unknown = sorted(set(value) - {"link", "x", "d"})
         if unknown:
             raise ValueError(f"unknown key '{unknown[0]}'{_did_you_mean(str(unknown[0]), ['link', 'x', 'd'])}")
@@ -136,13 +136,13 @@ class _Start(_Leaf):
             raise ValueError("needs the link id: {link: ID, x: METRES, d: 1 or -1}")
         link = value["link"]
         if isinstance(link, bool) or not isinstance(link, (str, int)):
-            raise ValueError(f"link must be a link id, got {_show(link)}")
+            raise ValueError(f"link must be a link id, got {show_value(link)}")
         x = _as_number(value.get("x", 0.0))
         if x is None or not math.isfinite(x) or x < 0:
-            raise ValueError(f"x must be a distance >= 0 from the link's start, got {_show(value.get('x'))}")
+            raise ValueError(f"x must be a distance >= 0 from the link's start, got {show_value(value.get('x'))}")
         d = value.get("d", 1)
         if isinstance(d, bool) or d not in (1, -1):
-            raise ValueError(f"d must be 1 or -1, got {_show(d)}")
+            raise ValueError(f"d must be 1 or -1, got {show_value(d)}")
         return {"link": str(link), "x": x, "d": int(d)}
 
 
@@ -240,8 +240,8 @@ def _num(v):
     return f"{v:g}"
 
 
-def _show(value):
-    """A value as the user wrote it in YAML."""
+def show_value(value):
+    """A value as the user wrote it in YAML (for error messages, here and in sweep files)."""
     if value is None:
         return "null (nothing)"
     if isinstance(value, bool):
@@ -298,7 +298,7 @@ def _check_mapping(data, spec, prefix, where):
         sub = spec[key]
         if isinstance(sub, dict):
             if not isinstance(value, dict):
-                raise ScenarioError(f"{path}: must be a section (a mapping of keys), got {_show(value)}", where)
+                raise ScenarioError(f"{path}: must be a section (a mapping of keys), got {show_value(value)}", where)
             out[key] = _check_mapping(value, sub, path + ".", where)
         else:
             try:
@@ -356,7 +356,7 @@ def validate(data, where="scenario", base=None):
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ScenarioError(f"a scenario must be a mapping of keys, got {_show(data)}", where)
+        raise ScenarioError(f"a scenario must be a mapping of keys, got {show_value(data)}", where)
     checked = _check_mapping(data, SCHEMA, "", where)
     if base is None:
         base = default_scenario()
