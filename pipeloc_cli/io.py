@@ -14,6 +14,18 @@ from pathlib import Path
 from .errors import InputError
 
 
+def open_input(path, what: str = "file"):
+    """Open a user's file for binary reading; a missing file or a folder is a one-line error."""
+    try:
+        return open(path, "rb")
+    except FileNotFoundError:
+        raise InputError("no such file", path) from None
+    except IsADirectoryError:
+        raise InputError(f"is a directory, not a {what}", path) from None
+    except OSError as e:
+        raise InputError(e.strerror or str(e), path) from None
+
+
 def check_output(path, force: bool) -> Path:
     """Refuse to overwrite an existing file without force; check the folder exists."""
     raw = os.fspath(path)

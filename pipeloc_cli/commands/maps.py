@@ -12,6 +12,7 @@ import click
 import numpy as np
 
 from ..errors import InputError
+from ..io import open_input
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -184,14 +185,7 @@ def info(file, as_json):
         stream = sys.stdin.buffer
         head = stream.read(len(MCAP_MAGIC))
     else:
-        try:
-            stream = open(file, "rb")
-        except FileNotFoundError:
-            raise InputError("no such file", file) from None
-        except IsADirectoryError:
-            raise InputError("is a directory, not a file", file) from None
-        except OSError as e:
-            raise InputError(e.strerror or str(e), file) from None
+        stream = open_input(file)
         head = stream.read(len(MCAP_MAGIC))
     if not head:
         raise InputError("is empty: neither a map file nor a log", name)

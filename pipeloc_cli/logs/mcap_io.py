@@ -35,6 +35,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from .. import __version__
 from ..errors import InputError, TruncatedLogError
+from ..io import open_input
 from ..network.mapfile import map_from_bytes, map_hash
 from . import schema as S
 
@@ -391,14 +392,7 @@ class LogReader:
             else:
                 p = Path(source)
                 name = name or os.fspath(p)
-                try:
-                    stream = self._own = open(p, "rb")
-                except FileNotFoundError:
-                    raise InputError("no such file", p) from None
-                except IsADirectoryError:
-                    raise InputError("is a directory, not a log", p) from None
-                except OSError as e:
-                    raise InputError(e.strerror or str(e), p) from None
+                stream = self._own = open_input(p, "log")
         else:
             stream = source
             if name is None:

@@ -19,12 +19,11 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from ..io import atomic_write_bytes
+from ..io import atomic_write_bytes, open_input
 from .model import HybridMap
 
 MAP_FORMAT = "pipeloc-map"
@@ -96,15 +95,8 @@ def write_map(hmap: HybridMap, path, provenance: dict | None = None, force: bool
 
 
 def read_map(path) -> HybridMap:
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError("no such file", path) from None
-    except IsADirectoryError:
-        raise InputError("is a directory, not a map file", path) from None
-    except OSError as e:
-        raise InputError(e.strerror or str(e), path) from None
+    with open_input(path, "map file") as f:
+        data = f.read()
     return map_from_bytes(data, os.fspath(path))
 
 
