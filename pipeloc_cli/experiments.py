@@ -267,19 +267,10 @@ def load_sweep(path, trajectories: int | None = None, steps: int | None = None, 
     from .network.mapfile import map_hash, read_map
     from .sim.scenario import load_scenario
 
+    from .io import read_yaml
+
     where = os.fspath(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as e:
-        raise InputError(f"cannot read the sweep file: {e.strerror or e}", where) from None
-    except UnicodeDecodeError:
-        raise InputError("not a text (UTF-8) file", where) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-        raise InputError(f"invalid YAML: {problem}", where, row=None if mark is None else mark.line + 1) from None
+    data = read_yaml(path, "sweep file")
     if not isinstance(data, dict):
         raise InputError(f"a sweep file must be a mapping of keys, got {_show(data)}", where)
     for key in data:
@@ -693,15 +684,9 @@ def prepare_dir(sweep: Sweep, out_dir, force: bool = False) -> Path:
     Refuses a directory that holds a different sweep unless ``force``
     (which discards its results).
     """
-    from .io import atomic_write_bytes
+    from .io import atomic_write_bytes, make_output_dir
 
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise InputError("exists and is not a directory", out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise InputError(f"cannot create the directory: {e.strerror or e}", out) from None
+    out = make_output_dir(out_dir)
     copy_path, results = out / SWEEP_COPY, out / RESULTS
     resolved = sweep.resolved()
     if force:

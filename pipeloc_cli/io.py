@@ -26,6 +26,38 @@ def open_input(path, what: str = "file"):
         raise InputError(e.strerror or str(e), path) from None
 
 
+def read_yaml(path, what: str, error=InputError):
+    """Load a YAML file with ``yaml.safe_load``; unreadable files and bad YAML raise ``error`` with the line."""
+    import yaml
+
+    where = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except OSError as e:
+        raise error(f"cannot read the {what}: {e.strerror or e}", where) from None
+    except UnicodeDecodeError:
+        raise error("not a text (UTF-8) file", where) from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise error(f"invalid YAML: {problem}", where, row=None if mark is None else mark.line + 1) from None
+
+
+def make_output_dir(path) -> Path:
+    """Create an output folder (and its parents) unless a file is in the way."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise InputError("exists and is not a directory", out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"cannot create the directory: {e.strerror or e}", out) from None
+    return out
+
+
 def check_output(path, force: bool) -> Path:
     """Refuse to overwrite an existing file without force; check the folder exists."""
     raw = os.fspath(path)

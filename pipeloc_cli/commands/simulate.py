@@ -16,7 +16,7 @@ from pathlib import Path
 import click
 
 from ..errors import InputError
-from ..io import atomic_output, check_output
+from ..io import atomic_output, check_output, make_output_dir
 from ..network.mapfile import map_from_bytes
 from ..parallel import progress_bar, run_parallel, sigterm_unwinds
 from ..simulation import load_inputs, trajectory_path, write_trajectory
@@ -105,12 +105,7 @@ def _simulate_one(output, force, true_map, true_bytes, believed_map, believed_by
 
 
 def _simulate_many(out_dir: Path, k: int, workers, force, true_bytes, believed_bytes, scenario, seed, steps):
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError("exists and is not a directory", out_dir)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise InputError(f"cannot create the directory: {e.strerror or e}", out_dir) from None
+    make_output_dir(out_dir)
     for j in range(k):  # refuse before any work is done
         check_output(trajectory_path(out_dir, j), force)
     init = (true_bytes, believed_bytes, scenario, seed, steps, os.fspath(out_dir), force)

@@ -439,21 +439,10 @@ def load_scenario(path=None, overrides=()):
     if path is None:
         scenario = default_scenario()
     else:
+        from ..io import read_yaml
+
         where = os.fspath(path)
-        try:
-            with open(path, encoding="utf-8") as f:
-                text = f.read()
-        except OSError as e:
-            raise ScenarioError(f"cannot read the scenario: {e.strerror or e}", where) from None
-        except UnicodeDecodeError:
-            raise ScenarioError("not a text (UTF-8) file", where) from None
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as e:
-            mark = getattr(e, "problem_mark", None)
-            problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-            raise ScenarioError(f"invalid YAML: {problem}", where, row=None if mark is None else mark.line + 1) from None
-        scenario = validate(data, where=where)
+        scenario = validate(read_yaml(path, "scenario", ScenarioError), where=where)
     if overrides:
         scenario = apply_overrides(scenario, overrides)
     return scenario
