@@ -9,6 +9,7 @@ eq. 29 distortion of the true map (the same bytes when ``dx_M = 0``).
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -92,6 +93,16 @@ def load_inputs(map_path, scenario_path, overrides, seed, steps):
         scenario["seed"] = int(seed)
     if steps is not None:
         scenario["steps"] = int(steps)
+    if scenario["start"] != "random":
+        # A given start is checked against the map now, once, naming the scenario and the map.
+        from .errors import ScenarioError
+        from .sim import robot
+
+        try:
+            robot.draw_start(true_map, scenario, np.random.default_rng(0))
+        except ScenarioError as e:
+            source = "--set" if scenario_path is None else os.fspath(scenario_path)
+            raise ScenarioError(f"{e.what} ({os.fspath(map_path)})", source) from None
     believed_map, believed_bytes = believed_map_of(true_map, true_bytes, scenario)
     return true_map, true_bytes, believed_map, believed_bytes, scenario
 
