@@ -206,3 +206,13 @@ def test_map_defaults_to_the_bundled_l_town(tmp_path):
     r = run("simulate", "--steps", 5, "-o", tmp_path / "b.mcap")
     assert r.exit_code == 0, r.stderr
     assert open_log(tmp_path / "b.mcap").true_map_bytes == bundled_map().read_bytes()
+
+
+def test_start_link_missing_from_the_map_names_scenario_and_map(tmp_path):
+    sc = tmp_path / "sc.yaml"
+    sc.write_text('start: {link: "no-such-link", x: 1, d: 1}\n')
+    out = tmp_path / "x.mcap"
+    r = run("simulate", "--map", "maps/tiny.map", "--scenario", sc, "-o", out)
+    assert r.exit_code == 2 and not out.exists()
+    line = r.stderr.strip()
+    assert line.count("\n") == 0 and line.startswith(f"error: {sc}: start.link:") and "maps/tiny.map" in line
