@@ -377,12 +377,7 @@ class MapDistance:
         else:
             e, t, dist = self.links.nearest_cells(xy, cells)
             seg = self.seg_end[e]
-        link = h.seg_link[seg]
-        s0 = h.geom_s[seg - 1]
-        s = s0 + t * (h.geom_s[seg] - s0)
-        poly = h.poly_length[link]
-        length = h.link_length[link]
-        x = np.divide(s * length, poly, out=np.zeros_like(s), where=poly > 0)
+        link, x = h.segment_position(seg, t)
         return link, x, dist, seg
 
 

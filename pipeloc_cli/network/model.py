@@ -364,13 +364,17 @@ class HybridMap:
         """
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         seg, t, dist = self.segment_index.nearest(xy)
+        link, x = self.segment_position(seg, t)
+        return link, x, dist
+
+    def segment_position(self, seg, t):
+        """A point at fraction t of segment seg (ending at vertex seg) -> (link, along-pipe distance x)."""
         link = self.seg_link[seg]
         s0 = self.geom_s[seg - 1]
         s = s0 + t * (self.geom_s[seg] - s0)
         poly = self.poly_length[link]
-        length = self.link_length[link]
-        x = np.divide(s * length, poly, out=np.zeros_like(s), where=poly > 0)
-        return link, x, dist
+        x = np.divide(s * self.link_length[link], poly, out=np.zeros_like(s), where=poly > 0)
+        return link, x
 
     # -------------------------------------------------------- graph views
     def to_networkx(self):
