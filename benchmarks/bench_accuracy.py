@@ -16,6 +16,7 @@ Writes benchmarks/results/accuracy.json (or --out).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -27,35 +28,35 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeloc_cli.simulation import believed_map_of, believed_start_pose, trajectory_seed  # noqa: E402
-from pipeloc_cli.filters.base import StartPose  # noqa: E402
-from pipeloc_cli.localization import filter_params, filter_rng, LocalizeSpec, make_filter  # noqa: E402
+from pipeloc_cli import seeds  # noqa: E402
+from pipeloc_cli.filters import run as filtering  # noqa: E402
+from pipeloc_cli.filters.base import Measurement  # noqa: E402
+from pipeloc_cli.flows.parallel import run_parallel  # noqa: E402
+from pipeloc_cli.flows.simulate import believed_map_of, believed_start_pose  # noqa: E402
 from pipeloc_cli.network.bundled import bundled_map  # noqa: E402
 from pipeloc_cli.network.mapfile import map_from_bytes  # noqa: E402
-from pipeloc_cli.parallel import run_parallel  # noqa: E402
+from pipeloc_cli.network.model import HybridPose  # noqa: E402
+from pipeloc_cli.scenario import filter_params, load_scenario  # noqa: E402
 from pipeloc_cli.scoring import DeadReckoning  # noqa: E402
 from pipeloc_cli.sim import robot  # noqa: E402
-from pipeloc_cli.sim.scenario import load_scenario  # noqa: E402
 
 THRESHOLD = 25.0
-_CTX = {}
 
 
-def _init(map_bytes, scenario, seed, steps, filters, particles, inits):
+def _context(map_bytes, scenario, seed, steps, filters, particles, inits):
     true_map = map_from_bytes(map_bytes)
     believed, _ = believed_map_of(true_map, map_bytes, scenario)
-    _CTX.update(true_map=true_map, believed=believed, scenario=scenario, seed=seed, steps=steps,
+    return dict(true_map=true_map, believed=believed, scenario=scenario, seed=seed, steps=steps,
                 filters=filters, particles=particles, inits=inits)
 
 
-def _trajectory(j: int) -> list[dict]:
-    c = _CTX
-    rng = np.random.default_rng(trajectory_seed(c["seed"], j))
+def _trajectory(c, j: int) -> list[dict]:
+    rng = seeds.rng(seeds.simulated_trajectory(c["seed"], j))
     start = robot.draw_start(c["true_map"], c["scenario"], rng)
     data = list(robot.run(c["true_map"], c["scenario"], rng, c["steps"], start))
     truth = np.array([[t["gx"], t["gy"]] for _, t in data])
     sp = believed_start_pose(start, c["true_map"], c["believed"])
-    known = StartPose(sp["element"] == "node", sp["index"], sp["x"], sp["d"])
+    known = HybridPose(sp["element"] == "node", sp["index"], sp["x"], sp["d"])
     rows = []
 
     def record(name, n, init, xy, secs):
@@ -71,11 +72,11 @@ def _trajectory(j: int) -> list[dict]:
     for name in c["filters"]:
         for n in c["particles"]:
             for init in c["inits"]:
-                params, _ = filter_params(c["scenario"], name, LocalizeSpec())
-                f = make_filter(name, c["believed"], params, filter_rng(c["seed"] * 1000 + j, f"{name}/{n}/{init}"), n)
-                f.init_known(known) if init == "known" else f.init_global()
+                params = dataclasses.replace(filter_params(c["scenario"], name), particles=n)
+                rng = seeds.rng(seeds.localize_filter(c["seed"] * 1000 + j, f"{name}/{n}/{init}"))
+                f = filtering.start(filtering.make(name, c["believed"], params, rng), init, known)
                 t0 = time.perf_counter()
-                est = [f.step(m["dx"], m["bend"], m["turn"], m["z"] == "node") for m, _ in data]
+                est = [f.step(Measurement(m["dx"], m["bend"], m["turn"], m["z"] == "node")) for m, _ in data]
                 secs = time.perf_counter() - t0
                 record(name, n, init, np.array([[e.gx, e.gy] for e in est]), secs)
     return rows
@@ -114,8 +115,8 @@ def main(argv=None):
     scenario = load_scenario(None, tuple(a.overrides))
     map_path = bundled_map()
     t0 = time.perf_counter()
-    init = (map_path.read_bytes(), scenario, a.seed, a.steps, a.filters, a.particles, a.inits)
-    results = run_parallel(_trajectory, range(a.trajectories), a.workers, initializer=_init, initargs=init)
+    ctx = _context(map_path.read_bytes(), scenario, a.seed, a.steps, a.filters, a.particles, a.inits)
+    results = run_parallel(_trajectory, range(a.trajectories), a.workers, context=ctx)
     rows = [r for rs in results for r in rs]
     table = summarize(rows)
     doc = {

@@ -15,14 +15,14 @@ blocked brute force on snapshots of its particles, and checked equal.
     python benchmarks/bench_filters_speed.py --filters continuous hybrid     # and the ratio
     python benchmarks/bench_filters_speed.py --particles 1000 --steps 200    # a quick look
 
-A filter is any class with ``init_known(StartPose)`` and
-``step(dx, bend, turn, z_node) -> Estimate``; add it to FILTERS by name.
+Any filter of the registry (pipeloc_cli.filters.REGISTRY) can be timed by name.
 Writes benchmarks/results/filters_speed.json (or --out).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -34,46 +34,23 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeloc_cli.filters.base import StartPose  # noqa: E402
+from pipeloc_cli.filters import NAMES  # noqa: E402
+from pipeloc_cli.filters import run as filtering  # noqa: E402
+from pipeloc_cli.flows.simulate import simulate_in_memory  # noqa: E402
 from pipeloc_cli.network.bundled import bundled_map  # noqa: E402
 from pipeloc_cli.network.mapfile import read_map  # noqa: E402
-from pipeloc_cli.sim import robot  # noqa: E402
-from pipeloc_cli.sim.scenario import load_scenario, resolved_filter_params  # noqa: E402
-
-
-def _continuous(hmap, params, rng, n):
-    from pipeloc_cli.filters.continuous import ContinuousFilter
-
-    return ContinuousFilter(hmap, params, rng, n)
-
-
-def _hybrid(hmap, params, rng, n):
-    from pipeloc_cli.filters.hybrid import HybridFilter
-
-    return HybridFilter(hmap, params, rng, n)
-
-
-# name -> factory(hmap, params, rng, n_particles); the scenario section of the same name gives the parameters.
-FILTERS = {"continuous": _continuous, "hybrid": _hybrid}
-
-
-def filter_params(scenario: dict, name: str) -> dict:
-    params = dict(resolved_filter_params(scenario, name))
-    params.setdefault("beta_p", float(scenario["robot"]["beta_p"]))  # eq. 20-21 weigh the detector's error rates
-    params.setdefault("beta_n", float(scenario["robot"]["beta_n"]))
-    return params
+from pipeloc_cli.network.model import HybridPose  # noqa: E402
+from pipeloc_cli.scenario import filter_params, load_scenario  # noqa: E402
 
 
 def simulate(hmap, scenario, seed: int, steps: int):
-    rng = np.random.default_rng(seed)
-    start = robot.draw_start(hmap, scenario, rng)
-    meas = [(m["dx"], m["bend"], m["turn"], m["z"] == "node") for m, _ in robot.run(hmap, scenario, rng, steps, start)]
+    start, meas, _ = simulate_in_memory(hmap, scenario, np.random.default_rng(seed), steps)
     return start, meas
 
 
 def time_median_particle(snapshots) -> dict:
     """The exact median particle (section III-4) against the blocked brute force, on the filter's own particles."""
-    from pipeloc_cli.filters.spatial import median_particle, total_distance
+    from pipeloc_cli.filters.median import median_particle, total_distance
 
     fast, brute, n_unique = [], [], []
     for xy in snapshots:
@@ -90,17 +67,17 @@ def time_median_particle(snapshots) -> dict:
             "distinct_particles": float(np.median(n_unique)), "snapshots": len(snapshots)}
 
 
-def time_filter(name: str, hmap, scenario, start: StartPose, meas, n: int, seed: int, every: int = 0) -> dict:
+def time_filter(name: str, hmap, scenario, start: HybridPose, meas, n: int, seed: int, every: int = 0) -> dict:
     t0 = time.perf_counter()
-    f = FILTERS[name](hmap, filter_params(scenario, name), np.random.default_rng(seed), n)
-    f.init_known(start)
+    params = dataclasses.replace(filter_params(scenario, name), particles=n)
+    f = filtering.start(filtering.make(name, hmap, params, np.random.default_rng(seed)), "known", start)
     construct = time.perf_counter() - t0
     clock = time.perf_counter_ns
     ns = np.empty(len(meas), dtype=np.int64)
     snapshots = []
-    for i, (dx, bend, turn, z) in enumerate(meas):
+    for i, m in enumerate(meas):
         t = clock()
-        f.step(dx, bend, turn, z)
+        f.step(m)
         ns[i] = clock() - t
         if every and i % every == every - 1:
             snapshots.append(f.particles_xyt()[:, :2].copy())
@@ -115,14 +92,14 @@ def time_filter(name: str, hmap, scenario, start: StartPose, meas, n: int, seed:
         "mean_step_us": float(ns.mean()) / 1e3,
         "ns_per_particle_step": med / n,
         "construct_seconds": construct,
-        "recoveries": int(getattr(f, "n_recoveries", 0)),
+        "recoveries": int(f.n_recoveries),
         **extra,
     }
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--filters", nargs="+", default=["continuous"], choices=sorted(FILTERS))
+    ap.add_argument("--filters", nargs="+", default=["continuous"], choices=sorted(NAMES))
     ap.add_argument("--particles", nargs="+", type=int, default=[100, 400, 1000, 10000])
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=2021)

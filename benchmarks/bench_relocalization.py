@@ -15,6 +15,7 @@ Writes benchmarks/results/relocalization.json (or --out).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -25,12 +26,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeloc_cli.filters.base import StartPose  # noqa: E402
+from pipeloc_cli.filters.base import Measurement  # noqa: E402
 from pipeloc_cli.filters.hybrid import HybridFilter  # noqa: E402
 from pipeloc_cli.network.bundled import bundled_map  # noqa: E402
 from pipeloc_cli.network.mapfile import read_map  # noqa: E402
+from pipeloc_cli.network.model import HybridPose  # noqa: E402
+from pipeloc_cli.scenario import filter_params, load_scenario  # noqa: E402
 from pipeloc_cli.sim import robot  # noqa: E402
-from pipeloc_cli.sim.scenario import load_scenario, resolved_filter_params  # noqa: E402
 
 
 def main(argv=None):
@@ -50,7 +52,7 @@ def main(argv=None):
         data = list(robot.run(m, sc, rng, a.steps, start))
         ahead = data[7][1]
         if ahead["element"] == "link" and ahead["index"] != start.index:
-            trials.append((seed, data, StartPose(False, ahead["index"], ahead["x"], ahead["d"])))
+            trials.append((seed, data, HybridPose(False, ahead["index"], ahead["x"], ahead["d"])))
     tail = a.steps // 5
     rows = []
     t0 = time.perf_counter()
@@ -58,12 +60,12 @@ def main(argv=None):
         for mixture in (True, False):
             ok = 0
             for seed, data, wrong in trials:
-                p = dict(resolved_filter_params(sc, "hybrid"), mixture=mixture, sigma_g=sg)
-                f = HybridFilter(m, p, np.random.default_rng(1000 + seed), a.particles)
+                p = dataclasses.replace(filter_params(sc, "hybrid"), mixture=mixture, sigma_g=sg, particles=a.particles)
+                f = HybridFilter(m, p, np.random.default_rng(1000 + seed))
                 f.init_known(wrong)
                 err = []
                 for meas, truth in data:
-                    e = f.step(meas["dx"], meas["bend"], meas["turn"], meas["z"] == "node")
+                    e = f.step(Measurement(meas["dx"], meas["bend"], meas["turn"], meas["z"] == "node"))
                     err.append(math.hypot(e.gx - truth["gx"], e.gy - truth["gy"]))
                 ok += bool(np.all(np.array(err[-tail:]) < 25.0))
             rows.append({"sigma_g": sg, "mixture": mixture, "relocalized": ok, "trials": len(trials)})

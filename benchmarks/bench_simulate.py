@@ -39,7 +39,7 @@ TARGET_RSS_MB = 200.0
 
 READ_ALL = """
 import sys, time
-from pipeloc_cli.logs.mcap_io import open_log
+from pipeloc_cli.logs.reader import open_log
 t0 = time.perf_counter()
 r = open_log(sys.stdin.buffer)
 n = 0
@@ -81,20 +81,22 @@ def bench_trajectories(repeat: int, k: int, steps: int) -> dict:
 def bench_split(steps: int, n: int = 10) -> dict:
     import numpy as np
 
-    from pipeloc_cli.simulation import load_inputs, trajectory_seed, write_trajectory
+    from pipeloc_cli.flows.simulate import load_world, write_trajectory
+    from pipeloc_cli.seeds import simulated_trajectory
     from pipeloc_cli.sim import robot
 
-    tm, tb, bm, bb, sc = load_inputs(MAP, None, (), 0, steps)
-    write_trajectory(io.BytesIO(), tm, tb, bm, bb, sc, 0, 0, steps)  # warm caches (map scenes)
+    world = load_world(MAP, None, (), 0, steps)
+    tm, sc = world.true_map, world.scenario
+    write_trajectory(io.BytesIO(), world, 0)  # warm caches (map scenes)
     t0 = time.perf_counter()
     for j in range(n):
-        rng = np.random.default_rng(trajectory_seed(0, j))
+        rng = np.random.default_rng(simulated_trajectory(0, j))
         start = robot.draw_start(tm, sc, rng)
         for _ in robot.run(tm, sc, rng, steps, start):
             pass
     t1 = time.perf_counter()
     for j in range(n):
-        write_trajectory(io.BytesIO(), tm, tb, bm, bb, sc, 0, j, steps)
+        write_trajectory(io.BytesIO(), world, j)
     t2 = time.perf_counter()
     robot_s, total_s = (t1 - t0) / n, (t2 - t1) / n
     print(f"one trajectory of {steps} steps: {total_s * 1e3:.1f} ms, of which the robot {robot_s * 1e3:.1f} ms", flush=True)

@@ -64,7 +64,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     sys.path.insert(0, str(ROOT))
-    from pipeloc_cli.experiments import load_sweep, run_sweep
+    from pipeloc_cli.flows.sweep import load_sweep, run_sweep
 
     sweep = load_sweep(ROOT / "scenarios/fig4.yaml", trajectories=args.trajectories)
     tmp = None

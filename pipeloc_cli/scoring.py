@@ -1,9 +1,10 @@
-"""The paper's metric: error per step and error rate over a threshold (section V, decision 8).
+"""The paper's metric: error per step and error rate over a threshold (section V; docs/decisions.md D8).
 
 The error of a step is the Euclidean distance between the estimated global
 position, read in the map the filter was given (the believed map), and the
-true global position in the true map. The error rate of a log is the share
-of its steps whose error is strictly greater than the threshold (25 m).
+true global position in the true map (:func:`step_errors`). The error rate
+of a log is the share of its steps whose error is strictly greater than the
+threshold (25 m). Arrays in, numbers out: reading logs is the flows' job.
 """
 
 from __future__ import annotations
@@ -12,9 +13,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from .errors import InputError
-from .logs.mcap_io import open_log
 
 DEFAULT_THRESHOLD = 25.0
 BASELINE = "dead-reckoning"
@@ -42,6 +40,11 @@ class LogScore:
             "max_m": self.max_m,
             "first_over_step": self.first_over_step,
         }
+
+
+def step_errors(est_x, est_y, true_x, true_y) -> np.ndarray:
+    """Error of each step (D8): Euclidean distance between estimated and true global positions."""
+    return np.hypot(np.asarray(est_x, dtype=np.float64) - true_x, np.asarray(est_y, dtype=np.float64) - true_y)
 
 
 def score_errors(errors: np.ndarray, steps: np.ndarray, threshold: float) -> LogScore:
@@ -80,45 +83,6 @@ class DeadReckoning:
         self.y += chord * math.sin(h)
         self.theta += bend + (turn or 0.0)
         return self.x, self.y
-
-
-def score_log(source, threshold: float = DEFAULT_THRESHOLD, baseline: bool = False, name: str | None = None) -> dict:
-    """Score every filter of one log: {"path", "steps", "filters": {name: LogScore}}."""
-    reader = open_log(source, name)
-    where = reader.path or "-"
-    errs: dict[str, list] = {}
-    steps: dict[str, list] = {}
-    dr = None
-    if baseline:
-        sp = reader.metadata.get("start_pose") or {}
-        try:
-            gx, gy, th = reader.believed_map.pose_at(sp["element"] == "node", int(sp["index"]), float(sp["x"]), int(sp["d"]))
-        except (KeyError, TypeError, ValueError, IndexError):
-            raise InputError("log metadata has no usable start_pose for --baseline", where) from None
-        dr = DeadReckoning(gx, gy, th)
-    n = 0
-    for st in reader.steps():
-        t = st.truth
-        if t is None:
-            raise InputError(f"step {st.step} has no ground truth (/pipeloc/truth): cannot score", where)
-        for f, e in st.estimates.items():
-            errs.setdefault(f, []).append(math.hypot(e["gx"] - t["gx"], e["gy"] - t["gy"]))
-            steps.setdefault(f, []).append(st.step)
-        if dr is not None:
-            m = st.measurement
-            x, y = dr.step(float(m["dx"]), float(m.get("bend", 0.0)), m.get("turn"))
-            errs.setdefault(BASELINE, []).append(math.hypot(x - t["gx"], y - t["gy"]))
-            steps.setdefault(BASELINE, []).append(st.step)
-        n += 1
-    if n == 0:
-        raise InputError("log has no steps", where)
-    if not any(f != BASELINE for f in errs):
-        raise InputError("log has no estimates: run pipeloc localize on it first", where)
-    return {
-        "path": where,
-        "steps": n,
-        "filters": {f: score_errors(np.array(errs[f]), np.array(steps[f]), threshold) for f in errs},
-    }
 
 
 def bootstrap_ci(values: np.ndarray, level: float = 0.95, n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:

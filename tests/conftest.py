@@ -1,9 +1,16 @@
-"""Tests name bundled files relative to the repository root (maps/l-town.map): run them from there."""
+"""Shared helpers: the CLI runner, the one-line error contract, typed filter parameters.
 
+Tests name bundled files relative to the repository root (maps/l-town.map):
+the session runs from there. Test modules import the helpers with
+``from conftest import cli, ok, one_line_error, params``.
+"""
+
+import dataclasses
 import os
 from pathlib import Path
 
 import pytest
+from click.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -14,3 +21,33 @@ def _at_repository_root():
     os.chdir(ROOT)
     yield
     os.chdir(old)
+
+
+def cli(*args, input=None, catch: bool = True):
+    """Run ``pipeloc ARGS`` in this process (arguments may be paths or numbers)."""
+    from pipeloc_cli.cli import main
+
+    return CliRunner().invoke(main, [str(a) for a in args], input=input, catch_exceptions=catch)
+
+
+def ok(*args, input=None):
+    """``cli`` that must exit 0."""
+    r = cli(*args, input=input)
+    assert r.exit_code == 0, r.output
+    return r
+
+
+def one_line_error(r) -> str:
+    """The error contract: exit status 2, one line ``error: ...`` on stderr, no traceback. Returns the line."""
+    assert r.exit_code == 2, r.output
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert "Traceback" not in r.output
+    return lines[0]
+
+
+def params(name: str, scenario: dict | None = None, **values):
+    """Filter ``name``'s typed parameters from a scenario (default: Tables I and II), with fields replaced."""
+    from pipeloc_cli.scenario import default_scenario, filter_params
+
+    return dataclasses.replace(filter_params(scenario or default_scenario(), name), **values)

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import ast
+import dataclasses
 import inspect
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,14 +11,21 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from pipeloc_cli.filters import continuous as continuous_module
-from pipeloc_cli.filters.base import StartPose
+from pipeloc_cli.filters.base import Measurement
 from pipeloc_cli.filters.continuous import ContinuousFilter
-from pipeloc_cli.filters.spatial import _direction_bounds, _median_particle, median_particle, total_distance
-from pipeloc_cli.network.model import HybridMap, wrap_angle
+from pipeloc_cli.filters.median import _direction_bounds, _median_particle, median_particle, total_distance
+from pipeloc_cli.network.model import HybridMap, HybridPose, wrap_angle
+
+from conftest import params
 
 NOISE_FREE = dict(sigma_psi=0.0, sigma_omega=0.0, sigma_omega_min=0.0, sigma_l=5.0, sigma_n=5.0)
 DX = 5.0
+
+
+def cparams(values: dict, particles: int):
+    """The continuous filter's typed parameters: Table II with ``values``, the particle count, the variance
+    reading unless ``values`` names one."""
+    return params("continuous", particles=particles, **{"noise_reading": "variance", **values})
 
 
 def corner_and_curve_map():
@@ -63,10 +69,10 @@ def scripted_run(hmap, headings):
 
 def test_noise_free_motion_tracks_exactly():
     hmap, headings = corner_and_curve_map()
-    f = ContinuousFilter(hmap, NOISE_FREE, np.random.default_rng(0), 50)
-    f.init_known(StartPose(False, 0, 0.0, 1))
+    f = ContinuousFilter(hmap, cparams(NOISE_FREE, 50), np.random.default_rng(0))
+    f.init_known(HybridPose(False, 0, 0.0, 1))
     for dx, bend, turn, z_node, (tx, ty, tth) in scripted_run(hmap, headings):
-        e = f.step(dx, bend, turn, z_node)
+        e = f.step(Measurement(dx, bend, turn, z_node))
         p = f.particles_xyt()
         np.testing.assert_allclose(p[:, 0], tx, atol=1e-9)
         np.testing.assert_allclose(p[:, 1], ty, atol=1e-9)
@@ -85,18 +91,17 @@ def test_noise_free_motion_tracks_exactly():
 def test_weights_follow_eq_16():
     """alpha = exp(-zeta^2 / sigma^2), sigma_l for the nearest link (z = L), sigma_n for the nearest node (z = N)."""
     hmap = HybridMap.from_parts([[0.0, 0.0], [100.0, 0.0]], [0], [1])
-    params = dict(NOISE_FREE, sigma_l=4.0, sigma_n=9.0)
-    f = ContinuousFilter(hmap, params, np.random.default_rng(0), 6)
+    f = ContinuousFilter(hmap, cparams(dict(NOISE_FREE, sigma_l=4.0, sigma_n=9.0), 6), np.random.default_rng(0))
     off = np.array([0.0, 1.0, 2.0, 4.0, 6.0, 10.0])
     f.init_particles(np.column_stack([np.full(6, 50.0), off, np.zeros(6)]))
-    f.step(0.0, 0.0, None, False)  # dx = 0 and no heading noise: the particles stay where they are
+    f.step(Measurement(0.0, 0.0, None, False))  # dx = 0 and no heading noise: the particles stay where they are
     expected = np.exp(-(off**2) / 4.0**2)
     np.testing.assert_allclose(f.weights, expected / expected.sum(), rtol=1e-12)
     np.testing.assert_allclose(f.log_weights, -(off**2) / 16.0, rtol=1e-12)
 
     along = np.array([0.0, 3.0, 9.0, 20.0, 97.0, 100.0])  # nearest node: min(x, 100 - x)
     f.init_particles(np.column_stack([along, np.zeros(6), np.zeros(6)]))
-    f.step(0.0, 0.0, None, True)
+    f.step(Measurement(0.0, 0.0, None, True))
     zeta = np.minimum(along, 100.0 - along)
     expected = np.exp(-(zeta**2) / 9.0**2)
     np.testing.assert_allclose(f.weights, expected / expected.sum(), rtol=1e-12)
@@ -104,23 +109,23 @@ def test_weights_follow_eq_16():
 
 def test_zero_sigma_is_the_limit_and_collapse_recovers_with_uniform_weights():
     hmap = HybridMap.from_parts([[0.0, 0.0], [100.0, 0.0]], [0], [1])
-    f = ContinuousFilter(hmap, dict(NOISE_FREE, sigma_l=0.0), np.random.default_rng(0), 4)
+    f = ContinuousFilter(hmap, cparams(dict(NOISE_FREE, sigma_l=0.0), 4), np.random.default_rng(0))
     f.init_particles([[10.0, 0.0, 0.0], [20.0, 0.0, 0.0], [30.0, 1.0, 0.0], [40.0, 2.0, 0.0]])
-    f.step(0.0, 0.0, None, False)
+    f.step(Measurement(0.0, 0.0, None, False))
     np.testing.assert_allclose(f.weights, [0.5, 0.5, 0.0, 0.0])
     assert f.n_recoveries == 0
     # Every particle off the link with sigma_l = 0: all impossible.
     f.init_particles([[10.0, 1.0, 0.0], [20.0, 1.0, 0.0], [30.0, 1.0, 0.0], [40.0, 2.0, 0.0]])
-    f.step(0.0, 0.0, None, False)
+    f.step(Measurement(0.0, 0.0, None, False))
     assert f.n_recoveries == 1
     np.testing.assert_array_equal(f.weights, np.full(4, 0.25))
 
     # Every particle far from the map: exp(-zeta^2/sigma^2) underflows for all of them.
     m = 200
-    g = ContinuousFilter(hmap, dict(NOISE_FREE, sigma_l=1.0, sigma_omega_min=0.01), np.random.default_rng(1), m)
+    g = ContinuousFilter(hmap, cparams(dict(NOISE_FREE, sigma_l=1.0, sigma_omega_min=0.01), m), np.random.default_rng(1))
     rng = np.random.default_rng(2)
     g.init_particles(np.column_stack([rng.uniform(0, 100, m), rng.uniform(1e3, 1e4, m), rng.uniform(-3, 3, m)]))
-    e = g.step(5.0, 0.0, None, False)
+    e = g.step(Measurement(5.0, 0.0, None, False))
     assert g.n_recoveries == 1
     assert np.all(np.isfinite(g.weights))
     np.testing.assert_array_equal(g.weights, np.full(m, 1.0 / m))
@@ -184,7 +189,7 @@ def test_direction_bound_holds_for_every_direction():
 def run_measurements(f, measurements):
     out = []
     for dx, bend, turn, z in measurements:
-        e = f.step(dx, bend, turn, z)
+        e = f.step(Measurement(dx, bend, turn, z))
         out.append((e, f.particles_xyt().copy()))
     return out
 
@@ -200,11 +205,11 @@ def random_measurements(n, seed):
 
 def test_same_seed_same_output_different_seed_different():
     hmap, _ = corner_and_curve_map()
-    params = dict(sigma_psi=0.24, sigma_omega=0.12, sigma_omega_min=0.1, sigma_l=5.0, sigma_n=5.0)
+    values = dict(sigma_psi=0.24, sigma_omega=0.12, sigma_omega_min=0.1, sigma_l=5.0, sigma_n=5.0)
     meas = random_measurements(30, 0)
 
     def run(seed):
-        f = ContinuousFilter(hmap, params, np.random.default_rng(seed), 300)
+        f = ContinuousFilter(hmap, cparams(values, 300), np.random.default_rng(seed))
         f.init_global()
         return run_measurements(f, meas)
 
@@ -216,16 +221,10 @@ def test_same_seed_same_output_different_seed_different():
 
 
 def test_the_filter_only_takes_measurements():
-    """No ground truth can reach the filter: step takes the four measurements, and nothing imports sim or logs."""
-    assert list(inspect.signature(ContinuousFilter.step).parameters) == ["self", "dx", "bend", "turn", "z_node"]
-    for path in (Path(continuous_module.__file__), Path(continuous_module.__file__).with_name("spatial.py")):
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom):
-                mod = ("." * node.level) + (node.module or "")
-                assert not any(part in mod.split(".") for part in ("sim", "logs", "commands")), mod
-            elif isinstance(node, ast.Import):
-                assert not any(".sim" in a.name or ".logs" in a.name for a in node.names)
+    """No ground truth can reach the filter: step takes one Measurement (tests/test_architecture.py checks
+    that no filter module imports the simulator or the logs)."""
+    assert list(inspect.signature(ContinuousFilter.step).parameters) == ["self", "m"]
+    assert [f.name for f in dataclasses.fields(Measurement)] == ["dx", "bend", "turn", "z_node"]
 
 
 # ------------------------------------------------------------------ eq. 14 noise statistics
@@ -242,9 +241,9 @@ def assert_variance(sample, var):
 @pytest.mark.parametrize("reading", ["variance", "std"])
 def test_prediction_noise_matches_eq_14(reading):
     hmap = HybridMap.from_parts([[0.0, 0.0], [1000.0, 0.0]], [0], [1])
-    params = dict(sigma_psi=0.24, sigma_omega=0.12, sigma_omega_min=0.1, sigma_l=5.0, sigma_n=5.0, noise_reading=reading)
+    values = dict(sigma_psi=0.24, sigma_omega=0.12, sigma_omega_min=0.1, sigma_l=5.0, sigma_n=5.0, noise_reading=reading)
     m = 20000
-    f = ContinuousFilter(hmap, params, np.random.default_rng(11), m)
+    f = ContinuousFilter(hmap, cparams(values, m), np.random.default_rng(11))
     for bend, turn in ((0.0, np.pi / 2), (0.3, -1.2), (0.0, None)):
         f.init_particles(np.column_stack([np.full(m, 500.0), np.zeros(m), np.zeros(m)]))
         f.predict(DX, bend, turn)
@@ -271,7 +270,7 @@ def test_init_global_is_uniform_by_length_along_the_links():
     curve = np.array([[100.0, 300.0], [200.0, 250.0], [300.0, 350.0], [400.0, 300.0]])
     hmap = HybridMap.from_parts(node_xy, [0, 1, 2], [1, 2, 3], geometries=[None, None, curve])
     m = 30000
-    f = ContinuousFilter(hmap, NOISE_FREE, np.random.default_rng(3), m)
+    f = ContinuousFilter(hmap, cparams(NOISE_FREE, m), np.random.default_rng(3))
     f.init_global()
     link, x, dist = hmap.locate(f.xy)
     assert dist.max() < 1e-9  # on the network
@@ -291,12 +290,12 @@ def test_init_global_is_uniform_by_length_along_the_links():
 
 def test_init_known_at_a_node_with_unknown_direction():
     hmap, _ = corner_and_curve_map()
-    f = ContinuousFilter(hmap, NOISE_FREE, np.random.default_rng(0), 500)
-    f.init_known(StartPose(True, 1, 0.0, 0))  # node B, leaving west (to A) or north (to C)
+    f = ContinuousFilter(hmap, cparams(NOISE_FREE, 500), np.random.default_rng(0))
+    f.init_known(HybridPose(True, 1, 0.0, 0))  # node B, leaving west (to A) or north (to C)
     np.testing.assert_allclose(f.xy, np.tile([20.0, 0.0], (500, 1)))
     heads = set(np.round(f.theta, 9).tolist())
     assert heads == {round(float(wrap_angle(np.pi)), 9), round(np.pi / 2, 9)}
-    f.init_known(StartPose(False, 2, 7.5, -1))
+    f.init_known(HybridPose(False, 2, 7.5, -1))
     xy, h = hmap.point_on_link(2, 7.5)
     np.testing.assert_allclose(f.particles_xyt(), np.tile([*xy, wrap_angle(h + np.pi)], (500, 1)))
 
@@ -305,10 +304,10 @@ def test_bad_parameters_are_refused():
     hmap, _ = corner_and_curve_map()
     rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match="sigma_l"):
-        ContinuousFilter(hmap, {k: v for k, v in NOISE_FREE.items() if k != "sigma_l"}, rng, 10)
+        ContinuousFilter(hmap, cparams(dict(NOISE_FREE, sigma_l=float("nan")), 10), rng)
     with pytest.raises(ValueError, match="sigma_psi"):
-        ContinuousFilter(hmap, dict(NOISE_FREE, sigma_psi=-1.0), rng, 10)
+        ContinuousFilter(hmap, cparams(dict(NOISE_FREE, sigma_psi=-1.0), 10), rng)
     with pytest.raises(ValueError, match="noise_reading"):
-        ContinuousFilter(hmap, dict(NOISE_FREE, noise_reading="sd"), rng, 10)
-    with pytest.raises(ValueError, match="resampling"):
-        ContinuousFilter(hmap, NOISE_FREE, rng, 10, resampling="bogus")
+        ContinuousFilter(hmap, cparams(dict(NOISE_FREE, noise_reading="sd"), 10), rng)
+    with pytest.raises(ValueError, match="particles"):
+        ContinuousFilter(hmap, cparams(NOISE_FREE, 0), rng)

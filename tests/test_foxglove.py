@@ -17,7 +17,8 @@ from jsonschema import Draft202012Validator
 from mcap.reader import make_reader
 
 from pipeloc_cli.logs import schema as S
-from pipeloc_cli.logs.mcap_io import LogWriter, pose_in_frame, pose_in_frame_json, poses_in_frame_json, scene_update
+from pipeloc_cli.logs.foxglove import pose_in_frame, pose_in_frame_json, poses_in_frame_json, scene_update
+from pipeloc_cli.logs.writer import LogWriter
 from pipeloc_cli.network.mapfile import map_to_bytes
 from pipeloc_cli.network.model import HybridMap
 

@@ -7,9 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeloc_cli.filters.base import StartPose
+from pipeloc_cli.filters.base import Measurement
 from pipeloc_cli.filters.hybrid import HybridFilter
-from pipeloc_cli.network.model import HybridMap, wrap_angle
+from pipeloc_cli.network.model import HybridMap, HybridPose, wrap_angle
+
+from conftest import params
 
 QUIET = dict(sigma_psi=0.0, sigma_n=5.0, sigma_rho=1.0, sigma_g=5.0, epsilon_alpha=0.1, beta_p=0.0, beta_n=0.0)
 
@@ -27,16 +29,19 @@ def tee():
     return HybridMap.from_parts(xy, [1, 0, 3], [0, 2, 0])  # link 0: W->C, link 1: C->E, link 2: S->C
 
 
+def hparams(M, **kw):
+    """The hybrid filter's typed parameters: Table II under the variance reading, QUIET, then ``kw``."""
+    return params("hybrid", particles=M, **{"noise_reading": "variance", **QUIET, **kw})
+
+
 def filt(hmap, M=50, seed=0, **kw):
-    p = dict(QUIET)
-    p.update(kw)
-    return HybridFilter(hmap, p, np.random.default_rng(seed), M)
+    return HybridFilter(hmap, hparams(M, **kw), np.random.default_rng(seed))
 
 
 def test_particle_crosses_three_short_links_in_one_step():
     m = chain([1.0, 1.0, 1.0, 10.0])
     f = filt(m, M=4, mixture=False)
-    f.init_known(StartPose(False, 0, 0.5, 1))
+    f.init_known(HybridPose(False, 0, 0.5, 1))
     passed, arr = f._predict(4.0)  # 0.5 left in link 0, 1 + 1 in links 1 and 2, 1.5 into link 3
     assert np.all(passed == 3)
     assert np.all(f.idx == 3) and np.all(f.d == 1)
@@ -47,7 +52,7 @@ def test_particle_crosses_three_short_links_in_one_step():
 def test_backwards_particle_crosses_links_and_reaches_dead_end():
     m = chain([2.0, 2.0, 50.0])
     f = filt(m, M=3, mixture=False)
-    f.init_known(StartPose(False, 2, 1.0, -1))
+    f.init_known(HybridPose(False, 2, 1.0, -1))
     passed, _ = f._predict(4.0)  # 1 m to node 2, link 1 (2 m), 1 m into link 0 towards node 0
     assert np.all(passed == 2) and np.all(f.idx == 0) and np.all(f.d == -1)
     np.testing.assert_allclose(f.x, 1.0)
@@ -60,7 +65,7 @@ def test_eq18_motion_noise_variance():
     m = chain([1e6])
     M = 20000
     f = filt(m, M=M, sigma_psi=0.2, mixture=False)
-    f.init_known(StartPose(False, 0, 1000.0, 1))
+    f.init_known(HybridPose(False, 0, 1000.0, 1))
     f._predict(5.0)
     s = f.x - 1000.0
     var = 0.2 * 5.0
@@ -77,8 +82,8 @@ def test_eq19_transition_probability(xi):
     beta_p, eps = 0.2, 0.1
     f = filt(m, M=M, mixture=False, beta_p=beta_p, epsilon_alpha=eps)
     # Particles end the move xi metres before node 1 (x = 100 on link 0).
-    f.init_known(StartPose(False, 0, 100.0 - xi - 5.0, 1))
-    f.step(5.0, 0.0, None, True)
+    f.init_known(HybridPose(False, 0, 100.0 - xi - 5.0, 1))
+    f.step(Measurement(5.0, 0.0, None, True))
     trans = np.isclose(f.last_w_reg, 1 - beta_p)
     assert np.all(trans | np.isclose(f.last_w_reg, beta_p + eps))  # eq. 20: only the two values
     p = math.exp(-(xi**2) / (2 * 5.0**2))
@@ -90,9 +95,9 @@ def test_eq20_weights_node_detection():
     m = chain([100.0, 100.0])
     beta_p, eps = 0.15, 0.1
     f = filt(m, M=2, mixture=False, beta_p=beta_p, epsilon_alpha=eps, sigma_n=1e-3)
-    f.init_known(StartPose(False, 0, 50.0, 1))
+    f.init_known(HybridPose(False, 0, 50.0, 1))
     f.x[:] = [95.0, 40.0]  # one reaches node 1 exactly, one stays mid-link
-    f.step(5.0, 0.0, None, True)
+    f.step(Measurement(5.0, 0.0, None, True))
     np.testing.assert_allclose(f.last_w_reg, [1 - beta_p, beta_p + eps])
 
 
@@ -100,12 +105,12 @@ def test_eq21_weights_link_detection():
     m = chain([10.0, 100.0])
     beta_n, eps = 0.25, 0.1
     f = filt(m, M=3, mixture=False, beta_n=beta_n, epsilon_alpha=eps)
-    f.init_known(StartPose(False, 0, 0.0, 1))
+    f.init_known(HybridPose(False, 0, 0.0, 1))
     f.x[:] = [0.0, 8.0, 0.0]
     f.is_node[2] = True  # third particle leaves node 0 by link 0 (d = +1)
     f.idx[2] = 0
     f._any_node = True
-    f.step(5.0, 0.0, None, False)
+    f.step(Measurement(5.0, 0.0, None, False))
     # Stayed in its link: 1 - beta_n; passed node 1 unseen: beta_n + eps; came from a node: 1 - beta_n.
     np.testing.assert_allclose(f.last_w_reg, [1 - beta_n, beta_n + eps, 1 - beta_n])
 
@@ -116,8 +121,8 @@ def test_eq23_turn_at_a_tee_picks_the_matching_branch():
     sigma_rho = 0.3
     for turn, leave_link in [(-math.pi / 2, 2), (0.0, 1)]:
         f = filt(m, M=2000, mixture=False, sigma_n=1e-3, sigma_rho=sigma_rho)
-        f.init_known(StartPose(False, 0, 95.0, 1))
-        f.step(5.0, 0.0, turn, True)
+        f.init_known(HybridPose(False, 0, 95.0, 1))
+        f.step(Measurement(5.0, 0.0, turn, True))
         w = f.last_w_reg
         # eq. 23 averaged over the two other branches: heading error 0 for one, pi/2 for the other.
         expected = 0.5 * (1 + math.exp(-((math.pi / 2) ** 2) / (2 * sigma_rho**2)))
@@ -132,8 +137,8 @@ def test_eq23_turn_at_a_tee_picks_the_matching_branch():
 def test_eq23_backwards_transition_gets_one_half():
     m = tee()
     f = filt(m, M=200, mixture=False, sigma_n=1e4)
-    f.init_known(StartPose(False, 1, 0.0, 1))  # leaving the centre eastwards; node 0 stays behind
-    f.step(1.0, 0.0, 0.3, True)
+    f.init_known(HybridPose(False, 1, 0.0, 1))  # leaving the centre eastwards; node 0 stays behind
+    f.step(Measurement(1.0, 0.0, 0.3, True))
     # With sigma_n = 10 km every particle 1 m past the centre transitions (eq. 19: p = 1 - 5e-9) ...
     assert f.is_node.all() and np.all(f.idx == 0)
     # ... backwards: weight 1/2 (eq. 23, d > 0), still leaving by the link it was in.
@@ -144,7 +149,7 @@ def test_eq23_backwards_transition_gets_one_half():
 def test_mixture_proposals_cover_every_direction_of_adjacent_nodes():
     m = tee()
     f = filt(m, M=10, mixture=True, sigma_n=5.0, sigma_g=5.0)
-    f.init_known(StartPose(False, 0, 40.0, 1))
+    f.init_known(HybridPose(False, 0, 40.0, 1))
     L = f._L[f.idx]
     p_node, p_d, p_w = f._proposals(f.idx, f.x, L, 0.0)
     # Link 0 joins nodes 1 (degree 1) and 0 (degree 3): 2 * (1 + 3) proposals.
@@ -161,7 +166,7 @@ def test_mixture_proposals_cover_every_direction_of_adjacent_nodes():
 def test_mixture_proposes_only_where_the_weight_is_not_negligible():
     m = tee()
     f = filt(m, M=10, mixture=True)
-    f.init_known(StartPose(False, 0, 99.0, 1))
+    f.init_known(HybridPose(False, 0, 99.0, 1))
     p_node, _, _ = f._proposals(f.idx, f.x, f._L[f.idx], 0.0)
     assert set(p_node.tolist()) == {0}  # node 1 lies 99 m behind every particle
 
@@ -170,18 +175,18 @@ def test_noise_free_motion_tracks_exactly():
     """A robot driving W -> centre -> S with exact odometry and turns: the estimate is the truth."""
     m = tee()
     f = filt(m, M=100, sigma_rho=0.05, sigma_n=1.0)
-    f.init_known(StartPose(False, 0, 0.0, 1))
+    f.init_known(HybridPose(False, 0, 0.0, 1))
     for k in range(19):
-        e = f.step(5.0, 0.0, None, False)
+        e = f.step(Measurement(5.0, 0.0, None, False))
         assert (e.is_node, e.index, e.d) == (False, 0, 1)
         assert e.x == pytest.approx(5.0 * (k + 1))
-    e = f.step(5.0, 0.0, -math.pi / 2, True)  # arrive at the centre, turn right onto the stem
+    e = f.step(Measurement(5.0, 0.0, -math.pi / 2, True))  # arrive at the centre, turn right onto the stem
     assert e.is_node and e.index == 0
     assert m.adj_link[m.adj_ptr[0] + e.d - 1] == 2
     assert (e.gx, e.gy) == (0.0, 0.0)
     assert e.theta == pytest.approx(-math.pi / 2)
     for k in range(10):
-        e = f.step(5.0, 0.0, None, False)
+        e = f.step(Measurement(5.0, 0.0, None, False))
         assert (e.is_node, e.index, e.d) == (False, 2, -1)  # link 2 runs S -> C: travelling against it
         assert e.x == pytest.approx(100.0 - 5.0 * (k + 1))
         assert (e.gx, e.gy) == pytest.approx((0.0, -5.0 * (k + 1)))
@@ -190,9 +195,9 @@ def test_noise_free_motion_tracks_exactly():
 def test_weights_never_nan_and_collapse_recovers():
     m = tee()
     f = filt(m, M=30, epsilon_alpha=0.0, beta_p=0.0, sigma_rho=1e-6, mixture=False, sigma_n=1e-3)
-    f.init_known(StartPose(False, 0, 10.0, 1))
+    f.init_known(HybridPose(False, 0, 10.0, 1))
     # A node detection where no particle can be at a node: every weight is beta_p + eps = 0.
-    e = f.step(5.0, 0.0, 1.0, True)
+    e = f.step(Measurement(5.0, 0.0, 1.0, True))
     assert f.n_recoveries == 1
     assert np.isfinite([e.x, e.gx, e.gy, e.theta, e.spread]).all()
 
@@ -203,7 +208,7 @@ def test_determinism_for_a_seed():
     for _ in range(2):
         f = filt(m, M=200, seed=7, sigma_psi=0.3, sigma_rho=1.0)
         f.init_global()
-        out = [f.step(5.0, 0.0, (0.0 if k % 7 == 6 else None), k % 7 == 6) for k in range(60)]
+        out = [f.step(Measurement(5.0, 0.0, (0.0 if k % 7 == 6 else None), k % 7 == 6)) for k in range(60)]
         runs.append(out)
     assert runs[0] == runs[1]
 
@@ -221,10 +226,10 @@ def test_particles_stay_on_the_network(seed, steps):
         [1, 2, 3, 0, 4, 4, 2],
         geometries=[None, None, None, None, [[30, 0], [45, 10], [60, 0]], None, [[30, 30], [40, 40], [30, 40], [30, 30]]],
     )
-    f = HybridFilter(m, dict(QUIET, sigma_psi=0.5), np.random.default_rng(seed), 64)
+    f = HybridFilter(m, hparams(64, sigma_psi=0.5), np.random.default_rng(seed))
     f.init_global()
     for dx, z, turn in steps:
-        e = f.step(dx, 0.0, turn if z else None, z)
+        e = f.step(Measurement(dx, 0.0, turn if z else None, z))
         links = ~f.is_node
         assert np.all((f.x[links] >= 0) & (f.x[links] <= m.link_length[f.idx[links]] + 1e-9))
         assert np.all(np.abs(f.d[links]) == 1)
@@ -240,7 +245,7 @@ def test_kidnapped_robot_relocalizes_with_mixture_sampling():
     trajectories, and fails more often without it."""
     from pipeloc_cli.network.mapfile import read_map
     from pipeloc_cli.sim import robot
-    from pipeloc_cli.sim.scenario import load_scenario, resolved_filter_params
+    from pipeloc_cli.scenario import load_scenario
 
     m = read_map("maps/l-town.map")
     sc = load_scenario(None)
@@ -254,14 +259,13 @@ def test_kidnapped_robot_relocalizes_with_mixture_sampling():
         if ahead["element"] != "link" or ahead["index"] == start.index:
             continue  # not on another link: no kidnapping to recover from
         trials += 1
-        wrong = StartPose(False, ahead["index"], ahead["x"], ahead["d"])
+        wrong = HybridPose(False, ahead["index"], ahead["x"], ahead["d"])
         for mixture in (True, False):
-            p = dict(resolved_filter_params(sc, "hybrid"), mixture=mixture)
-            f = HybridFilter(m, p, np.random.default_rng(1000 + seed), 100)
+            f = HybridFilter(m, params("hybrid", sc, mixture=mixture, particles=100), np.random.default_rng(1000 + seed))
             f.init_known(wrong)
             err = []
             for meas, truth in data:
-                e = f.step(meas["dx"], meas["bend"], meas["turn"], meas["z"] == "node")
+                e = f.step(Measurement(meas["dx"], meas["bend"], meas["turn"], meas["z"] == "node"))
                 err.append(math.hypot(e.gx - truth["gx"], e.gy - truth["gy"]))
             ok[mixture] += bool(np.all(np.array(err[-60:]) < 25.0))
     assert trials >= 10

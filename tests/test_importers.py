@@ -12,8 +12,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pipeloc_cli.errors import InputError
-from pipeloc_cli.network.importers import FOOT, read_network
-from pipeloc_cli.network.simplify import import_network, simplify
+from pipeloc_cli.network.importers import read_network
+from pipeloc_cli.network.importers.raw import FOOT
+from pipeloc_cli.network.importers import import_network
+from pipeloc_cli.network.simplify import simplify
 
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ROOT / "maps"

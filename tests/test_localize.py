@@ -6,8 +6,9 @@ import pytest
 from click.testing import CliRunner
 
 from pipeloc_cli.cli import main
-from pipeloc_cli.localization import LocalizeSpec, localize_log
-from pipeloc_cli.logs.mcap_io import LogWriter, open_log
+from pipeloc_cli.flows.localize import LocalizeSpec, localize_log
+from pipeloc_cli.logs.reader import open_log
+from pipeloc_cli.logs.writer import LogWriter
 
 TINY = "maps/tiny.map"
 LTOWN = "maps/l-town.map"
@@ -42,14 +43,14 @@ def test_filters_never_read_ground_truth(log, tmp_path):
     bare = tmp_path / "bare.mcap"
     strip_truth(log, bare)
     assert all(s.truth is None for s in open_log(bare).steps())
-    spec = LocalizeSpec(filters=("hybrid",), particles=200)
+    spec = LocalizeSpec(filters=("hybrid", "continuous"), overrides=("filters.hybrid.particles=200",))
     outs = []
     for src in (log, bare):
         buf = io.BytesIO()
         localize_log(str(src), buf, spec)
         outs.append(estimates(io.BytesIO(buf.getvalue())))
     assert outs[0] == outs[1]
-    assert len(outs[0]) == 300 and all("hybrid" in e for _, e in outs[0])
+    assert len(outs[0]) == 300 and all(set(e) == {"hybrid", "continuous"} for _, e in outs[0])
 
 
 def test_same_seed_gives_byte_identical_output(log, tmp_path):

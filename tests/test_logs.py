@@ -19,7 +19,8 @@ from mcap.writer import Writer
 
 from pipeloc_cli.errors import InputError, TruncatedLogError
 from pipeloc_cli.logs import schema as S
-from pipeloc_cli.logs.mcap_io import LogWriter, RawMessage, open_log
+from pipeloc_cli.logs.reader import RawMessage, open_log
+from pipeloc_cli.logs.writer import LogWriter
 from pipeloc_cli.logs.summary import summarize_log
 from pipeloc_cli.network.mapfile import map_hash, map_to_bytes
 from pipeloc_cli.network.model import HybridMap

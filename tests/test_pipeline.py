@@ -21,10 +21,11 @@ import pytest
 from click.testing import CliRunner
 
 from pipeloc_cli.cli import main
-from pipeloc_cli.logs.mcap_io import LogWriter, open_log
+from pipeloc_cli.logs.reader import open_log
+from pipeloc_cli.logs.writer import LogWriter
 from pipeloc_cli.network.mapfile import map_to_bytes
 from pipeloc_cli.network.model import HybridMap
-from pipeloc_cli.sim.scenario import load_scenario
+from pipeloc_cli.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 LTOWN = ROOT / "maps" / "l-town.map"

@@ -8,8 +8,9 @@ import pytest
 from click.testing import CliRunner
 
 from pipeloc_cli.cli import main
-from pipeloc_cli.plots import FILTER_STYLE, read_tracks, track_errors
-from pipeloc_cli.scoring import score_log
+from pipeloc_cli.flows.plot import read_tracks
+from pipeloc_cli.plots.log import FILTER_STYLE, track_errors
+from pipeloc_cli.flows.score import score_log
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "maps" / "tiny.map"

@@ -11,10 +11,10 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from pipeloc_cli.errors import ScenarioError
-from pipeloc_cli.filters.base import StartPose
+from pipeloc_cli.network.model import HybridPose
 from pipeloc_cli.network.model import HybridMap, wrap_angle
 from pipeloc_cli.sim.robot import draw_start, run
-from pipeloc_cli.sim.scenario import load_scenario
+from pipeloc_cli.scenario import load_scenario
 
 P = 1e-6  # two-sided tail probability of every statistical bound below
 
@@ -89,7 +89,7 @@ def random_map(rng):
 @pytest.mark.parametrize("reading, sigma_x, variance", [("variance", 0.3, 0.3 * 5.0), ("std", 0.1, (0.1 * 5.0) ** 2)])
 def test_gaussian_steps_have_the_eq3_variance(reading, sigma_x, variance):
     n = 4000
-    out = simulate(straight(), scenario(reading, sigma_x=sigma_x), n, StartPose(False, 0, 0.0, 1))
+    out = simulate(straight(), scenario(reading, sigma_x=sigma_x), n, HybridPose(False, 0, 0.0, 1))
     v = np.array([t["distance"] for _, t in out]) - 5.0
     assert all(m["dx"] == 5.0 and m["z"] == "link" and m["turn"] is None for m, _ in out)
     assert chi2_ok(np.sum(v**2) / variance, n)
@@ -102,7 +102,7 @@ def test_gaussian_steps_have_the_eq3_variance(reading, sigma_x, variance):
 def test_integrated_uniform_noise_follows_eq4():
     n, k_v, u_x = 20000, 0.8, 1.0
     s = scenario(motion_noise="uniform", k_v=k_v, u_x=u_x)
-    out = simulate(straight(), s, n, StartPose(False, 0, 0.0, 1))
+    out = simulate(straight(), s, n, HybridPose(False, 0, 0.0, 1))
     v = np.array([t["distance"] for _, t in out]) - 5.0
     assert all(m["dx"] == 5.0 for m, _ in out)
     # innovations: v_t = k_v v_{t-1} + (1 - k_v) u_t with v_0 = 0, u_t ~ U[-u_x, u_x]
@@ -124,7 +124,7 @@ def test_integrated_uniform_noise_follows_eq4():
 @pytest.mark.parametrize("reading", ["variance", "std"])
 def test_turn_noise_at_right_angle_turns(reading):
     sigma_theta = 0.1
-    out = simulate(square(), scenario(reading, sigma_theta=sigma_theta), 6000, StartPose(False, 0, 3.0, 1))
+    out = simulate(square(), scenario(reading, sigma_theta=sigma_theta), 6000, HybridPose(False, 0, 3.0, 1))
     w, prev = [], out[0][1]["theta"]
     for m, t in out[1:]:
         if t["event"] == "node":
@@ -144,7 +144,7 @@ def test_bends_along_a_polyline_each_get_eq5_noise(d):
     sigma_theta = 0.2
     side = 10.0
     m = square_loop(side)
-    out = simulate(m, scenario(sigma_theta=sigma_theta), 8000, StartPose(False, 0, 1.0, d))
+    out = simulate(m, scenario(sigma_theta=sigma_theta), 8000, HybridPose(False, 0, 1.0, d))
     verts = np.array([side, 2 * side, 3 * side])
     p = 1.0
     e2, count = 0.0, 0
@@ -174,7 +174,7 @@ def test_bends_along_a_polyline_each_get_eq5_noise(d):
 def test_shortened_step_odometry_noise_scales_with_the_step():
     # sides of 12 m: the step that stops at a corner is about 2 m; small noise so odometry is never clipped at 0
     sigma_x = 0.02
-    out = simulate(square(), scenario(sigma_x=sigma_x), 8000, StartPose(False, 0, 0.0, 1))
+    out = simulate(square(), scenario(sigma_x=sigma_x), 8000, HybridPose(False, 0, 0.0, 1))
     z = [
         (m["dx"] - t["distance"]) / math.sqrt(sigma_x * t["distance"])
         for m, t in out
@@ -187,7 +187,7 @@ def test_shortened_step_odometry_noise_scales_with_the_step():
 
 def test_shortened_step_under_uniform_noise_carries_the_scaled_bias():
     u_x, dx = 1.0, 5.0
-    out = simulate(square(), scenario(motion_noise="uniform", u_x=u_x), 3000, StartPose(False, 0, 0.0, 1))
+    out = simulate(square(), scenario(motion_noise="uniform", u_x=u_x), 3000, HybridPose(False, 0, 0.0, 1))
     nodes = [(m["dx"], t["distance"]) for m, t in out if t["event"] == "node"]
     assert len(nodes) > 300
     for odo, r in nodes:
@@ -197,7 +197,7 @@ def test_shortened_step_under_uniform_noise_carries_the_scaled_bias():
 # ------------------------------------------------------- detection errors
 def test_false_positive_rate():
     n, beta_p = 20000, 0.2
-    out = simulate(straight(), scenario(beta_p=beta_p), n, StartPose(False, 0, 0.0, 1))
+    out = simulate(straight(), scenario(beta_p=beta_p), n, HybridPose(False, 0, 0.0, 1))
     fp = [(m, t) for m, t in out if t["event"] == "false_positive"]
     assert binom_ok(len(fp), n, beta_p)
     for m, t in fp:
@@ -209,7 +209,7 @@ def test_false_positive_rate():
 
 def test_false_negative_rate_and_missed_turns_unmeasured():
     beta_n = 0.3
-    out = simulate(square(side=12.0), scenario(beta_n=beta_n), 6000, StartPose(False, 0, 0.0, 1))
+    out = simulate(square(side=12.0), scenario(beta_n=beta_n), 6000, HybridPose(False, 0, 0.0, 1))
     # sides of 12 m and steps below 12 m: a step meets at most one corner
     assert max(t["distance"] for _, t in out) < 12.0
     missed = [(m, t) for m, t in out if t["event"] == "missed_node"]
@@ -225,14 +225,14 @@ def test_false_negative_rate_and_missed_turns_unmeasured():
 
 
 def test_no_detection_errors_at_zero_rates():
-    out = simulate(square(), scenario(), 2000, StartPose(False, 0, 0.0, 1))
+    out = simulate(square(), scenario(), 2000, HybridPose(False, 0, 0.0, 1))
     assert {t["event"] for _, t in out} == {"node", "none"}
 
 
 # ------------------------------------------------------------ topology
 def test_dead_end_turns_back_by_pi():
     m = dead_ends(12.0)
-    out = simulate(m, scenario(sigma_theta=0.0), 300, StartPose(False, 0, 6.0, 1))
+    out = simulate(m, scenario(sigma_theta=0.0), 300, HybridPose(False, 0, 6.0, 1))
     prev = out[0][1]
     n_nodes = 0
     for meas, t in out[1:]:
@@ -335,7 +335,7 @@ def test_random_start_is_uniform_over_length():
 def test_given_start_is_checked_against_the_map():
     m = HybridMap.from_parts([[0, 0], [10, 0]], [0], [1], link_id=["Pipe1"])
     s = load_scenario(overrides=["start={link: Pipe1, x: 2.5, d: -1}"])
-    assert draw_start(m, s, np.random.default_rng(0)) == StartPose(False, 0, 2.5, -1)
+    assert draw_start(m, s, np.random.default_rng(0)) == HybridPose(False, 0, 2.5, -1)
     with pytest.raises(ScenarioError, match=r"^start\.link: no link 'Pipe2' in the map \(did you mean 'Pipe1'\?\)"):
         draw_start(m, load_scenario(overrides=["start.link=Pipe2"]), np.random.default_rng(0))
     with pytest.raises(ScenarioError, match=r"^start\.link: no link 'X' in the map$"):
@@ -346,7 +346,7 @@ def test_given_start_is_checked_against_the_map():
 
 def test_start_at_a_node_leaves_by_its_incidence():
     m = square()
-    out = simulate(m, scenario(), 1, StartPose(True, 0, 0.0, 2))
+    out = simulate(m, scenario(), 1, HybridPose(True, 0, 0.0, 2))
     slot = int(m.adj_ptr[0]) + 1
     assert out[0][1]["index"] == int(m.adj_link[slot])
 
@@ -366,7 +366,7 @@ def test_same_seed_same_trajectory():
 
 
 def test_run_is_a_lazy_generator():
-    it = run(straight(), scenario(), np.random.default_rng(0), 10**15, StartPose(False, 0, 0.0, 1))
+    it = run(straight(), scenario(), np.random.default_rng(0), 10**15, HybridPose(False, 0, 0.0, 1))
     assert inspect.isgenerator(it)
     first = [next(it) for _ in range(3)]
     assert [m["step"] for m, _ in first] == [1, 2, 3]
@@ -389,7 +389,7 @@ def test_missed_count_matches_the_false_negative_rate():
 
     from pipeloc_cli.network.mapfile import read_map
     from pipeloc_cli.sim import robot as R
-    from pipeloc_cli.sim.scenario import load_scenario
+    from pipeloc_cli.scenario import load_scenario
 
     m = read_map("maps/l-town.map")
     beta_n = 0.3

@@ -1,5 +1,6 @@
 """Scenario loading, validation, expressions and --set overrides."""
 
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
@@ -7,14 +8,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pipeloc_cli.errors import ScenarioError
-from pipeloc_cli.sim.scenario import (
-    apply_overrides,
-    default_path,
-    load_scenario,
-    parse_expression,
-    resolved_filter_params,
-    robot_params,
-)
+from pipeloc_cli.scenario import SYMBOLS, apply_overrides, default_path, filter_params, load_scenario
+from pipeloc_cli.values import parse_expression
+
+
+def resolved(scenario, name) -> dict:
+    return asdict(filter_params(scenario, name))
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -41,7 +40,7 @@ def test_default_is_tables_I_and_II():
     assert s["map"] == {"dx_M": 0.0, "k_M": 0.01}
     # Table II, 1D: sigma_psi = 1.2 sigma_x, sigma_n = dx, sigma_omega (our sigma_rho) = 10 sigma_theta,
     # sigma_g = "5x m" read as 5 dx (docs/algorithms.md)
-    h = resolved_filter_params(s, "hybrid")
+    h = resolved(s, "hybrid")
     assert h == pytest.approx(
         {
             "particles": 100,
@@ -52,11 +51,13 @@ def test_default_is_tables_I_and_II():
             "epsilon_alpha": 0.1,
             "mixture": True,
             "mixture_weight": 1.0,
+            "beta_p": 0.0,
+            "beta_n": 0.0,
             "noise_reading": "variance",
         }
     )
     # Table II, 2D: sigma_psi = 1.2 sigma_x, sigma_omega = 1.2 sigma_theta, 0.1 rad, sigma_l = sigma_n = dx
-    c = resolved_filter_params(s, "continuous")
+    c = resolved(s, "continuous")
     assert c == pytest.approx(
         {
             "particles": 100,
@@ -73,8 +74,8 @@ def test_default_is_tables_I_and_II():
 def test_map_error_overrides_apply_only_under_distortion():
     s = load_scenario(overrides=["map.dx_M=5"])
     # section V: sigma_psi = 0.4, sigma_omega = 0.2, sigma_l = 10, sigma_n = 10, sigma_rho = 2.5
-    h = resolved_filter_params(s, "hybrid")
-    c = resolved_filter_params(s, "continuous")
+    h = resolved(s, "hybrid")
+    c = resolved(s, "continuous")
     assert (h["sigma_psi"], h["sigma_n"], h["sigma_rho"], h["sigma_g"]) == pytest.approx((0.4, 10, 2.5, 25.0))
     assert (c["sigma_psi"], c["sigma_omega"], c["sigma_l"], c["sigma_n"]) == pytest.approx((0.4, 0.2, 10, 10))
     assert "sigma_omega" not in h and "sigma_rho" not in c
@@ -82,7 +83,7 @@ def test_map_error_overrides_apply_only_under_distortion():
 
 def test_expressions_follow_the_robot_section():
     s = load_scenario(overrides=["robot.sigma_x=0.5", "robot.dx=4", "robot.sigma_theta=0.3"])
-    h = resolved_filter_params(s, "hybrid")
+    h = resolved(s, "hybrid")
     assert h["sigma_psi"] == pytest.approx(1.2 * 0.5)
     assert h["sigma_n"] == 4.0 and h["sigma_g"] == 5 * 4.0
     assert h["sigma_rho"] == pytest.approx(10 * 0.3)
@@ -94,7 +95,7 @@ def test_expressions_follow_the_robot_section():
     [("1.2 * sigma_x", 1.2, "sigma_x"), ("dx", 1.0, "dx"), ("sigma_theta*10", 10.0, "sigma_theta"), ("2.5e-1*u_x", 0.25, "u_x")],
 )
 def test_parse_expression(text, factor, symbol):
-    assert parse_expression(text) == (pytest.approx(factor), symbol)
+    assert parse_expression(text, SYMBOLS) == (pytest.approx(factor), symbol)
 
 
 @pytest.mark.parametrize(
@@ -110,7 +111,7 @@ def test_expression_resolving_out_of_range_names_the_filter_key():
         load_scenario(overrides=["robot.sigma_theta=0"])
     # with a number instead, a noise-free gyro is fine
     s = load_scenario(overrides=["robot.sigma_theta=0", "filters.hybrid.sigma_rho=0.5"])
-    assert resolved_filter_params(s, "continuous")["sigma_omega"] == 0.0
+    assert resolved(s, "continuous")["sigma_omega"] == 0.0
 
 
 BAD = [
@@ -243,7 +244,7 @@ RATE_KEYS = ["robot.beta_p", "robot.beta_n"]
 @given(key=st.sampled_from(RATE_KEYS), value=st.floats(0, 1))
 def test_any_rate_in_range_is_kept(key, value):
     s = load_scenario(overrides=[f"{key}={value!r}"])
-    assert robot_params(s)[key.split(".")[1]] == value
+    assert s["robot"][key.split(".")[1]] == value
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
@@ -256,6 +257,9 @@ def test_any_rate_out_of_range_names_the_key(key, value):
         load_scenario(overrides=[f"{key}={value!r}"])
 
 
-def test_robot_params_has_noise_reading():
-    p = robot_params(load_scenario(overrides=["noise_reading=std"]))
-    assert p["noise_reading"] == "std" and p["dx"] == 5.0
+def test_filter_params_take_the_detector_rates_and_the_noise_reading():
+    """Eq. 20-21 weigh with the robot's beta_p, beta_n; every filter reads the scenario's noise_reading."""
+    s = load_scenario(overrides=["noise_reading=std", "robot.beta_p=0.03", "robot.beta_n=0.07"])
+    h = filter_params(s, "hybrid")
+    assert (h.beta_p, h.beta_n, h.noise_reading) == (0.03, 0.07, "std")
+    assert filter_params(s, "continuous").noise_reading == "std"

@@ -10,10 +10,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeloc_cli.network.importers import RawNetwork, _flatten_geometries
+from pipeloc_cli.network.importers.raw import RawNetwork, _flatten_geometries
 from pipeloc_cli.network.mapfile import map_to_bytes
 from pipeloc_cli.network.model import wrap_angle
-from pipeloc_cli.network.simplify import import_network, simplify
+from pipeloc_cli.network.importers import import_network
+from pipeloc_cli.network.simplify import simplify
 
 MAPS = Path(__file__).resolve().parent.parent / "maps"
 

@@ -16,14 +16,14 @@ from jsonschema import Draft202012Validator
 from mcap.reader import make_reader
 
 from pipeloc_cli.cli import main
-from pipeloc_cli.simulation import trajectory_seed
+from pipeloc_cli.seeds import simulated_trajectory as trajectory_seed
 from pipeloc_cli.errors import TruncatedLogError
 from pipeloc_cli.logs import schema as S
-from pipeloc_cli.logs.mcap_io import open_log
+from pipeloc_cli.logs.reader import open_log
 from pipeloc_cli.network.distortion import distort
 from pipeloc_cli.network.mapfile import map_hash, read_map
 from pipeloc_cli.sim import robot
-from pipeloc_cli.sim.scenario import load_scenario
+from pipeloc_cli.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = REPO / "maps" / "tiny.map"
@@ -61,7 +61,7 @@ def test_same_seed_same_bytes_other_seed_other_bytes(tmp_path):
 
 def test_stdout_through_a_real_pipe_reads_the_same_steps(tmp_path):
     sim(tmp_path / "f.mcap", "--seed", 5)
-    code = ("import sys, json; from pipeloc_cli.logs.mcap_io import open_log; r = open_log(sys.stdin.buffer); "
+    code = ("import sys, json; from pipeloc_cli.logs.reader import open_log; r = open_log(sys.stdin.buffer); "
             "print(json.dumps([[s.step, s.measurement, s.truth] for s in r.steps()] + [r.metadata['seed']]))")
     p1 = subprocess.Popen(PIPELOC + ["simulate", "--map", str(TINY), "--steps", "200", "--seed", "5", "-o", "-"],
                           stdout=subprocess.PIPE)

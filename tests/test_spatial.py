@@ -17,8 +17,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeloc_cli.filters import spatial
-from pipeloc_cli.filters.spatial import CandidateGrid, MapDistance, nearest_link_distance, nearest_node_distance
+from pipeloc_cli.network import geometry as spatial
+from pipeloc_cli.network.geometry import CandidateGrid, MapDistance, nearest_link_distance, nearest_node_distance
 from pipeloc_cli.network.model import HybridMap
 
 

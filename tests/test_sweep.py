@@ -15,15 +15,9 @@ from click.testing import CliRunner
 
 from pipeloc_cli.cli import main
 from pipeloc_cli.errors import PipelocError
-from pipeloc_cli.experiments import (
-    RESULTS,
-    RUN_COLUMNS,
-    TIMING_COLUMNS,
-    load_sweep,
-    median_table,
-    read_results,
-    run_sweep,
-)
+from pipeloc_cli.flows.sweep import load_sweep, run_sweep
+from pipeloc_cli.flows.sweep.results import RESULTS, RUN_COLUMNS, TIMING_COLUMNS, read_results
+from pipeloc_cli.flows.sweep.summary import median_table
 
 LTOWN = Path(__file__).resolve().parents[1] / "maps" / "l-town.map"
 
@@ -132,7 +126,7 @@ def test_the_fig4_sweep_is_the_papers_grid():
     quick = load_sweep(Path("scenarios") / "fig4.yaml", trajectories=2, steps=100)
     assert (quick.trajectories, quick.steps, len(quick.jobs())) == (2, 100, 2 * 12)
     # Each panel's first condition is Table I (the uniform panel: Table I's u_x under eq. 4).
-    from pipeloc_cli.sim.scenario import default_scenario
+    from pipeloc_cli.scenario import default_scenario
 
     firsts = [conds[0].scenario for _, conds in full.panels]
     default = {k: default_scenario()[k] for k in ("robot", "map")}
@@ -310,8 +304,9 @@ def test_cli_prints_the_median_table(reference, tmp_path):
 
 # ------------------------------------------------------------------ Fig. 4
 def test_fig4_draws_one_violin_per_cell_with_its_median(reference, tmp_path):
-    from pipeloc_cli.experiments import load_sweep_dir
-    from pipeloc_cli.sweep_plots import fig4_figure, plot_fig4
+    from pipeloc_cli.flows.plot import plot_sweep as plot_fig4
+    from pipeloc_cli.flows.sweep.summary import load_sweep_dir
+    from pipeloc_cli.plots.sweep import fig4_figure
 
     sw, run = reference
     resolved, rows = load_sweep_dir(run.out_dir)

@@ -1,40 +1,54 @@
-"""What every filter shares: the estimate record and the step interface.
+"""What every filter shares: the measurement and estimate records, typed parameters, the Filter protocol.
 
-A filter sees a map, its parameters, a random generator and one step of
-measurements at a time; it never reads logs, ground truth or the simulator,
-so it runs the same on a log, on a live robot or inside a sweep.
+A filter sees a map, its typed parameters, a random generator and one step
+of measurements at a time; it never reads logs, ground truth or the
+simulator, so it runs the same on a log, on a live robot or inside a sweep.
 
-Each step's measurements (see docs/log-format.md):
+One step's measurements (docs/log-format.md), :class:`Measurement`:
 
 - ``dx``: odometry distance of the step (m), eq. 3 / 18 / 14;
-- ``bend``: gyro heading change while moving along the pipe (rad), decision 9;
+- ``bend``: gyro heading change while moving along the pipe (rad), D9 of docs/decisions.md;
 - ``turn``: gyro heading change of the turn at a detected node (rad), eq. 5,
   or None when no turn was measured (z = L, or a missed node);
 - ``z_node``: the binary detection, True for z = N, False for z = L.
+
+Parameters are a frozen dataclass per filter (``Filter.Params``). Each field
+is either a key of the filter's section of the scenario (:func:`param`, with
+the rule its value must satisfy; the default lives in the bundled
+``default.yaml`` only) or a value the filter takes from elsewhere in the
+scenario (:func:`from_scenario`, e.g. the detector's ``beta_p`` that eq. 20
+weighs with). :mod:`pipeloc_cli.scenario` builds the scenario schema and the
+parameter objects from these declarations.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
+from typing import ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+from ..network.model import HybridMap, HybridPose
+from ..values import Check
 
 
-@dataclass(frozen=True)
-class StartPose:
-    """A hybrid pose in the filter's map: element kind, index, distance, direction (eq. 1)."""
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    """What the robot senses in one time step."""
 
-    is_node: bool
-    index: int
-    x: float
-    d: int
+    dx: float
+    bend: float = 0.0
+    turn: float | None = None
+    z_node: bool = False
 
 
 @dataclass(frozen=True)
 class Estimate:
     """One step's estimate: hybrid pose (eq. 1), global pose (eq. 2), spread (m).
 
-    ``spread`` is how concentrated the particles are around the estimate: the
+    ``spread`` is how concentrated the belief is around the estimate: the
     weighted median distance of the particles to it, in metres. Small when
-    the filter is confident; used later for error detection.
+    the filter is confident.
     """
 
     is_node: bool
@@ -47,6 +61,7 @@ class Estimate:
     spread: float
 
     def to_message(self, step: int) -> dict:
+        """The pipeloc.Estimate message of this estimate at ``step`` (docs/log-format.md)."""
         return {
             "step": step,
             "element": "node" if self.is_node else "link",
@@ -58,3 +73,54 @@ class Estimate:
             "theta": float(self.theta),
             "spread": float(self.spread),
         }
+
+
+# ------------------------------------------------------------ typed parameters
+def param(check: Check, doc: str, *, expression: bool = True):
+    """A field that is a key of the filter's scenario section, checked by ``check``.
+
+    ``expression``: the value may be written "FACTOR * SYMBOL" over the robot's keys.
+    """
+    return field(metadata={"check": check, "doc": doc, "expression": expression})
+
+
+def from_scenario(key: str, doc: str):
+    """A field the filter takes from another scenario key (dotted, e.g. ``robot.beta_p``)."""
+    return field(metadata={"from": key, "doc": doc})
+
+
+def scenario_keys(params_cls) -> dict:
+    """{key: dataclass field} of the keys a Params class reads from its scenario section."""
+    return {f.name: f for f in fields(params_cls) if "check" in f.metadata}
+
+
+# ---------------------------------------------------------------- the protocol
+@runtime_checkable
+class Filter(Protocol):
+    """A localization filter over a :class:`~pipeloc_cli.network.model.HybridMap`.
+
+    Construction: ``cls(hmap, params, rng)`` with ``params`` an instance of
+    ``cls.Params``. Then one of :meth:`init_known` / :meth:`init_global`, and
+    :meth:`step` once per time step. Counters are plain attributes set in
+    ``__init__`` and read by the filtering loop: ``n_recoveries`` (steps whose
+    weights all vanished and were reset).
+    """
+
+    name: ClassVar[str]
+    Params: ClassVar[type]
+    params: object
+    n_recoveries: int
+
+    def __init__(self, hmap: HybridMap, params, rng: np.random.Generator) -> None: ...
+
+    def init_known(self, pose: HybridPose) -> None:
+        """All the belief at a known pose of the map."""
+
+    def init_global(self) -> None:
+        """Belief uniform over the network (unknown start)."""
+
+    def step(self, m: Measurement) -> Estimate:
+        """One time step: predict with ``m.dx``/``m.bend``/``m.turn``, update with ``m.z_node``, estimate."""
+
+    def particles_xyt(self, n: int | None = None) -> np.ndarray:
+        """(K, 3) global poses of the particles (or of at most ``n`` of them), for Foxglove."""

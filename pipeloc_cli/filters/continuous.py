@@ -7,13 +7,13 @@ paper's four steps, all vectorized over the M particles:
    turn by ``dtheta + omega``, with ``psi ~ N(0, sigma_psi dx)`` and
    ``omega ~ N(0, sigma_omega |dtheta| + sigma_omega_min)``.
 
-   *Noise reading* (decision 1, ``params["noise_reading"]``, the same switch
+   *Noise reading* (D1, ``params.noise_reading``, the same switch
    as the robot's): with ``"variance"`` those expressions are variances
    (``sigma_psi`` in m^2/m, ``sigma_omega`` in rad^2/rad, ``sigma_omega_min``
    in rad^2); with ``"std"`` they are standard deviations (``sigma_psi dx``
    in m, ...).
 
-   *Curved pipes* (decision 9). The gyro reports the heading change of the
+   *Curved pipes* (D9). The gyro reports the heading change of the
    step in two parts: ``bend``, while moving along the pipe's geometry, and
    ``turn``, at the detected node where the step ends (None: no turn). The
    filter reads the bend as taken half-way through the move: half the step
@@ -30,10 +30,10 @@ paper's four steps, all vectorized over the M particles:
    std reading ``sigma_omega sqrt(bend^2 + turn^2) + sigma_omega_min``; both
    are the paper's expression when only one part is non-zero.
 
-2. Weighting, eq. 15-16, with decision 2: ``z = N`` weighs by the distance
+2. Weighting, eq. 15-16, with D2: ``z = N`` weighs by the distance
    zeta to the nearest node with ``sigma_n``, ``z = L`` by the distance to
    the nearest link with ``sigma_l`` (eq. 7, exact, see
-   :mod:`pipeloc_cli.filters.spatial`). Eq. 16 is followed literally,
+   :mod:`pipeloc_cli.network.geometry`). Eq. 16 is followed literally,
    ``alpha ∝ exp(-zeta^2 / sigma^2)`` (no factor 2: the width matters, the
    constant ``(sigma sqrt(2 pi))^-1`` cancels in the normalisation), on the
    log scale. ``sigma = 0`` is the limit: weight 1 on the element, 0 off it.
@@ -51,7 +51,7 @@ paper's four steps, all vectorized over the M particles:
    smallest total distance to all others, computed exactly on the
    resampled set. Resampling makes copies, so the total is taken over the
    distinct ancestors with their copy counts, and the argmin is found by
-   :func:`pipeloc_cli.filters.spatial.median_particle`: lower bounds for
+   :func:`pipeloc_cli.filters.median.median_particle`: lower bounds for
    all particles from 8 or 16 projections (a sort and prefix sums each,
    O(M log M)), then exact totals (blocked distances, memory about 10^5
    distances at a time) only for the few particles whose bound does not
@@ -68,34 +68,41 @@ paper's four steps, all vectorized over the M particles:
    weights are equal).
 
 The filter sees only the map, its parameters, the random generator and the
-measurements of each step (``step(dx, bend, turn, z_node)``); it never reads
+measurements of each step (``step(Measurement)``); it never reads
 ground truth.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from ..network.model import TWO_PI, wrap_angle
-from .base import Estimate, StartPose
+from .. import noise
+from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
+from ..values import Integer, Number
+from .base import Estimate, Measurement, from_scenario, param
 from .resampling import SCHEMES
-from .spatial import map_distance, median_particle
 
-PARAM_KEYS = ("sigma_psi", "sigma_omega", "sigma_omega_min", "sigma_l", "sigma_n")
-NOISE_READINGS = ("variance", "std")
 # Below this log-likelihood exp() underflows to zero in double precision.
 LOG_TINY = float(np.log(np.finfo(np.float64).tiny))
 
 
+@dataclass(frozen=True)
+class ContinuousParams:
+    """The continuous filter's parameters (Table II, "2D"); defaults in the bundled default.yaml."""
+
+    particles: int = param(Integer(1), "M, the number of particles", expression=False)
+    sigma_psi: float = param(Number(lo=0.0), "σ_ψ, eq. 14 motion model noise: sigma_psi*dx read as D1 says")
+    sigma_omega: float = param(Number(lo=0.0), "σ_ω, eq. 14 angular motion noise per radian turned")
+    sigma_omega_min: float = param(Number(lo=0.0), "σ_ω,min, eq. 14 angular noise floor of every step")
+    sigma_l: float = param(Number(lo=0.0, lo_open=True), "σ_l, eq. 16 link measurement std (m), D2")
+    sigma_n: float = param(Number(lo=0.0, lo_open=True), "σ_n, eq. 16 node measurement std (m), D2")
+    noise_reading: str = from_scenario("noise_reading", "how sigma * magnitude is read (D1)")
+
+
 class ContinuousFilter:
     """Particle filter in (x, y, theta), paper section III.
-
-    ``params``: ``sigma_psi``, ``sigma_omega``, ``sigma_omega_min``,
-    ``sigma_l``, ``sigma_n`` (numbers, >= 0) and ``noise_reading``
-    ("variance" or "std", default "variance"), as returned by
-    ``resolved_filter_params(scenario, "continuous")``; other keys are
-    ignored. ``resampling`` names a scheme of
-    :mod:`pipeloc_cli.filters.resampling`.
 
     State: ``xy`` (M, 2) and ``theta`` (M,), the particles after the last
     resampling; ``log_weights`` and ``weights``, the eq. 16 log-likelihoods
@@ -105,31 +112,35 @@ class ContinuousFilter:
     """
 
     name = "continuous"
+    Params = ContinuousParams
+    resampling = "multinomial"  # sequential importance resampling, eq. 17
 
-    def __init__(self, hmap, params: dict, rng: np.random.Generator, n_particles: int, resampling="multinomial"):
-        missing = [k for k in PARAM_KEYS if k not in params]
-        if missing:
-            raise ValueError(f"continuous filter: missing parameter(s) {', '.join(missing)}")
-        for k in PARAM_KEYS:
-            v = float(params[k])
+    def __init__(self, hmap: HybridMap, params: ContinuousParams, rng: np.random.Generator):
+        from ..network.geometry import map_distance  # scipy: imported when a continuous filter is made
+        from .median import median_particle
+
+        p = params
+        for k in ("sigma_psi", "sigma_omega", "sigma_omega_min", "sigma_l", "sigma_n"):
+            v = float(getattr(p, k))
             if not np.isfinite(v) or v < 0:
-                raise ValueError(f"continuous filter: {k} must be a finite number >= 0, got {params[k]!r}")
-            setattr(self, k, v)
-        self.noise_reading = params.get("noise_reading", "variance")
-        if self.noise_reading not in NOISE_READINGS:
-            raise ValueError(f"continuous filter: noise_reading must be one of {NOISE_READINGS}, got {self.noise_reading!r}")
-        if resampling not in SCHEMES:
-            raise ValueError(f"unknown resampling scheme {resampling!r}; one of {', '.join(SCHEMES)}")
-        if int(n_particles) < 1:
-            raise ValueError("n_particles must be at least 1")
+                raise ValueError(f"continuous filter: {k} must be a finite number >= 0, got {v!r}")
+        if int(p.particles) < 1:
+            raise ValueError("particles must be at least 1")
         if hmap.n_links == 0:
             raise ValueError("continuous filter: the map has no links")
-        self.hmap = hmap
+        self.map = hmap
+        self.params = p
         self.rng = rng
-        self.n_particles = int(n_particles)
-        self.resampling = resampling
-        self._resample = SCHEMES[resampling]
+        self.n_particles = int(p.particles)
+        self.sigma_psi = float(p.sigma_psi)
+        self.sigma_omega = float(p.sigma_omega)
+        self.sigma_omega_min = float(p.sigma_omega_min)
+        self.sigma_l = float(p.sigma_l)
+        self.sigma_n = float(p.sigma_n)
+        self.std_reading = noise.is_std(p.noise_reading)
+        self._resample = SCHEMES[self.resampling]
         self._dist = map_distance(hmap)
+        self._median = median_particle
         self.xy = np.zeros((0, 2))
         self.theta = np.zeros(0)
         self.log_weights = np.zeros(0)  # eq. 16 log-likelihoods of the last step (before resampling)
@@ -138,28 +149,28 @@ class ContinuousFilter:
         self.last_estimate: Estimate | None = None
 
     # ------------------------------------------------------------ initialisation
-    def init_known(self, start: StartPose) -> None:
+    def init_known(self, start: HybridPose) -> None:
         """Every particle at the start pose (eq. 2 of the hybrid start pose).
 
         A start at a node with an unknown direction (d = 0) draws each
         particle's heading uniformly among the node's outgoing directions.
         """
         m = self.n_particles
-        pose = self.hmap.to_global(bool(start.is_node), int(start.index), float(start.x), int(start.d))
+        pose = self.map.to_global(bool(start.is_node), int(start.index), float(start.x), int(start.d))
         self.xy = np.tile(pose[:2], (m, 1))
         self.theta = np.full(m, pose[2])
         if start.is_node and int(start.d) == 0:
             n = int(start.index)
-            deg = int(self.hmap.degree[n])
+            deg = int(self.map.degree[n])
             if deg:
-                self.theta = self.hmap.adj_heading_out[self.hmap.adj_ptr[n] + self.rng.integers(0, deg, m)].copy()
+                self.theta = self.map.adj_heading_out[self.map.adj_ptr[n] + self.rng.integers(0, deg, m)].copy()
             else:
                 self.theta = self.rng.uniform(-np.pi, np.pi, m)
         self._reset_weights()
 
     def init_global(self) -> None:
         """Particles uniform over the network: uniform in along-pipe length, either direction of the link."""
-        h = self.hmap
+        h = self.map
         m = self.n_particles
         total = h.total_length
         if not total > 0:
@@ -196,12 +207,12 @@ class ContinuousFilter:
         bend = 0.0 if bend is None else float(bend)
         turn = 0.0 if turn is None else float(turn)
         dx = float(dx)
-        if self.noise_reading == "variance":
-            sd_psi = np.sqrt(self.sigma_psi * abs(dx))
-            sd_omega = np.sqrt(self.sigma_omega * (abs(bend) + abs(turn)) + self.sigma_omega_min)
-        else:
-            sd_psi = self.sigma_psi * abs(dx)
+        sd_psi = noise.std(self.sigma_psi, abs(dx), self.std_reading)
+        # Bend and turn are measured with independent noise: their variances add, or their stds in quadrature.
+        if self.std_reading:
             sd_omega = self.sigma_omega * np.hypot(bend, turn) + self.sigma_omega_min
+        else:
+            sd_omega = np.sqrt(self.sigma_omega * (abs(bend) + abs(turn)) + self.sigma_omega_min)
         # Always draw both, so the random stream does not depend on the parameter values.
         psi, omega = self.rng.standard_normal((2, m))
         advance = (dx + sd_psi * psi) * np.cos(0.5 * bend)
@@ -214,7 +225,7 @@ class ContinuousFilter:
         self.theta = theta
 
     def log_likelihood(self, z_node: bool) -> np.ndarray:
-        """Eq. 15-16 (decision 2) on the log scale, without the constant: -zeta^2 / sigma^2."""
+        """Eq. 15-16 (D2) on the log scale, without the constant: -zeta^2 / sigma^2."""
         if z_node:
             d2, sigma = self._dist.node_sq(self.xy), self.sigma_n
         else:
@@ -244,10 +255,10 @@ class ContinuousFilter:
         self.theta = self.theta[a]
         return a
 
-    def step(self, dx: float, bend: float, turn: float | None, z_node: bool) -> Estimate:
+    def step(self, m: Measurement) -> Estimate:
         """One time step: prediction, weighting, resampling, estimation (section III, 1-4)."""
-        self.predict(dx, bend, turn)
-        self.weigh(bool(z_node))
+        self.predict(m.dx, m.bend, m.turn)
+        self.weigh(bool(m.z_node))
         a = self.resample()
         self.last_estimate = self._estimate(a)
         return self.last_estimate
@@ -269,12 +280,12 @@ class ContinuousFilter:
         return self._estimate_from(first, counts)
 
     def _estimate_from(self, first: np.ndarray, counts: np.ndarray) -> Estimate:
-        k = first[median_particle(self.xy[first], counts)] if len(first) > 1 else first[0]
+        k = first[self._median(self.xy[first], counts)] if len(first) > 1 else first[0]
         px, py = float(self.xy[k, 0]), float(self.xy[k, 1])
         theta = float(wrap_angle(self.theta[k]))
         link, x, _, seg = self._dist.locate_point(px, py)
         # d: the median particle's heading against the link's forward heading at the nearest point.
-        d = 1 if np.cos(theta - float(self.hmap.seg_heading[seg])) >= 0.0 else -1
+        d = 1 if np.cos(theta - float(self.map.seg_heading[seg])) >= 0.0 else -1
         dist = np.hypot(self.xy[:, 0] - px, self.xy[:, 1] - py)
         half = len(dist) // 2
         if len(dist) % 2:

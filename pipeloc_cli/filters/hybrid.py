@@ -44,66 +44,77 @@ runs, for one time step's measurements (``dx``, ``turn``, ``z``):
 6. Estimate: the mode of the particle distribution on the network (see
    :meth:`HybridFilter.estimate` and docs/algorithms.md).
 
-Parameters (``params`` dict, Table II; decisions 1, 3, 4 in DESIGN.md):
-``sigma_psi`` (variance per metre, eq. 18), ``sigma_n`` (m, eq. 19),
-``sigma_rho`` (rad, eq. 23), ``sigma_g`` (m, eq. 27), ``epsilon_alpha``
-(eq. 20-21), ``beta_p``, ``beta_n`` (eq. 20-21, the robot's rates from the
-scenario), ``mixture`` (bool), ``noise_reading`` ("variance" or "std").
+Parameters: :class:`HybridParams` (Table II; docs/decisions.md D1, D3, D4).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from ..network.model import HybridMap, wrap_angle
-from .base import Estimate, StartPose
+from .. import noise
+from ..network.model import HybridMap, HybridPose, wrap_angle
+from ..values import Flag, Integer, Number
+from .base import Estimate, Measurement, from_scenario, param
 from .resampling import resample
 
 _MAX_PASSES = 10_000  # cycles of zero-length links cannot trap a particle forever
 _DENSE_FACTOR = 16  # a table over 16 keys per particle costs about what sorting them does
 _DENSE_MIN = 1024  # below this a table is cheaper than any sort's overhead
-_REQUIRED = ("sigma_psi", "sigma_n", "sigma_rho", "sigma_g")
+
+
+@dataclass(frozen=True)
+class HybridParams:
+    """The hybrid filter's parameters (Table II, "1D"); defaults in the bundled default.yaml."""
+
+    particles: int = param(Integer(1), "M, the number of particles", expression=False)
+    sigma_psi: float = param(Number(lo=0.0), "σ_ψ, eq. 18 motion model noise: sigma_psi*dx read as D1 says")
+    sigma_n: float = param(Number(lo=0.0, lo_open=True), "σ_n, eq. 19 node transition std (m)")
+    sigma_rho: float = param(Number(lo=0.0, lo_open=True), "σ_ρ, eq. 23 angular weight std (rad), D3")
+    sigma_g: float = param(Number(lo=0.0, lo_open=True), "σ_g, eq. 27 kernel std (m), D4")
+    epsilon_alpha: float = param(Number(lo=0.0), "ε_α, eq. 20-21 weight floor")
+    mixture: bool = param(Flag(), "mixture distribution sampling, section IV-B (eq. 24-28)", expression=False)
+    mixture_weight: float = param(Number(lo=0.0), "scale of the proposals' weights against the predicted set's")
+    beta_p: float = from_scenario("robot.beta_p", "β_p, the detector's false-positive rate (eq. 20)")
+    beta_n: float = from_scenario("robot.beta_n", "β_n, the detector's false-negative rate (eq. 21)")
+    noise_reading: str = from_scenario("noise_reading", "how sigma * magnitude is read (D1)")
 
 
 class HybridFilter:
-    name = "hybrid"
+    """The particle filter in hybrid metric-topological space (module docstring)."""
 
-    def __init__(
-        self,
-        hmap: HybridMap,
-        params: dict,
-        rng: np.random.Generator,
-        n_particles: int,
-        resampling: str = "stratified_systematic",
-        cell_length: float = 10.0,
-    ):
-        if n_particles < 1:
-            raise ValueError("n_particles must be at least 1")
+    name = "hybrid"
+    Params = HybridParams
+    resampling = "stratified_systematic"  # paper IV-A-2
+    cell_length = 10.0  # m, cells of the mode estimate
+
+    def __init__(self, hmap: HybridMap, params: HybridParams, rng: np.random.Generator):
         if hmap.n_links == 0:
             raise ValueError("map has no links")
-        self.map = hmap
-        self.rng = rng
-        self.M = int(n_particles)
-        self.resampling = resampling
-        p = dict(params)
-        missing = [k for k in _REQUIRED if k not in p]
-        if missing:  # Table II's values come from the scenario (resolved_filter_params), not from here
-            raise ValueError(f"missing hybrid filter parameters: {', '.join(missing)}")
-        self.sigma_psi = float(p["sigma_psi"])
-        self.sigma_n = float(p["sigma_n"])
-        self.sigma_rho = float(p["sigma_rho"])
-        self.sigma_g = float(p["sigma_g"])
-        if self.sigma_psi < 0 or min(self.sigma_n, self.sigma_rho, self.sigma_g) <= 0:
+        p = params
+        if int(p.particles) < 1:
+            raise ValueError("particles must be at least 1")
+        if p.sigma_psi < 0 or min(p.sigma_n, p.sigma_rho, p.sigma_g) <= 0:
             raise ValueError("sigma_psi must be >= 0 and sigma_n, sigma_rho, sigma_g > 0")
-        self.epsilon_alpha = float(p.get("epsilon_alpha", 0.1))
-        self.beta_p = float(p.get("beta_p", 0.0))
-        self.beta_n = float(p.get("beta_n", 0.0))
-        self.mixture = bool(p.get("mixture", True))
-        self.mixture_weight = float(p.get("mixture_weight", 1.0))
-        self.std_reading = p.get("noise_reading", "variance") == "std"
-        self.n_recoveries = 0
-        self.last_n_proposals = 0
-        self._any_node = False
+        self.map = hmap
+        self.params = p
+        self.rng = rng
+        self.n_particles = M = int(p.particles)
+        self.sigma_psi = float(p.sigma_psi)
+        self.sigma_n = float(p.sigma_n)
+        self.sigma_rho = float(p.sigma_rho)
+        self.sigma_g = float(p.sigma_g)
+        self.epsilon_alpha = float(p.epsilon_alpha)
+        self.beta_p = float(p.beta_p)
+        self.beta_n = float(p.beta_n)
+        self.mixture = bool(p.mixture)
+        self.mixture_weight = float(p.mixture_weight)
+        self.std_reading = noise.is_std(p.noise_reading)
+        self.n_recoveries = 0  # steps whose weights all vanished (reset to equal weights)
+        self.last_n_proposals = 0  # eq. 24 proposals of the last node detection
+        self.last_w_reg = None  # eq. 20-23 weights of the last step's predicted particles (None: all equal)
+        self._any_node = False  # some particle is at a node
 
         m = hmap
         self._L = m.link_length
@@ -120,7 +131,7 @@ class HybridFilter:
         self._row_node = np.repeat(np.arange(m.n_nodes), self._deg)
         self._row_k = np.arange(len(self._alink)) - self._ptr[self._row_node] + 1
         # Cells of the mode estimate: links cut into cells of about cell_length.
-        self.cell_length = float(cell_length)
+
         n_cells = np.maximum(1, np.ceil(self._L / self.cell_length).astype(np.int64))
         self._cell_off = np.concatenate([[0], np.cumsum(n_cells)])
         self._cell_h = np.where(self._L > 0, self._L / n_cells, 1.0)
@@ -138,13 +149,13 @@ class HybridFilter:
         self._cell_x, self._cell_y = cell_xy[:, 0].copy(), cell_xy[:, 1].copy()
         self._link_p = self._L / self._L.sum() if self._L.sum() > 0 else np.full(m.n_links, 1.0 / m.n_links)
 
-        self.is_node = np.zeros(self.M, dtype=bool)
-        self.idx = np.zeros(self.M, dtype=np.int64)
-        self.x = np.zeros(self.M)
-        self.d = np.ones(self.M, dtype=np.int64)
+        self.is_node = np.zeros(M, dtype=bool)
+        self.idx = np.zeros(M, dtype=np.int64)
+        self.x = np.zeros(M)
+        self.d = np.ones(M, dtype=np.int64)
 
     # ------------------------------------------------------------ initialisation
-    def init_known(self, start: StartPose) -> None:
+    def init_known(self, start: HybridPose) -> None:
         """All particles at the known start pose (``--init known``)."""
         self.is_node[:] = bool(start.is_node)
         self.idx[:] = int(start.index)
@@ -156,16 +167,12 @@ class HybridFilter:
         """Particles uniform over the network by length, either direction (``--init global``)."""
         rng = self.rng
         self.is_node[:] = False
-        self.idx[:] = rng.choice(self.map.n_links, size=self.M, p=self._link_p)
-        self.x[:] = rng.random(self.M) * self._L[self.idx]
-        self.d[:] = np.where(rng.random(self.M) < 0.5, 1, -1)
+        self.idx[:] = rng.choice(self.map.n_links, size=self.n_particles, p=self._link_p)
+        self.x[:] = rng.random(self.n_particles) * self._L[self.idx]
+        self.d[:] = np.where(rng.random(self.n_particles) < 0.5, 1, -1)
         self._any_node = False
 
     # ------------------------------------------------------------------ helpers
-    def _var(self, sigma: float, magnitude):
-        """Noise variance of ``sigma * magnitude`` under the scenario's reading (decision 1)."""
-        return (sigma * magnitude) ** 2 if self.std_reading else sigma * magnitude
-
     def _other_link(self, node: np.ndarray, arr_row: np.ndarray) -> np.ndarray:
         """A uniformly chosen incidence of ``node`` other than ``arr_row`` (itself at a dead end).
 
@@ -206,8 +213,8 @@ class HybridFilter:
         Returns (nodes passed per particle, row of the last node arrival), or
         (None, None) when no particle reached the end of its link.
         """
-        M = self.M
-        psi = self.rng.standard_normal(M) * np.sqrt(self._var(self.sigma_psi, dx))
+        M = self.n_particles
+        psi = self.rng.standard_normal(M) * noise.std(self.sigma_psi, abs(dx), self.std_reading)  # eq. 18
         s = np.maximum(dx + psi, 0.0)  # the robot cannot turn round in a pipe
         x = self.x
         x += self.d * s
@@ -274,17 +281,18 @@ class HybridFilter:
         return alpha[inv], rows[inv, col]
 
     # -------------------------------------------------------------------- step
-    def step(self, dx: float, bend: float = 0.0, turn: float | None = None, z_node: bool = False) -> Estimate:
+    def step(self, m: Measurement) -> Estimate:
         """One time step: predict, transition, weight, mix, resample, estimate.
 
-        ``bend`` (the gyro's heading change along curved pipes) carries no
+        ``m.bend`` (the gyro's heading change along curved pipes) carries no
         information in hybrid space, where a particle follows its link's
-        geometry by construction; it is accepted for a common interface.
+        geometry by construction.
         """
+        dx, turn, z_node = m.dx, m.turn, m.z_node
         if self._any_node:
             self._leave_nodes()
         passed, cross_arr = self._predict(float(dx))
-        M = self.M
+        M = self.n_particles
         idx, x, d = self.idx, self.x, self.d
         if passed is None and not z_node:
             # Equal weights (eq. 21, nobody passed a node): resampling would return every particle once.
@@ -328,7 +336,7 @@ class HybridFilter:
 
     def _node_detection(self, passed, cross_arr, turn):
         """z = N: eq. 19 transitions, eq. 20 and 23 weights, and the eq. 24-28 proposals."""
-        M = self.M
+        M = self.n_particles
         idx, x, d = self.idx, self.x, self.d
         L = self._L[idx]
         to_v = x > L - x  # nearest node is the link's end node
@@ -368,7 +376,7 @@ class HybridFilter:
         keys = np.concatenate([self._u[idx], self._v[idx]])
         nodes, mass = _group_sum(keys, np.concatenate([k_u, k_v]))
         keep = mass > 1e-9 * mass.max() if len(mass) else mass > 0
-        nodes, mass = nodes[keep], mass[keep] / self.M
+        nodes, mass = nodes[keep], mass[keep] / self.n_particles
         deg = self._deg[nodes]
         # One proposal per discrete direction: -k (arrived by k) and +k (leaving by k).
         rows = np.repeat(self._ptr[nodes], deg) + _ragged_arange(deg)
@@ -432,9 +440,9 @@ class HybridFilter:
         return np.where(nd, self._n_link_cells + self.idx, c)
 
     def _subsample(self, n: int) -> np.ndarray:
-        if self.M <= n:
+        if self.n_particles <= n:
             return slice(None)
-        return np.linspace(0, self.M - 1, n).astype(np.int64)
+        return np.linspace(0, self.n_particles - 1, n).astype(np.int64)
 
     def particles_xyt(self, n: int | None = None) -> np.ndarray:
         """Global poses (x, y, theta) of the particles, or of a strided subsample of at most n."""

@@ -1,13 +1,13 @@
 """What a log holds, in numbers: steps, distance, nodes, detections, maps.
 
 ``summarize_log`` reads a log once, in order (a file or a stream), and
-returns a plain dict for ``pipeloc info LOG --json``; ``render_log_summary``
-turns it into a table for people.
+returns a plain dict for ``pipeloc info LOG --json`` (and, through
+:mod:`pipeloc_cli.cli.render`, the table for people).
 """
 
 from __future__ import annotations
 
-from .mcap_io import LogReader, open_log
+from .reader import LogReader, open_log
 
 
 def _map_summary(hmap, h: str) -> dict:
@@ -86,37 +86,3 @@ def summarize_log(source) -> dict:
             "distorted": true_hash != believed_hash,
         },
     }
-
-
-def render_log_summary(d: dict):
-    """A rich table of a summarize_log dict."""
-    from rich.table import Table
-
-    def num(v, fmt="{:,}"):
-        return "-" if v is None else fmt.format(v)
-
-    t = Table(title=f"log {d.get('path', '')}", show_header=False, box=None, pad_edge=False)
-    t.add_column(style="bold")
-    t.add_column()
-    t.add_row("format", f"{d.get('format')} v{d.get('format_version')} (pipeloc {d.get('pipeloc_version')})")
-    t.add_row("seed / trajectory", f"{num(d.get('seed'), '{}')} / {num(d.get('trajectory'), '{}')}")
-    t.add_row("steps", num(d["steps"]))
-    t.add_row("distance (true)", num(d["distance_m"], "{:,.1f} m"))
-    t.add_row("odometry", num(d["odometry_m"], "{:,.1f} m"))
-    t.add_row("nodes passed", num(d["nodes_passed"]))
-    t.add_row("detections (z = node)", num(d["detections"]))
-    t.add_row("false positives", num(d["false_positives"]))
-    t.add_row("false negatives", num(d["false_negatives"]))
-    sp = d.get("start_pose")
-    if sp:
-        t.add_row("start (believed map)", f"{sp.get('element')} {sp.get('link_id', sp.get('index'))} x={sp.get('x', 0.0):.2f} m d={sp.get('d')}")
-    t.add_row("filters", ", ".join(d["filters"]) or "-")
-    for key in ("true", "believed"):
-        m = d["maps"][key]
-        t.add_row(
-            f"{key} map",
-            f"{m['nodes']:,} nodes, {m['links']:,} links, {m['total_length_m'] / 1000:,.2f} km, {m['hash'][:19] if m['hash'] else '-'}",
-        )
-    if not d["maps"]["distorted"]:
-        t.add_row("", "believed map = true map")
-    return t

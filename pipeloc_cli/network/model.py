@@ -20,7 +20,7 @@ and 1 for a node, written ``is_node`` (bool) beside ``index``.
 Headings are radians, counter-clockwise from the +x axis. ``heading_start[l]``
 is the direction of travel leaving ``u`` into link ``l`` and ``heading_end[l]``
 the direction of travel arriving at ``v`` (both for ``d = +1``); they are the
-tangents of the polyline at its ends (decision 9 in DESIGN.md).
+tangents of the polyline at its ends (docs/decisions.md, D9).
 """
 
 from __future__ import annotations
@@ -38,6 +38,20 @@ TWO_PI = 2.0 * np.pi
 def wrap_angle(a):
     """Wrap angles to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % TWO_PI - np.pi
+
+
+@dataclass(frozen=True)
+class HybridPose:
+    """A hybrid pose (eq. 1) in a map: element kind and index, distance along a link, direction.
+
+    In a link ``d`` is +1 or -1; at a node ``+k`` leaves by incidence ``k``,
+    ``-k`` arrives by it and 0 is unknown (``x`` is 0 at a node).
+    """
+
+    is_node: bool
+    index: int
+    x: float
+    d: int
 
 
 def _build_polylines(node_xy, link_u, link_v, geometries):
@@ -77,6 +91,28 @@ def _build_polylines(node_xy, link_u, link_v, geometries):
         kept = np.bincount(link_of[keep], minlength=n_links)
     geom_ptr = np.concatenate([[0], np.cumsum(kept)]).astype(np.int64)
     return np.ascontiguousarray(pts[keep]), geom_ptr
+
+
+@dataclass(frozen=True)
+class MapLists:
+    """A map's arrays as Python lists (:attr:`HybridMap.lists`); names as in :class:`HybridMap`."""
+
+    geom_ptr: list
+    geom_s: list
+    geom_x: list
+    geom_y: list
+    seg_heading: list
+    link_length: list
+    poly_length: list
+    link_u: list
+    link_v: list
+    node_x: list
+    node_y: list
+    adj_ptr: list
+    adj_link: list
+    adj_end: list
+    adj_heading_out: list
+    link_end_slot: list
 
 
 @dataclass(frozen=True, eq=False)
@@ -346,13 +382,47 @@ class HybridMap:
 
     @cached_property
     def _scalar_tables(self):
-        # Python lists: indexing them costs a fraction of a numpy scalar access.
-        return (self.geom_ptr.tolist(), self.link_length.tolist(), self.poly_length.tolist(), self.geom_s.tolist(),
-                self.geom_xy[:, 0].tolist(), self.geom_xy[:, 1].tolist(), self.seg_heading.tolist())
+        L = self.lists
+        return L.geom_ptr, L.link_length, L.poly_length, L.geom_s, L.geom_x, L.geom_y, L.seg_heading
+
+    @cached_property
+    def lists(self) -> "MapLists":
+        """The map's arrays as Python lists: scalar code (one pose, the simulator's step) indexes
+        them for a fraction of the cost of a numpy scalar access."""
+        return MapLists(
+            geom_ptr=self.geom_ptr.tolist(),
+            geom_s=self.geom_s.tolist(),
+            geom_x=self.geom_xy[:, 0].tolist(),
+            geom_y=self.geom_xy[:, 1].tolist(),
+            seg_heading=self.seg_heading.tolist(),
+            link_length=self.link_length.tolist(),
+            poly_length=self.poly_length.tolist(),
+            link_u=self.link_u.tolist(),
+            link_v=self.link_v.tolist(),
+            node_x=self.node_xy[:, 0].tolist(),
+            node_y=self.node_xy[:, 1].tolist(),
+            adj_ptr=self.adj_ptr.tolist(),
+            adj_link=self.adj_link.tolist(),
+            adj_end=self.adj_end.tolist(),
+            adj_heading_out=self.adj_heading_out.tolist(),
+            link_end_slot=self.link_end_slot.tolist(),
+        )
+
+    def has_pose(self, pose: HybridPose) -> bool:
+        """Whether ``pose`` names an element of this map with a valid direction (and x within the link)."""
+        i = int(pose.index)
+        if pose.is_node:
+            return 0 <= i < self.n_nodes and abs(int(pose.d)) <= int(self.degree[i]) and pose.x == 0
+        return (
+            0 <= i < self.n_links
+            and int(pose.d) in (1, -1)
+            and np.isfinite(pose.x)
+            and 0.0 <= float(pose.x) <= float(self.link_length[i]) * (1.0 + 1e-12) + 1e-9  # rounding of a rescaled x
+        )
 
     @cached_property
     def segment_index(self):
-        from .spatial import SegmentIndex
+        from .geometry import SegmentIndex
 
         return SegmentIndex(self)
 

@@ -17,7 +17,7 @@ steps, each counted in the :class:`ImportReport`:
 4. **joints**: a node of degree 2 whose pipes turn by less than the corner
    angle is a joint, a valve or a vertex of a curved pipe: its two links are
    merged into one, keeping the along-pipe length (the sum of the parts) and
-   the concatenated polyline (decision 9 of DESIGN.md). The turn is measured
+   the concatenated polyline (docs/decisions.md, D9). The turn is measured
    between the tangents of the two pipes' ends at the node. Larger turns are
    corners and stay nodes. A node whose two incidences are the ends of one
    self-loop stays (it is the loop's only anchor). Self-loops, parallel pipes
@@ -349,24 +349,6 @@ def _merge_joints(xy, node_id, u, v, length, ptr, gxy, link_id, corner):
         link_id=ids,
     )
     return hmap, int(n - keep.sum()), corners
-
-
-# --------------------------------------------------------------- one call
-def import_network(
-    sources,
-    units: str | None = None,
-    snap: float = DEFAULT_SNAP,
-    corner_angle_deg: float = DEFAULT_CORNER_ANGLE,
-    keep_all_components: bool = False,
-    progress=None,
-) -> tuple[HybridMap, ImportReport]:
-    """Read any input form and simplify it: what ``pipeloc import-map`` does before writing."""
-    from .importers import read_network
-
-    if progress:
-        progress("reading " + ", ".join(str(s) for s in sources))
-    raw = read_network(sources, units=units, snap=snap)
-    return simplify(raw, snap=snap, corner_angle_deg=corner_angle_deg, keep_all_components=keep_all_components, progress=progress)
 
 
 def provenance(report: ImportReport) -> dict:

@@ -1,7 +1,7 @@
-"""The simulated robot and its sensors (paper II-B, II-C; decisions 1, 5-7, 9 in DESIGN.md).
+"""The simulated robot and its sensors (paper II-B, II-C; docs/decisions.md D1, D5-D7, D9).
 
 One time step is one commanded move of ``dx`` along the pipe, or the
-shorter move that ends at a detected node (decision 7).
+shorter move that ends at a detected node (D7).
 
 Motion along a link, eq. 3: the true distance of a step is ``s = dx + v_t``
 and the odometry reports ``dx``. ``v_t`` is either Gaussian with variance
@@ -17,9 +17,9 @@ uniform: the current bias times ``r / dx``), clipped at 0.
 
 At a node the robot turns onto one of the other incidences, chosen
 uniformly (a self-loop's other end counts); back the same way only at a dead
-end, ``dtheta = pi`` (decision 5). The gyro measures the turn, eq. 5:
+end, ``dtheta = pi`` (D5). The gyro measures the turn, eq. 5:
 ``dtheta + w``, ``w ~ N(0, sigma_theta |dtheta|)``. Links keep their polylines
-(decision 9): every change of heading at a vertex passed during the step is
+(D9): every change of heading at a vertex passed during the step is
 measured with the same model, each bend its own noise, summed into ``bend``.
 
 Detection z (II-C): a node arrival is missed with probability ``beta_n``; the
@@ -42,10 +42,9 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from .. import noise
 from ..errors import ScenarioError
-from ..filters.base import StartPose
-from ..network.model import HybridMap
-from .scenario import robot_params
+from ..network.model import HybridMap, HybridPose
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi
@@ -59,21 +58,22 @@ def _wrap(a):
 
 
 class _Geometry:
-    """A map as plain Python lists: fast scalar access in the per-step loop."""
+    """A map as plain Python lists (HybridMap.lists), plus each link's vertices along the pipe and bends."""
 
     def __init__(self, m: HybridMap):
-        self.length = m.link_length.tolist()
-        self.link_u = m.link_u.tolist()
-        self.link_v = m.link_v.tolist()
-        self.node_x = m.node_xy[:, 0].tolist()
-        self.node_y = m.node_xy[:, 1].tolist()
-        self.adj_ptr = m.adj_ptr.tolist()
-        self.adj_link = m.adj_link.tolist()
-        self.adj_end = m.adj_end.tolist()
-        self.heading_out = m.adj_heading_out.tolist()
-        self.end_slot = m.link_end_slot.tolist()
-        ptr = m.geom_ptr.tolist()
-        poly = m.poly_length.tolist()
+        ml = m.lists
+        self.length = ml.link_length
+        self.link_u = ml.link_u
+        self.link_v = ml.link_v
+        self.node_x = ml.node_x
+        self.node_y = ml.node_y
+        self.adj_ptr = ml.adj_ptr
+        self.adj_link = ml.adj_link
+        self.adj_end = ml.adj_end
+        self.heading_out = ml.adj_heading_out
+        self.end_slot = ml.link_end_slot
+        ptr = ml.geom_ptr
+        poly = ml.poly_length
         gs = m.geom_s
         gx, gy = m.geom_xy[:, 0], m.geom_xy[:, 1]
         sh = m.seg_heading
@@ -128,7 +128,7 @@ def _pool(draw):
 
 
 # ---------------------------------------------------------------- start pose
-def draw_start(true_map: HybridMap, scenario: dict, rng: np.random.Generator) -> StartPose:
+def draw_start(true_map: HybridMap, scenario: dict, rng: np.random.Generator) -> HybridPose:
     """The start pose: drawn uniformly over the network's length (d = +-1 equally), or the given one.
 
     A given ``start: {link, x, d}`` is checked against the map: an unknown
@@ -146,7 +146,7 @@ def draw_start(true_map: HybridMap, scenario: dict, rng: np.random.Generator) ->
             l -= 1
         x = min(max(u - (float(cum[l]) - float(true_map.link_length[l])), 0.0), float(true_map.link_length[l]))
         d = 1 if rng.random() < 0.5 else -1
-        return StartPose(False, l, x, d)
+        return HybridPose(False, l, x, d)
     link_id = str(start["link"])
     try:
         l = true_map.link_id.index(link_id)
@@ -160,12 +160,12 @@ def draw_start(true_map: HybridMap, scenario: dict, rng: np.random.Generator) ->
     x = float(start["x"])
     if x > length:
         raise ScenarioError(f"start.x: {x:g} m is beyond the end of link '{link_id}' ({length:g} m long)")
-    return StartPose(False, l, x, int(start["d"]))
+    return HybridPose(False, l, x, int(start["d"]))
 
 
 # ---------------------------------------------------------------------- run
 def run(
-    true_map: HybridMap, scenario: dict, rng: np.random.Generator, steps: int, start: StartPose
+    true_map: HybridMap, scenario: dict, rng: np.random.Generator, steps: int, start: HybridPose
 ) -> Iterator[tuple[dict, dict]]:
     """Simulate ``steps`` time steps from ``start`` -> iterator of (measurement, truth), t = 1..steps.
 
@@ -184,27 +184,27 @@ def run(
         l, x, d = int(start.index), float(start.x), int(start.d)
         if not (0 <= l < true_map.n_links) or d not in (1, -1) or not (0.0 <= x <= g.length[l]):
             raise ValueError(f"start pose {start} is not in the map")
-    return _steps(g, robot_params(scenario), rng, int(steps), l, x, d)
+    p = dict(scenario["robot"], noise_reading=scenario["noise_reading"])
+    return _steps(g, p, rng, int(steps), l, x, d)
 
 
 def _steps(g: _Geometry, p: dict, rng, steps, l, x, d):
     dx = float(p["dx"])
     gaussian = p["motion_noise"] == "gaussian"
-    as_std = p["noise_reading"] == "std"
+    as_std = noise.is_std(p["noise_reading"])
     sigma_x, u_x, k_v = float(p["sigma_x"]), float(p["u_x"]), float(p["k_v"])
     sigma_theta = float(p["sigma_theta"])
     beta_p, beta_n = float(p["beta_p"]), float(p["beta_n"])
-    # eq. 3: sigma_x*dx is the variance (decision 1), or the std
-    step_std = sigma_x * dx if as_std else math.sqrt(sigma_x * dx)
+    step_std = noise.std(sigma_x, dx, as_std)  # eq. 3, read as D1 says
 
     nrm = _pool(rng.standard_normal).__next__
     unf = _pool(rng.random).__next__
-    sqrt = math.sqrt
+
+    std = noise.std
 
     def gyro(angle):
-        """Eq. 5: a heading change measured with noise variance sigma_theta*|angle| (or std)."""
-        a = abs(angle)
-        return angle + nrm() * (sigma_theta * a if as_std else sqrt(sigma_theta * a))
+        """Eq. 5: a heading change measured with noise sigma_theta*|angle| (D1)."""
+        return angle + nrm() * std(sigma_theta, abs(angle), as_std)
 
     length, link_u, link_v = g.length, g.link_u, g.link_v
     adj_ptr, adj_link, adj_end, heading_out, end_slot = g.adj_ptr, g.adj_link, g.adj_end, g.heading_out, g.end_slot
@@ -233,7 +233,7 @@ def _steps(g: _Geometry, p: dict, rng, steps, l, x, d):
             end = remaining < r
             x1 = (x + remaining if d > 0 else x - remaining) if end else (L if d > 0 else 0.0)
             vx = vxs[l]
-            if len(vx) > 2:  # polyline vertices passed: each bend measured (decision 9)
+            if len(vx) > 2:  # polyline vertices passed: each bend measured (D9)
                 lo, hi = (x, x1) if d > 0 else (x1, x)
                 a = bisect_right(vx, lo)
                 b = min(bisect_right(vx, hi), len(vx) - 1)
@@ -275,10 +275,10 @@ def _steps(g: _Geometry, p: dict, rng, steps, l, x, d):
                 raise RuntimeError("robot passed too many nodes in one step (zero-length cycle with beta_n = 1?)")
 
         if stop >= 0:
-            # ---- stopped at a detected node: shorter step (decision 7), turn measured (eq. 5)
+            # ---- stopped at a detected node: shorter step (D7), turn measured (eq. 5)
             dist = s - remaining
             if gaussian:
-                odo = dist - nrm() * (sigma_x * dist if as_std else sqrt(sigma_x * dist))
+                odo = dist - nrm() * std(sigma_x, dist, as_std)
             else:
                 odo = dist - bias * dist / dx
             if odo < 0.0:

@@ -8,17 +8,15 @@ of that cell (a Gaussian kernel, cut at the smallest and largest value, as
 the paper's and matplotlib's violins are); the median is the white dot on a
 black bar.
 
-Headless: a ``matplotlib.figure.Figure`` drawn by the Agg canvas, no pyplot.
+Drawn from a sweep's resolved description and its rows (:mod:`pipeloc_cli.flows.sweep`);
+headless, as every figure (:mod:`pipeloc_cli.plots.figure`).
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
-
-from .experiments import load_sweep_dir
 
 #: Filter colours of the paper's Fig. 4 (red: 1D, blue: 2D), light to dark with more particles.
 COLOURS = {
@@ -174,20 +172,3 @@ def fig4_figure(resolved: dict, rows: list[dict]):
     )
     fig.pipeloc_axes = axes  # the panels' axes, in order (for tests and callers)
     return fig
-
-
-def plot_fig4(sweep_dir, out_path, force: bool = True) -> Path:
-    """Draw the Fig. 4 violins of a sweep directory to ``out_path`` (.png, .pdf or .svg) -> the path.
-
-    Written atomically (plots.save_figure: the same bytes every time); an
-    existing file is replaced only with ``force``.
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    from .plots import figure_format, save_figure
-
-    figure_format(out_path)  # a bad suffix is refused before the sweep is read
-    resolved, rows = load_sweep_dir(sweep_dir)
-    fig = fig4_figure(resolved, rows)
-    FigureCanvasAgg(fig)
-    return save_figure(fig, out_path, force)

@@ -10,8 +10,12 @@ A filter parameter may be a number, ``"SYMBOL"`` or ``"FACTOR * SYMBOL"``
 (Table II writes ``1.2 sigma_x``, ``10 sigma_theta``, ``dx``), where SYMBOL is
 a key of the robot section. The validated dict keeps the expression, so an
 override of ``robot.sigma_x`` carries through to ``sigma_psi``;
-:func:`resolved_filter_params` evaluates it. Expressions are parsed by a
-regular expression, never evaluated as Python.
+:func:`filter_params` evaluates it into the filter's typed parameters.
+Expressions are parsed by a regular expression, never evaluated as Python.
+
+The filters' sections are not written here: each filter declares its keys
+and their rules in its ``Params`` dataclass (:mod:`pipeloc_cli.filters`),
+and their defaults are in the bundled ``default.yaml`` only.
 
 Every mistake raises :class:`ScenarioError` as ``FILE: section.key: what is
 wrong``, FILE being the scenario path or ``--set`` for an override.
@@ -23,105 +27,34 @@ import copy
 import difflib
 import math
 import os
-import re
+from dataclasses import fields
 from importlib import resources
 
 import yaml
 
-from ..errors import ScenarioError
+from . import noise
+from .errors import ScenarioError
+from .filters import REGISTRY, filter_class
+from .filters.base import scenario_keys
+from .values import (
+    Check,
+    Exactly,
+    Expression,
+    Integer,
+    Number,
+    OneOf,
+    as_number,
+    did_you_mean,
+    fmt_g,
+    get_dotted,
+    parse_expression,
+    show_value,
+)
 
 FORMAT = "pipeloc-scenario/1"
-FILTERS = ("hybrid", "continuous")
 
 
-# ------------------------------------------------------------------ schema
-class _Leaf:
-    """One scenario key: how to check and normalise its value."""
-
-    def check(self, value):  # -> normalised value, or raises ValueError(what is wrong)
-        raise NotImplementedError
-
-
-class _Float(_Leaf):
-    def __init__(self, lo=None, hi=None, lo_open=False, hi_open=False):
-        self.lo, self.hi, self.lo_open, self.hi_open = lo, hi, lo_open, hi_open
-
-    def range_text(self):
-        if self.hi is None:
-            return f"must be {'>' if self.lo_open else '>='} {_num(self.lo)}"
-        left = "(" if self.lo_open else "["
-        right = ")" if self.hi_open else "]"
-        return f"must be in {left}{_num(self.lo)}, {_num(self.hi)}{right}"
-
-    def in_range(self, v):
-        if self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo)):
-            return False
-        if self.hi is not None and (v > self.hi or (self.hi_open and v == self.hi)):
-            return False
-        return True
-
-    def check(self, value):
-        v = _as_number(value)
-        if v is None:
-            raise ValueError(f"must be a number, got {show_value(value)}")
-        if not math.isfinite(v):
-            raise ValueError(f"must be a finite number, got {show_value(value)}")
-        if not self.in_range(v):
-            raise ValueError(f"{self.range_text()}, got {show_value(value)}")
-        return v
-
-
-class _Int(_Leaf):
-    def __init__(self, lo):
-        self.lo = lo
-
-    def check(self, value):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"must be an integer, got {show_value(value)}")
-        if value < self.lo:
-            raise ValueError(f"must be >= {self.lo}, got {value}")
-        return int(value)
-
-
-class _Bool(_Leaf):
-    def check(self, value):
-        if not isinstance(value, bool):
-            raise ValueError(f"must be true or false, got {show_value(value)}")
-        return value
-
-
-class _Choice(_Leaf):
-    def __init__(self, *choices):
-        self.choices = choices
-
-    def check(self, value):
-        if value not in self.choices or not isinstance(value, str):
-            names = ", ".join(f"'{c}'" for c in self.choices)
-            raise ValueError(f"must be one of {names}, got {show_value(value)}")
-        return value
-
-
-class _Const(_Leaf):
-    def __init__(self, value):
-        self.value = value
-
-    def check(self, value):
-        if value != self.value:
-            raise ValueError(f"unsupported scenario format {show_value(value)}, expected '{self.value}'")
-        return value
-
-
-class _Param(_Float):
-    """A filter parameter: a number or "FACTOR * SYMBOL"; the range applies to the resolved value."""
-
-    def check(self, value):
-        if isinstance(value, str) and _as_number(value) is None:
-            parse_expression(value)  # raises ValueError
-            return value.strip()
-        return super().check(value)
-
-
-class _Start(_Leaf):
+class _Start(Check):
     """``random`` or {link: id, x: metres from the link's start, d: +1 or -1}."""
 
     def check(self, value):
@@ -131,13 +64,13 @@ class _Start(_Leaf):
             raise ValueError(f"must be 'random' or {{link: ID, x: METRES, d: 1 or -1}}, got {show_value(value)}")
         unknown = sorted(set(value) - {"link", "x", "d"})
         if unknown:
-            raise ValueError(f"unknown key '{unknown[0]}'{_did_you_mean(str(unknown[0]), ['link', 'x', 'd'])}")
+            raise ValueError(f"unknown key '{unknown[0]}'{did_you_mean(str(unknown[0]), ['link', 'x', 'd'])}")
         if "link" not in value:
             raise ValueError("needs the link id: {link: ID, x: METRES, d: 1 or -1}")
         link = value["link"]
         if isinstance(link, bool) or not isinstance(link, (str, int)):
             raise ValueError(f"link must be a link id, got {show_value(link)}")
-        x = _as_number(value.get("x", 0.0))
+        x = as_number(value.get("x", 0.0))
         if x is None or not math.isfinite(x) or x < 0:
             raise ValueError(f"x must be a distance >= 0 from the link's start, got {show_value(value.get('x'))}")
         d = value.get("d", 1)
@@ -149,57 +82,53 @@ class _Start(_Leaf):
 _VAR = dict(lo=0.0)  # a variance or rate per metre: >= 0
 _STD = dict(lo=0.0, lo_open=True)  # a standard deviation used as a divisor: > 0
 
+ROBOT = {
+    "dx": Number(lo=0.0, lo_open=True),
+    "motion_noise": OneOf("gaussian", "uniform"),
+    "sigma_x": Number(**_VAR),
+    "u_x": Number(lo=0.0),
+    "k_v": Number(lo=0.0, hi=1.0, hi_open=True),
+    "sigma_theta": Number(**_VAR),
+    "beta_p": Number(lo=0.0, hi=1.0),
+    "beta_n": Number(lo=0.0, hi=1.0),
+}
+#: Robot keys that may appear as SYMBOL in a filter parameter.
+SYMBOLS = tuple(k for k, v in ROBOT.items() if isinstance(v, Number))
+
+
+def _filter_section(params_cls) -> dict:
+    """The scenario keys of a filter, from its Params declaration (filters/base.py)."""
+    out = {}
+    for key, f in scenario_keys(params_cls).items():
+        check = f.metadata["check"]
+        out[key] = Expression.over(check, SYMBOLS) if f.metadata["expression"] and isinstance(check, Number) else check
+    return out
+
+
 SCHEMA = {
-    "format": _Const(FORMAT),
-    "seed": _Int(0),
-    "steps": _Int(1),
+    "format": Exactly(FORMAT, "scenario format"),
+    "seed": Integer(0),
+    "steps": Integer(1),
     "start": _Start(),
-    "noise_reading": _Choice("variance", "std"),
-    "robot": {
-        "dx": _Float(lo=0.0, lo_open=True),
-        "motion_noise": _Choice("gaussian", "uniform"),
-        "sigma_x": _Float(**_VAR),
-        "u_x": _Float(lo=0.0),
-        "k_v": _Float(lo=0.0, hi=1.0, hi_open=True),
-        "sigma_theta": _Float(**_VAR),
-        "beta_p": _Float(lo=0.0, hi=1.0),
-        "beta_n": _Float(lo=0.0, hi=1.0),
-    },
+    "noise_reading": OneOf(*noise.READINGS),
+    "robot": ROBOT,
     "map": {
-        "dx_M": _Float(lo=0.0),
-        "k_M": _Float(lo=0.0),
+        "dx_M": Number(lo=0.0),
+        "k_M": Number(lo=0.0),
     },
     "filters": {
-        "hybrid": {
-            "particles": _Int(1),
-            "sigma_psi": _Param(**_VAR),
-            "sigma_n": _Param(**_STD),
-            "sigma_rho": _Param(**_STD),
-            "sigma_g": _Param(**_STD),
-            "epsilon_alpha": _Param(lo=0.0),
-            "mixture": _Bool(),
-            "mixture_weight": _Param(lo=0.0),
-        },
-        "continuous": {
-            "particles": _Int(1),
-            "sigma_psi": _Param(**_VAR),
-            "sigma_omega": _Param(**_VAR),
-            "sigma_omega_min": _Param(**_VAR),
-            "sigma_l": _Param(**_STD),
-            "sigma_n": _Param(**_STD),
-        },
+        **{name: _filter_section(cls.Params) for name, cls in REGISTRY.items()},
+        # Section V: replaces these keys, in whichever filter has them, when map.dx_M > 0.
         "map_error": {
-            "sigma_psi": _Param(**_VAR),
-            "sigma_omega": _Param(**_VAR),
-            "sigma_l": _Param(**_STD),
-            "sigma_n": _Param(**_STD),
-            "sigma_rho": _Param(**_STD),
+            "sigma_psi": Expression(SYMBOLS, **_VAR),
+            "sigma_omega": Expression(SYMBOLS, **_VAR),
+            "sigma_l": Expression(SYMBOLS, **_STD),
+            "sigma_n": Expression(SYMBOLS, **_STD),
+            "sigma_rho": Expression(SYMBOLS, **_STD),
         },
     },
 }
 
-#: Robot keys that may appear as SYMBOL in a filter parameter.
-SYMBOLS = tuple(k for k, v in SCHEMA["robot"].items() if isinstance(v, _Float))
 
 
 def _paths(spec, prefix=""):
@@ -212,79 +141,6 @@ def _paths(spec, prefix=""):
 
 
 ALL_KEYS = tuple(_paths(SCHEMA))
-
-
-# ------------------------------------------------------------------ helpers
-_NUM = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?"
-_SYM = r"[A-Za-z_][A-Za-z0-9_]*"
-_NUM_RE = re.compile(rf"^\s*{_NUM}\s*$")
-_EXPR_RES = (
-    re.compile(rf"^\s*(?P<f>{_NUM})\s*\*\s*(?P<s>{_SYM})\s*$"),
-    re.compile(rf"^\s*(?P<s>{_SYM})\s*\*\s*(?P<f>{_NUM})\s*$"),
-    re.compile(rf"^\s*(?P<s>{_SYM})\s*$"),
-)
-
-
-def _as_number(value):
-    """A finite or infinite float from an int, float or numeric string (YAML 1.1 reads 1e-3 as a string)."""
-    if isinstance(value, bool):
-        return None
-    if isinstance(value, (int, float)):
-        return float(value)
-    if isinstance(value, str) and _NUM_RE.match(value):
-        return float(value)
-    return None
-
-
-def _num(v):
-    return f"{v:g}"
-
-
-def show_value(value):
-    """A value as the user wrote it in YAML (for error messages, here and in sweep files)."""
-    if value is None:
-        return "null (nothing)"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return repr(value)
-    if isinstance(value, dict):
-        return "a mapping"
-    if isinstance(value, list):
-        return "a list"
-    return str(value)
-
-
-def _did_you_mean(word, candidates):
-    close = difflib.get_close_matches(word, list(candidates), n=1, cutoff=0.6)
-    return f" (did you mean '{close[0]}'?)" if close else ""
-
-
-def parse_expression(text):
-    """Parse "FACTOR * SYMBOL", "SYMBOL * FACTOR" or "SYMBOL" -> (factor, symbol); ValueError if not."""
-    for rx in _EXPR_RES:
-        m = rx.match(text)
-        if m:
-            factor = float(m.group("f")) if "f" in rx.groupindex else 1.0
-            sym = m.group("s")
-            if sym not in SYMBOLS:
-                raise ValueError(
-                    f"unknown symbol '{sym}' in {text!r}{_did_you_mean(sym, SYMBOLS)}; symbols are robot keys: "
-                    + ", ".join(SYMBOLS)
-                )
-            return factor, sym
-    raise ValueError(f"must be a number, 'SYMBOL' or 'FACTOR * SYMBOL' (e.g. '1.2 * sigma_x'), got {text!r}")
-
-
-def evaluate(value, robot):
-    """A filter parameter's value: a number as is, an expression against the robot section."""
-    if isinstance(value, str):
-        n = _as_number(value)
-        if n is not None:
-            return n
-        factor, sym = parse_expression(value)
-        return factor * float(robot[sym])
-    return float(value)
 
 
 # --------------------------------------------------------------- validation
@@ -336,13 +192,13 @@ def _check_resolved(scenario, where):
         spec = SCHEMA["filters"][fname]
         for key, value in params.items():
             leaf = spec[key]
-            if not isinstance(leaf, _Param) or not isinstance(value, str):
+            if not isinstance(leaf, Expression) or not isinstance(value, str):
                 continue
-            v = evaluate(value, robot)
+            v = leaf.evaluate(value, robot)
             if not leaf.in_range(v):
-                sym = parse_expression(value)[1]
+                sym = parse_expression(value, SYMBOLS)[1]
                 raise ScenarioError(
-                    f"filters.{fname}.{key}: {value} = {_num(v)} with robot.{sym} = {_num(robot[sym])}, "
+                    f"filters.{fname}.{key}: {value} = {fmt_g(v)} with robot.{sym} = {fmt_g(robot[sym])}, "
                     f"{leaf.range_text()}; give filters.{fname}.{key} a number",
                     where,
                 )
@@ -439,7 +295,7 @@ def load_scenario(path=None, overrides=()):
     if path is None:
         scenario = default_scenario()
     else:
-        from ..io import read_yaml
+        from .io import read_yaml
 
         where = os.fspath(path)
         scenario = validate(read_yaml(path, "scenario", ScenarioError), where=where)
@@ -449,32 +305,26 @@ def load_scenario(path=None, overrides=()):
 
 
 # -------------------------------------------------------------- accessors
-def resolved_filter_params(scenario, name):
-    """Numbers only for filter ``name`` ("hybrid" or "continuous"), plus ``noise_reading``.
+def filter_params(scenario: dict, name: str):
+    """The typed parameters of filter ``name`` (its ``Params`` dataclass) from a validated scenario.
 
     Expressions are evaluated against the robot section; when ``map.dx_M > 0``
     the section V overrides (``filters.map_error``) replace the keys this
-    filter has.
+    filter has. Fields declared ``from_scenario`` take their scenario key.
     """
-    if name not in FILTERS:
-        raise ValueError(f"unknown filter {name!r}; expected one of {FILTERS}")
+    cls = filter_class(name).Params
     robot = scenario["robot"]
-    params = {}
+    section = SCHEMA["filters"][name]
+    values = {}
     for key, value in scenario["filters"][name].items():
-        if isinstance(value, bool) or (key == "particles" and isinstance(value, int)):
-            params[key] = value
-        else:
-            params[key] = evaluate(value, robot)
+        leaf = section[key]
+        values[key] = leaf.evaluate(value, robot) if isinstance(leaf, Expression) else value
     if scenario["map"]["dx_M"] > 0:
+        errs = SCHEMA["filters"]["map_error"]
         for key, value in scenario["filters"]["map_error"].items():
-            if key in params:
-                params[key] = evaluate(value, robot)
-    params["noise_reading"] = scenario["noise_reading"]
-    return params
-
-
-def robot_params(scenario):
-    """The robot section (Table I) plus ``noise_reading``, as plain Python values."""
-    p = dict(scenario["robot"])
-    p["noise_reading"] = scenario["noise_reading"]
-    return p
+            if key in values:
+                values[key] = errs[key].evaluate(value, robot)
+    for f in fields(cls):
+        if "from" in f.metadata:
+            values[f.name] = get_dotted(scenario, f.metadata["from"])
+    return cls(**values)

@@ -1,10 +1,11 @@
-"""Worker processes and progress bars shared by the commands that run many jobs.
+"""Worker processes shared by every flow that runs many jobs.
 
-``run_parallel`` runs ``fn(item)`` for each item in worker processes (or in
-this process with one worker) and returns the results in item order, so the
-outcome never depends on scheduling. A failing job stops the others at
-once: queued jobs are dropped, running ones get SIGTERM, which unwinds
-like Ctrl-C so their atomic outputs remove their temporary files.
+``run_parallel`` runs ``fn(context, item)`` for each item in worker processes
+(or in this process with one worker) and returns the results in item order,
+so the outcome never depends on scheduling. ``context`` (the map's bytes, the
+scenario, ...) is sent to each worker once, not with every job. A failing job
+stops the others at once: queued jobs are dropped, running ones get SIGTERM,
+which unwinds like Ctrl-C so their atomic outputs remove their temporary files.
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 
@@ -32,41 +32,18 @@ def sigterm_unwinds():
         signal.signal(signal.SIGTERM, old)
 
 
-@contextlib.contextmanager
-def progress_bar(total: int | None, label: str):
-    """A rich progress bar on stderr when it is a terminal; a no-op callback otherwise.
-
-    Yields ``update(done, total=None)``.
-    """
-    if not sys.stderr.isatty():
-        yield lambda done, total=None: None
-        return
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    with Progress(
-        TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), console=Console(stderr=True), transient=True
-    ) as bar:
-        task = bar.add_task(label, total=total)
-
-        def update(done, new_total=None):
-            if new_total is not None:
-                bar.update(task, total=new_total)
-            bar.update(task, completed=done)
-
-        yield update
+_CONTEXT = {}  # per worker process: the context of the pool it belongs to
 
 
-def _init_worker(initializer, initargs):
+def _init_worker(context):
     signal.signal(signal.SIGTERM, on_sigterm)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
-    if initializer is not None:
-        initializer(*initargs)
+    _CONTEXT["ctx"] = context
 
 
 def _call_in_worker(fn, item):
     try:
-        return fn(item)
+        return fn(_CONTEXT["ctx"], item)
     except SystemExit as e:
         # Terminated: its temporary files are gone; leave now rather than take the next queued job.
         os._exit(e.code if isinstance(e.code, int) else 1)
@@ -84,8 +61,8 @@ def stop_pool(pool: ProcessPoolExecutor) -> None:
             p.join(5)
 
 
-def run_parallel(fn, items, workers: int | None = None, initializer=None, initargs=(), progress=None, on_done=None) -> list:
-    """``[fn(item) for item in items]`` in worker processes, results in item order.
+def run_parallel(fn, items, workers: int | None = None, context=None, progress=None, on_done=None) -> list:
+    """``[fn(context, item) for item in items]`` in worker processes, results in item order.
 
     ``progress(n_done)`` after each job; ``on_done(item, result)`` in this
     process as each job completes (in completion order), for results that
@@ -96,16 +73,14 @@ def run_parallel(fn, items, workers: int | None = None, initializer=None, initar
     workers = max(1, min(workers or os.cpu_count() or 1, len(items) or 1))
     results = [None] * len(items)
     if workers == 1:
-        if initializer is not None:
-            initializer(*initargs)
         for i, item in enumerate(items):
-            results[i] = fn(item)
+            results[i] = fn(context, item)
             if on_done is not None:
                 on_done(item, results[i])
             if progress is not None:
                 progress(i + 1)
         return results
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(initializer, initargs))
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(context,))
     ok = False
     try:
         todo = iter(enumerate(items))

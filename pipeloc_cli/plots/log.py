@@ -1,34 +1,27 @@
-"""Figures of one log, like the paper's Fig. 3.
+"""The figure of one log, like the paper's Fig. 3.
 
 (a) The map the filters were given (the believed map; the true map too,
 faint, when it differs), the true trajectory and each filter's estimated
 trajectory, the start marked. (b) The error of each filter over time
-(decision 8: Euclidean distance between the estimate, read in the believed
-map, and the truth, in the true map) with the 25 m threshold line, each
+(D8: Euclidean distance between the estimate, read in the believed map,
+and the truth, in the true map) with the 25 m threshold line, each
 filter's error rate in the legend.
 
-Headless: the figure is a :class:`matplotlib.figure.Figure` on an Agg
-canvas, never pyplot, so drawing here changes no global backend or state a
-caller's own pyplot session depends on. The log is read once, in order;
-only the per-step positions are kept (a few arrays of floats).
+The figure is drawn from :class:`LogTracks`, the per-step positions of the
+truth and of each estimate (:mod:`pipeloc_cli.flows.plot` reads them from a
+log once, in order).
 """
 
 from __future__ import annotations
 
 import math
-import os
 from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .io import atomic_output
-from .logs.mcap_io import open_log
-from .scoring import BASELINE, DEFAULT_THRESHOLD, DeadReckoning, score_errors
-
-FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
+from ..scoring import BASELINE, DEFAULT_THRESHOLD, score_errors, step_errors
 
 TRUTH_COLOR = "black"
 FILTER_STYLE = {
@@ -40,17 +33,6 @@ _OTHER_COLORS = ("#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf
 LABEL = {BASELINE: "dead reckoning"}
 
 
-def figure_format(out_path) -> str:
-    """The output format from the file name's suffix (.png, .svg or .pdf)."""
-    suffix = Path(out_path).suffix.lower()
-    fmt = FORMATS.get(suffix)
-    if fmt is None:
-        got = f"'{suffix}'" if suffix else "no suffix"
-        raise InputError(f"cannot tell the figure format from {got}: name it .png or .svg (or .pdf)", out_path)
-    return fmt
-
-
-# ====================================================================== data
 @dataclass
 class Track:
     """Positions of one series over the steps where it exists."""
@@ -83,64 +65,14 @@ class LogTracks:
     truncated_at: int | None  # max_steps when the log went on beyond it
 
 
-def read_tracks(source, max_steps: int | None = None, baseline: bool = True, name: str | None = None) -> LogTracks:
-    """Read the truth and estimate positions of a log (a path, "-" or a binary stream).
-
-    With ``baseline``, dead reckoning (scoring.DeadReckoning) is integrated
-    from the start pose of the metadata, when it has one.
-    """
-    reader = open_log(source, name)
-    meta = reader.metadata
-    believed = reader.believed_map
-    start_xy, dr = None, None
-    sp = meta.get("start_pose")
-    if isinstance(sp, dict):
-        try:
-            gx, gy, th = believed.pose_at(sp["element"] == "node", int(sp["index"]), float(sp["x"]), int(sp["d"]))
-        except (KeyError, TypeError, ValueError, IndexError):
-            pass
-        else:
-            start_xy = (gx, gy)
-            if baseline:
-                dr = DeadReckoning(gx, gy, th)
-    truth = Track()
-    estimates: dict[str, Track] = {}
-    n, cut = 0, None
-    steps = reader.steps()
-    try:
-        for st in steps:
-            if max_steps is not None and n >= max_steps:
-                cut = max_steps
-                break
-            t = st.step
-            if st.truth is not None:
-                truth.add(t, float(st.truth["gx"]), float(st.truth["gy"]))
-            for f, e in st.estimates.items():
-                tr = estimates.get(f)
-                if tr is None:
-                    tr = estimates[f] = Track()
-                tr.add(t, float(e["gx"]), float(e["gy"]))
-            if dr is not None:
-                m = st.measurement
-                x, y = dr.step(float(m["dx"]), float(m.get("bend", 0.0)), m.get("turn"))
-                estimates.setdefault(BASELINE, Track()).add(t, x, y)
-            n += 1
-    finally:
-        steps.close()  # a generator left early still closes the file
-    if n == 0:
-        raise InputError("log has no steps: nothing to plot", reader.path)
-    return LogTracks(reader.path, meta, reader.true_map, believed, n, truth, estimates, start_xy, cut)
-
-
 def track_errors(truth: Track, est: Track) -> tuple[np.ndarray, np.ndarray]:
-    """Steps and errors (decision 8) of an estimate track at the steps that have truth."""
+    """Steps and errors (D8) of an estimate track at the steps that have truth."""
     ts, tx, ty = truth.arrays()
     es, ex, ey = est.arrays()
     common, ti, ei = np.intersect1d(ts, es, assume_unique=True, return_indices=True)
-    return common, np.hypot(ex[ei] - tx[ti], ey[ei] - ty[ti])
+    return common, step_errors(ex[ei], ey[ei], tx[ti], ty[ti])
 
 
-# =================================================================== drawing
 def _style(name: str, k: int) -> dict:
     return FILTER_STYLE.get(name) or {"color": _OTHER_COLORS[k % len(_OTHER_COLORS)], "linestyle": "-"}
 
@@ -370,29 +302,3 @@ def make_figure(tr: LogTracks, threshold: float = DEFAULT_THRESHOLD):
         title += ", no ground truth"
     fig.suptitle(title + "\n" + _subtitle(tr), fontsize=10.5)
     return fig
-
-
-def save_figure(fig, out_path, force: bool = True) -> Path:
-    """Write a figure atomically; the format follows the suffix. SVG and PDF carry no date, so bytes repeat."""
-    import matplotlib
-
-    fmt = figure_format(out_path)
-    meta = {"Date": None} if fmt in ("svg", "pdf") else None
-    with matplotlib.rc_context({"svg.hashsalt": "pipeloc"}), atomic_output(out_path, force) as f:
-        fig.savefig(f, format=fmt, dpi=150, metadata=meta)
-    return Path(out_path)
-
-
-def plot_log(log_path_or_stream, out_path, max_steps: int | None = None, *, force: bool = True,
-             baseline: bool = True, threshold: float = DEFAULT_THRESHOLD, name: str | None = None) -> Path:
-    """Draw the Fig. 3-like figure of one log to ``out_path`` (.png or .svg) and return the path.
-
-    ``max_steps`` reads only the first steps of a long log. ``force=False``
-    refuses to replace an existing file (the command's default).
-    """
-    figure_format(out_path)  # a bad suffix is refused before the log is read
-    if not force and Path(out_path).exists():
-        raise InputError("exists; use --force to replace it", out_path)
-    src = log_path_or_stream
-    tracks = read_tracks(os.fspath(src) if isinstance(src, os.PathLike) else src, max_steps, baseline, name)
-    return save_figure(make_figure(tracks, threshold), out_path, force)

@@ -11,18 +11,13 @@ from pathlib import Path
 
 import click
 
-from ..errors import InputError
-from ..io import check_output
-from ..scoring import DEFAULT_THRESHOLD
-
-SWEEP_RESULTS = "results.csv"
-
-
-def plot_sweep(sweep_dir: Path, out: Path, force: bool) -> Path:
-    """Fig. 4 of a sweep directory (written atomically by plot_fig4)."""
-    from ..sweep_plots import plot_fig4
-
-    return plot_fig4(sweep_dir, out, force)
+from ...errors import InputError
+from ...flows.plot import plot_log, plot_sweep
+from ...flows.sweep.results import RESULTS
+from ...io import check_output
+from ...plots.figure import figure_format
+from ...scoring import DEFAULT_THRESHOLD
+from .. import options
 
 
 @click.command("plot")
@@ -34,7 +29,7 @@ def plot_sweep(sweep_dir: Path, out: Path, force: bool) -> Path:
 @click.option("--threshold", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_THRESHOLD, show_default=True,
               help="Error threshold in metres (the line in the error panel).")
 @click.option("--no-baseline", is_flag=True, help="Leave dead reckoning out of the figure.")
-@click.option("--force", is_flag=True, help="Replace an existing figure.")
+@options.force("Replace an existing figure.")
 def plot(source, output, max_steps, threshold, no_baseline, force):
     """Draw SOURCE: a log (- for stdin), or a sweep output directory.
 
@@ -49,13 +44,11 @@ def plot(source, output, max_steps, threshold, no_baseline, force):
       pipeloc localize run.mcap -o - | pipeloc plot - -o run.png
       pipeloc plot sweep-out/ -o fig4.png
     """
-    from ..plots import figure_format, plot_log
-
     figure_format(output)
     check_output(output, force)  # refuse before any reading
     if source != "-" and Path(source).is_dir():
-        if not (Path(source) / SWEEP_RESULTS).is_file():
-            raise InputError(f"is a directory without {SWEEP_RESULTS}: give a log, or a sweep output directory", source)
+        if not (Path(source) / RESULTS).is_file():
+            raise InputError(f"is a directory without {RESULTS}: give a log, or a sweep output directory", source)
         made = plot_sweep(Path(source), output, force)
     else:
         if source != "-" and not Path(source).exists():

@@ -1,8 +1,9 @@
-"""The ``pipeloc`` command: a click group whose subcommands live in ``pipeloc_cli/commands``.
+"""The ``pipeloc`` command: a click group whose subcommands live in ``pipeloc_cli/cli/commands``.
 
-Commands parse options, call the library and print; no algorithm lives here.
-Every :class:`PipelocError` becomes ``error: MESSAGE`` on stderr and exit
-status 2, with no traceback.
+A command parses its options (shared ones in :mod:`.options`), calls one
+flow (:mod:`pipeloc_cli.flows`) and renders what it returns (every table is
+in :mod:`.render`); no algorithm lives here. Every :class:`PipelocError`
+becomes ``error: MESSAGE`` on stderr and exit status 2, with no traceback.
 """
 
 from __future__ import annotations
@@ -11,8 +12,8 @@ import sys
 
 import click
 
-from . import __version__
-from .errors import PipelocError
+from .. import __version__
+from ..errors import PipelocError
 
 
 class PipelocGroup(click.Group):

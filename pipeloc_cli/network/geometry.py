@@ -1,14 +1,21 @@
-r"""Nearest node and nearest link distances for arrays of particles (zeta, eq. 7).
+"""Exact nearest node and nearest link queries on a map (zeta of eq. 7, and eq. 2 inverted).
 
-The continuous filter weighs every particle by its distance to the nearest
-node (z = N) or to the nearest link (z = L) of the map, eq. 7, at every
-step: for M particles that is M nearest-element queries per step, and it is
-the cost that dominates the filter. The paper searched only the elements
-near k = 10 k-means centroids of the particles, an approximation; here the
-query is exact and cheaper.
+Three indexes, all exact (``tests/test_spatial.py`` checks each against brute force):
 
-Exact candidate grid
---------------------
+- :class:`NodeIndex`: a KD-tree of the nodes.
+- :class:`SegmentIndex`: every polyline segment cut into pieces no longer than
+  ``h``, the pieces' midpoints in a KD-tree. A segment at distance D from a
+  point has a piece whose midpoint is within ``D + h/2`` of it, so once the
+  ``k`` nearest midpoints are scored the best distance found is exact whenever
+  the k-th midpoint is farther than ``best + h/2``; the rest are re-queried
+  with twice the ``k``. ``h`` is the median segment length, but never below a
+  quarter of the mean, so a map of many tiny segments does not cut its long
+  pipes into millions of pieces.
+- :class:`CandidateGrid` and :class:`MapDistance`: the candidate grid that the
+  continuous filter queries for every particle at every step (below).
+
+Candidate grid
+--------------
 The map's bounding box (plus a margin) is cut into square cells of side
 ``c``. For the centre ``q`` of a cell let ``D(q)`` be any upper bound of the
 distance from ``q`` to the nearest element, and ``r = c / sqrt(2)`` the half
@@ -33,7 +40,7 @@ the grid). The lists come from a KD-tree of points at most ``c / 2`` apart
 along every element. Cells more than ``_NEAR_CELLS`` cells from every
 element keep no list: points there (far off the map, rare for particles,
 which die there) and off the grid are answered exactly by the KD-tree
-indexes of :mod:`pipeloc_cli.network.spatial`.
+indexes of NodeIndex and SegmentIndex.
 
 Elements are the polyline segments of the links (a link's distance is the
 minimum over its segments) and the nodes (points, segments of length zero).
@@ -53,11 +60,7 @@ from __future__ import annotations
 import weakref
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 from scipy.spatial import cKDTree
-from scipy.spatial.distance import cdist
-
-from ..network.spatial import NodeIndex
 
 CELLS_PER_ELEMENT = 64
 MAX_CELLS = 1 << 20
@@ -67,15 +70,23 @@ _FIRST_K = 16  # midpoints first fetched per cell centre (doubled where more lie
 _DIRECT_MAX = 1 << 20  # candidates copied in cell order up to this many (48 bytes each), else indexed
 
 
-def segment_distance_sq(px, py, ax, ay, abx, aby, inv_den):
-    """Squared distance from points to segments a -> a + ab (inv_den = 1/|ab|^2, 0 when degenerate)."""
+def segment_projection(px, py, ax, ay, abx, aby, inv_den):
+    """Nearest points of segments a -> a + ab to points p: (t in [0, 1], squared distance).
+
+    ``inv_den`` is ``1 / |ab|^2``, 0 for a degenerate segment (a point). Broadcasts.
+    """
     apx = px - ax
     apy = py - ay
-    t = (apx * abx + apy * aby) * inv_den
-    np.clip(t, 0.0, 1.0, out=t)
+    t = np.clip((apx * abx + apy * aby) * inv_den, 0.0, 1.0)
     ex = apx - t * abx
     ey = apy - t * aby
-    return ex * ex + ey * ey
+    return t, ex * ex + ey * ey
+
+
+def inverse_sq_length(ab):
+    """1 / |ab|^2 per segment (rows of ab), 0 where the segment is a point."""
+    den = np.einsum("...i,...i->...", ab, ab)
+    return np.divide(1.0, den, out=np.zeros_like(den), where=den > 0)
 
 
 class CandidateGrid:
@@ -108,12 +119,11 @@ class CandidateGrid:
             raise ValueError("cell too small for the extent")
 
         ab = b - a
-        den = np.einsum("ij,ij->i", ab, ab)
-        inv_den = np.divide(1.0, den, out=np.zeros_like(den), where=den > 0)
+        inv_den = inverse_sq_length(ab)
         self.a, self.ab, self.inv_den = a, ab, inv_den
 
         def elem_dist_sq(q, e):
-            return segment_distance_sq(q[..., 0], q[..., 1], a[e, 0], a[e, 1], ab[e, 0], ab[e, 1], inv_den[e])
+            return segment_projection(q[..., 0], q[..., 1], a[e, 0], a[e, 1], ab[e, 0], ab[e, 1], inv_den[e])[1]
 
         def centre(ids):
             return self.origin + (np.stack([ids % nx, ids // nx], axis=-1) + 0.5) * cell
@@ -136,6 +146,8 @@ class CandidateGrid:
         d_occ = np.full(n_cells, np.inf)
         np.minimum.at(d_occ, pcell, np.sqrt(elem_dist_sq(centre(pcell), owner)))
         occupied = np.isfinite(d_occ).reshape(ny, nx)
+        from scipy.ndimage import distance_transform_edt  # slow to import: only when a grid is built
+
         step, (iy, ix) = distance_transform_edt(~occupied, return_indices=True)
         upper = step.ravel() * cell + d_occ[(iy * nx + ix).ravel()]
         # A little slack for rounding: a superset of candidates is still exact.
@@ -402,96 +414,75 @@ def nearest_link_distance(hmap, xy) -> np.ndarray:
     return map_distance(hmap).link(xy)
 
 
-# ---------------------------------------------------------------------------------------------------------------
-# The median particle (paper III-4): argmin_i sum_j w_j |p_i - p_j|, exact, without the M x M matrix.
+class NodeIndex:
+    def __init__(self, node_xy: np.ndarray):
+        self.tree = cKDTree(node_xy)
+
+    def nearest(self, xy):
+        d, i = self.tree.query(np.asarray(xy, dtype=np.float64))
+        return i, d
 
 
-def _direction_bounds(k: int) -> tuple[np.ndarray, float]:
-    """Unit vectors at angles j pi / k and c_max with sum_j |u_j . v| <= c_max |v| for every v.
+class SegmentIndex:
+    """Exact nearest polyline segment of a HybridMap.
 
-    g(beta) = sum_j |cos(beta - j pi / k)| has period pi / k and slope at most k: its maximum over a
-    fine sampling of one period plus the Lipschitz slack is a rigorous bound.
+    Segment ids are vertex indices ``v`` (the segment from ``geom_xy[v-1]`` to
+    ``geom_xy[v]``), so ``hmap.seg_link[v]`` is its link.
     """
-    phi = np.arange(k) * (np.pi / k)
-    n = 1 << 14
-    beta = np.arange(n + 1) * (np.pi / k / n)
-    g = np.abs(np.cos(beta[:, None] - phi[None, :])).sum(axis=1)
-    c_max = float(g.max()) + k * (np.pi / k / n) / 2.0
-    return np.stack([np.cos(phi), np.sin(phi)], axis=1), c_max
 
+    def __init__(self, hmap, k: int = 8):
+        xy = hmap.geom_xy
+        seg_end = np.setdiff1d(np.arange(len(xy)), hmap.geom_ptr[:-1])  # vertices that end a segment
+        self.seg_end = seg_end
+        self.a = xy[seg_end - 1]
+        self.b = xy[seg_end]
+        self.ab = self.b - self.a
+        self.inv_den = inverse_sq_length(self.ab)
+        seg_len = np.hypot(*self.ab.T) if len(seg_end) else np.zeros(0)
+        # Piece length: the median segment, so long pipes get a few pieces and most get one (module docstring).
+        h = max(float(np.median(seg_len)), float(np.mean(seg_len)) / 4.0) if len(seg_len) else 1.0
+        self.h = max(h, 1e-6)
+        n_pieces = np.maximum(1, np.ceil(seg_len / self.h).astype(np.int64))
+        owner = np.repeat(np.arange(len(seg_end)), n_pieces)
+        first = np.concatenate([[0], np.cumsum(n_pieces)])[:-1]
+        j = np.arange(len(owner)) - np.repeat(first, n_pieces)
+        frac = (j + 0.5) / n_pieces[owner]
+        mid = self.a[owner] + (self.b[owner] - self.a[owner]) * frac[:, None]
+        # Half a piece of each owner: the exact radius that covers it.
+        self.half = float((seg_len / n_pieces).max() / 2.0) if len(seg_len) else 0.0
+        self.owner = owner
+        self.tree = cKDTree(mid) if len(mid) else None
+        self.k = int(min(k, len(mid))) if len(mid) else 0
 
-_DIRS: dict[int, tuple[np.ndarray, float]] = {}
-
-
-def total_distance(xy, w, rows, block_entries: int = 1 << 17) -> np.ndarray:
-    """sum_j w_j |xy[i] - xy[j]| for i in rows, in blocks of rows of about block_entries distances.
-
-    Memory O(block_entries); blocks that fit in cache are also the fastest.
-    """
-    out = np.empty(len(rows))
-    block = min(max(block_entries // max(len(xy), 1), 1), 1024)
-    for s in range(0, len(rows), block):
-        r = rows[s : s + block]
-        out[s : s + block] = cdist(xy[r], xy) @ w
-    return out
-
-
-def median_particle(xy, counts=None, n_directions: int | None = None, brute_below: int = 256) -> int:
-    """Index of the point with the smallest total (count-weighted) distance to all points, exact.
-
-    The total ``f(i) = sum_j w_j |p_i - p_j|`` is bounded below for every
-    point at once from K projections: with unit vectors ``u_k`` at angles
-    ``k pi / K``, ``sum_k |u_k . v| <= c_max |v|`` for every vector ``v``
-    (``c_max`` from :func:`_direction_bounds`), so
-
-        f(i) >= (1 / c_max) sum_k sum_j w_j |u_k . p_i - u_k . p_j|,
-
-    and each inner sum is a 1-D total distance, computed for all points by
-    one sort and prefix sums. The bound is within a factor
-    ``1 / cos(pi / 2K)`` of f (2 % for K = 8, 0.5 % for K = 16; by default
-    K = 8 below 3000 points and 16 from there, where fewer survivors repay
-    the extra sorts). The exact f of the point
-    with the smallest bound is an upper bound of the minimum; every point
-    whose lower bound is above it is discarded, and f is computed exactly
-    (blocked distances) for the few that remain, the argmin among which is
-    the answer. Cost: O(K M log M) for the bounds plus O(S M) for the S
-    survivors (a few per cent of M), memory O(K M + block M), instead of
-    O(M^2) for both. Ties are broken by the smallest index among survivors.
-    """
-    return _median_particle(xy, counts, n_directions, brute_below)[0]
-
-
-def _median_particle(xy, counts, n_directions, brute_below):
-    """median_particle, and the number of points whose total distance was computed exactly."""
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    n = len(xy)
-    if n == 0:
-        raise ValueError("no points")
-    w = np.ones(n) if counts is None else np.asarray(counts, dtype=np.float64).reshape(-1)
-    xy = xy - xy[0]  # small magnitudes: the prefix sums below lose nothing to cancellation
-    if n <= brute_below:
-        return int(np.argmin(total_distance(xy, w, np.arange(n)))), n
-    if n_directions is None:
-        n_directions = 8 if n < 3000 else 16
-    if n_directions not in _DIRS:
-        _DIRS[n_directions] = _direction_bounds(n_directions)
-    u, c_max = _DIRS[n_directions]
-    s = u @ xy.T  # (K, n) projections, one row per direction (contiguous sorts)
-    order = np.argsort(s, axis=1)
-    flat = (order + (np.arange(n_directions) * n)[:, None]).ravel()
-    ss = np.take(s.ravel(), flat).reshape(n_directions, n)
-    ws = w[order]
-    cw = np.cumsum(ws, axis=1)  # prefix weights
-    cs = np.cumsum(ws * ss, axis=1)  # prefix weighted projections
-    # 1-D total distance at sorted position r: s_r (W_<=r) - S_<=r + (S_total - S_<=r) - s_r (W_total - W_<=r).
-    f_sorted = ss * (2.0 * cw - cw[:, -1:]) - 2.0 * cs + cs[:, -1:]
-    g = np.bincount(order.ravel(), weights=f_sorted.ravel(), minlength=n)  # sum over the K directions
-    # Rounding: the prefix sums carry an absolute error far below this slack.
-    # |S_<=r| <= W max|s|, so every term above is at most 3 W max|s| in magnitude.
-    scale = 3.0 * float(cw[0, -1]) * float(max(-ss[:, 0].min(), ss[:, -1].max())) * n_directions
-    lower = g / c_max - 1e-12 * scale
-    first = int(np.argmin(g))
-    best = total_distance(xy, w, np.array([first]))[0]
-    rows = np.flatnonzero(lower <= best)
-    f = total_distance(xy, w, rows)
-    return int(rows[np.argmin(f)]), len(rows)
+    def nearest(self, xy):
+        """For points (M, 2): (segment id, t along it, distance), exact."""
+        p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        m = len(p)
+        if self.tree is None:
+            raise ValueError("map has no links")
+        best_d = np.empty(m)
+        best_s = np.empty(m, dtype=np.int64)
+        best_t = np.empty(m)
+        todo = np.arange(m)
+        k = self.k
+        n_pieces = len(self.owner)
+        while len(todo):
+            q = p[todo]
+            dk, ik = self.tree.query(q, k=k)
+            dk = dk.reshape(len(q), -1)
+            ik = ik.reshape(len(q), -1)
+            cand = self.owner[ik]  # (M, k)
+            a, ab = self.a[cand], self.ab[cand]
+            t, d2 = segment_projection(q[:, None, 0], q[:, None, 1], a[..., 0], a[..., 1], ab[..., 0], ab[..., 1],
+                                       self.inv_den[cand])
+            d = np.sqrt(d2)
+            j = np.argmin(d, axis=1)
+            rows = np.arange(len(q))
+            bd = d[rows, j]
+            # Exact unless a closer segment's piece could lie beyond the k-th midpoint: then twice the k.
+            sure = (dk[:, -1] > bd + self.half) | (k >= n_pieces)
+            r = todo[sure]
+            best_d[r], best_s[r], best_t[r] = bd[sure], cand[rows, j][sure], t[rows, j][sure]
+            todo = todo[~sure]
+            k = min(2 * k, n_pieces)
+        return self.seg_end[best_s], best_t, best_d

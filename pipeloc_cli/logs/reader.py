@@ -1,305 +1,33 @@
-"""Writing and reading pipeloc logs (MCAP, JSON messages; docs/log-format.md).
-
-The writer puts the metadata record and the two map attachments first, then
-the maps as Foxglove scenes at time 0, then the time steps in order, so a
-reader on a pipe has everything it needs before the first step. Messages go
-into zstd-compressed chunks: memory stays constant however long the log.
+"""Reading a pipeloc log (docs/log-format.md), in file order, on a file or a stream.
 
 The reader walks the records in file order (never seeks), so it works the
 same on a file and on a non-seekable stream such as stdin. It groups the
 messages of one step (same log_time) and hands over each step when the next
 one begins. A log that stops early raises :class:`TruncatedLogError` naming
 the number of complete steps.
-
-Bytes are deterministic: no wall clock (attachment times are 0), JSON with
-sorted keys and ``repr`` floats, the same chunking for the same messages.
 """
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import os
 import sys
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
-from typing import BinaryIO, Iterator
+from typing import Iterator
 
-import numpy as np
 from mcap.exceptions import InvalidMagic
 from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
-from .. import __version__
 from ..errors import InputError, TruncatedLogError
 from ..io import open_input
 from ..network.mapfile import map_from_bytes, map_hash
+from ..network.model import HybridPose
 from . import schema as S
 
-CHUNK_SIZE = 512 * 1024  # bytes of uncompressed messages per chunk
 
-
-# ===================================================================== messages
-def _stamp(step: int) -> dict:
-    return {"sec": int(step), "nsec": 0}
-
-
-def _quat_z(theta: float) -> dict:
-    """Quaternion of a rotation by theta about +z (the map is planar)."""
-    h = 0.5 * float(theta)
-    return {"x": 0.0, "y": 0.0, "z": math.sin(h), "w": math.cos(h)}
-
-
-def pose_in_frame(step: int, gx: float, gy: float, theta: float) -> dict:
-    """A foxglove.PoseInFrame in frame "map" at step ``step``."""
-    return {
-        "timestamp": _stamp(step),
-        "frame_id": S.FRAME_ID,
-        "pose": {"position": {"x": float(gx), "y": float(gy), "z": 0.0}, "orientation": _quat_z(theta)},
-    }
-
-
-def pose_in_frame_json(step: int, gx: float, gy: float, theta: float) -> str:
-    """pose_in_frame encoded by a template: the same bytes as dumps(), a quarter of the time.
-
-    Written with every truth and estimate, it is the hottest message of a log.
-    """
-    x, y, h = float(gx), float(gy), 0.5 * float(theta)
-    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(h)):
-        raise ValueError(f"non-finite pose ({gx}, {gy}, {theta})")
-    return (
-        f'{{"frame_id":"{S.FRAME_ID}","pose":{{"orientation":{{"w":{math.cos(h)!r},"x":0.0,"y":0.0,"z":{math.sin(h)!r}}},'
-        f'"position":{{"x":{x!r},"y":{y!r},"z":0.0}}}},"timestamp":{{"nsec":0,"sec":{int(step)}}}}}'
-    )
-
-
-def poses_in_frame_json(step: int, xyt: np.ndarray) -> str:
-    """A foxglove.PosesInFrame of particles (M, 3) [x, y, theta], encoded directly.
-
-    Built by a template rather than dicts: it is the one message whose size
-    grows with the number of particles. Same number formatting as dumps().
-    """
-    xyt = np.asarray(xyt, dtype=np.float64).reshape(-1, 3)
-    if not np.all(np.isfinite(xyt)):
-        raise ValueError("non-finite particle pose")
-    h = 0.5 * xyt[:, 2]
-    cols = zip(xyt[:, 0].tolist(), xyt[:, 1].tolist(), np.cos(h).tolist(), np.sin(h).tolist())
-    poses = ",".join(
-        f'{{"orientation":{{"w":{w!r},"x":0.0,"y":0.0,"z":{z!r}}},"position":{{"x":{x!r},"y":{y!r},"z":0.0}}}}'
-        for x, y, w, z in cols
-    )
-    return f'{{"frame_id":"{S.FRAME_ID}","poses":[{poses}],"timestamp":{{"nsec":0,"sec":{int(step)}}}}}'
-
-
-_MAP_COLORS = {
-    "true": {"r": 0.25, "g": 0.55, "b": 0.95, "a": 1.0},
-    "believed": {"r": 1.0, "g": 0.6, "b": 0.1, "a": 1.0},
-}
-
-
-def scene_update(hmap, entity_id: str, map_hash_str: str = "") -> dict:
-    """A foxglove.SceneUpdate drawing every link polyline as one LINE_LIST primitive.
-
-    Kept compact: vertices are rounded to the millimetre (the exact map is
-    the attachment) and shared between links through ``indices``.
-    """
-    ptr = hmap.geom_ptr
-    xy = np.round(np.asarray(hmap.geom_xy, dtype=np.float64), 3) + 0.0  # + 0.0 turns -0.0 into 0.0
-    first = np.ones(len(xy), dtype=bool)
-    if len(xy):
-        first[ptr[1:] - 1] = False  # a segment starts at every vertex but a link's last
-    starts = np.flatnonzero(first)
-    uniq, inv = np.unique(xy, axis=0, return_inverse=True) if len(xy) else (np.zeros((0, 2)), np.zeros(0, int))
-    inv = np.asarray(inv).reshape(-1)
-    idx = np.column_stack([inv[starts], inv[starts + 1]]).reshape(-1)
-    points = [{"x": x, "y": y, "z": 0.0} for x, y in uniq.tolist()]
-    identity = {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
-    line = {
-        "type": 2,  # LINE_LIST
-        "pose": identity,
-        "thickness": 2.0,
-        "scale_invariant": True,
-        "points": points,
-        "color": _MAP_COLORS.get(entity_id, _MAP_COLORS["true"]),
-        "colors": [],
-        "indices": idx.tolist(),
-    }
-    entity = {
-        "timestamp": _stamp(0),
-        "frame_id": S.FRAME_ID,
-        "id": entity_id,
-        "lifetime": {"sec": 0, "nsec": 0},
-        "frame_locked": False,
-        "metadata": [{"key": "map", "value": entity_id}, {"key": "hash", "value": map_hash_str}],
-        "arrows": [],
-        "cubes": [],
-        "spheres": [],
-        "cylinders": [],
-        "lines": [line],
-        "triangles": [],
-        "texts": [],
-        "models": [],
-    }
-    return {"deletions": [], "entities": [entity]}
-
-
-@lru_cache(maxsize=4)
-def _scene_bytes(map_bytes: bytes, entity_id: str) -> bytes:
-    # Cached: every trajectory of a simulate run draws the same two maps.
-    return S.dumps(scene_update(map_from_bytes(map_bytes, entity_id + ".map"), entity_id, map_hash(map_bytes))).encode()
-
-
-# ====================================================================== writer
-class _CountingSink:
-    """Counts the bytes written, so the MCAP writer can ``tell()`` on a pipe."""
-
-    def __init__(self, stream):
-        # A raw stream (stdout under PYTHONUNBUFFERED) is written to directly: wrapping it in a
-        # BufferedWriter would close it, and with it stdout, when the wrapper is collected.
-        self._raw = isinstance(stream, io.RawIOBase)
-        self._stream = stream
-        self._n = 0
-
-    def write(self, data) -> int:
-        n = len(data)
-        if self._raw:
-            view = memoryview(data)
-            while view:
-                k = self._stream.write(view)
-                view = view[k if k is not None else 0 :]
-        else:
-            self._stream.write(data)
-        self._n += n
-        return n
-
-    def tell(self) -> int:
-        return self._n
-
-    def flush(self) -> None:
-        self._stream.flush()
-
-
-def log_metadata(metadata: dict, true_map_bytes: bytes, believed_map_bytes: bytes) -> dict:
-    """The metadata document of a log: the caller's keys plus format, version and map hashes."""
-    doc = dict(metadata)
-    doc["format"] = S.LOG_FORMAT
-    doc["format_version"] = S.LOG_FORMAT_VERSION
-    doc.setdefault("pipeloc_version", __version__)
-    doc["maps"] = {
-        "true": {"name": S.TRUE_MAP_NAME, "hash": map_hash(true_map_bytes)},
-        "believed": {"name": S.BELIEVED_MAP_NAME, "hash": map_hash(believed_map_bytes)},
-    }
-    return doc
-
-
-class LogWriter:
-    """Writes one pipeloc log to a binary stream (a file, or stdout for a pipe).
-
-    ``metadata`` holds the caller's keys (scenario, seed, trajectory, steps,
-    start_pose, ...); format, format_version, pipeloc_version and the map
-    hashes are added here. Use as a context manager: the log is finished
-    (summary, footer) only when the block ends without an exception, so an
-    interrupted log reads as truncated, never as complete.
-    """
-
-    def __init__(
-        self,
-        stream: BinaryIO,
-        metadata: dict,
-        true_map_bytes: bytes,
-        believed_map_bytes: bytes,
-        *,
-        chunk_size: int = CHUNK_SIZE,
-    ):
-        self._sink = _CountingSink(stream)
-        self._w = Writer(self._sink, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._w.start(profile="", library=f"pipeloc/{__version__}; {LIBRARY_IDENTIFIER}")
-        self.metadata = log_metadata(metadata, true_map_bytes, believed_map_bytes)
-        self._w.add_metadata(S.METADATA_NAME, {S.METADATA_KEY: S.dumps(self.metadata)})
-        for name, data in ((S.TRUE_MAP_NAME, true_map_bytes), (S.BELIEVED_MAP_NAME, believed_map_bytes)):
-            self._w.add_attachment(create_time=0, log_time=0, name=name, media_type=S.MAP_MEDIA_TYPE, data=bytes(data))
-        self._schemas: dict[tuple, int] = {}
-        self._channels: dict[tuple, int] = {}
-        self._seq: dict[int, int] = {}
-        self._last_time = 0
-        self._last_step = 0
-        self._finished = False
-        self._add(S.TOPIC_MAP_TRUE, 0, _scene_bytes(bytes(true_map_bytes), "true"))
-        self._add(S.TOPIC_MAP_BELIEVED, 0, _scene_bytes(bytes(believed_map_bytes), "believed"))
-
-    # ------------------------------------------------------------ plumbing
-    def _channel(self, topic, schema_name, schema_encoding=S.SCHEMA_ENCODING, schema_data=None, message_encoding=S.MESSAGE_ENCODING):
-        key = (topic, schema_name, schema_encoding, message_encoding, schema_data)
-        cid = self._channels.get(key)
-        if cid is None:
-            data = S.schema_bytes(schema_name) if schema_data is None else schema_data
-            skey = (schema_name, schema_encoding, data)
-            sid = self._schemas.get(skey)
-            if sid is None:
-                sid = self._schemas[skey] = self._w.register_schema(schema_name, schema_encoding, data)
-            cid = self._channels[key] = self._w.register_channel(topic, message_encoding, sid)
-            self._seq[cid] = 0
-        return cid
-
-    def _add(self, topic: str, log_time: int, data: bytes, cid: int | None = None) -> None:
-        if log_time < self._last_time:
-            raise ValueError(f"log_time {log_time} before {self._last_time}: messages must be written in time order")
-        self._last_time = log_time
-        if cid is None:
-            cid = self._channel(topic, S.topic_schema(topic))
-        seq = self._seq[cid]
-        self._seq[cid] = seq + 1
-        self._w.add_message(channel_id=cid, log_time=log_time, data=data, publish_time=log_time, sequence=seq & 0xFFFFFFFF)
-
-    # ------------------------------------------------------------- public
-    def write_step(self, measurement: dict, truth: dict | None = None) -> None:
-        """One time step: the measurement, and the ground truth (and its Foxglove pose) when known."""
-        t = int(measurement["step"])
-        if t <= self._last_step:
-            raise ValueError(f"step {t} written after step {self._last_step}")
-        self._last_step = t
-        ns = t * S.NS_PER_STEP
-        self._add(S.TOPIC_MEASUREMENT, ns, S.dumps(measurement).encode())
-        if truth is not None:
-            if int(truth["step"]) != t:
-                raise ValueError(f"truth of step {truth['step']} written with measurement of step {t}")
-            self._add(S.TOPIC_TRUTH, ns, S.dumps(truth).encode())
-            self._add(S.TOPIC_TRUTH_POSE, ns, pose_in_frame_json(t, truth["gx"], truth["gy"], truth["theta"]).encode())
-
-    def write_estimate(self, filter_name: str, step: int, estimate_msg: dict, particles_xyt: np.ndarray | None = None) -> None:
-        """A filter's estimate of step ``step`` (Estimate.to_message), its pose, and optionally its particles."""
-        ns = int(step) * S.NS_PER_STEP
-        self._add(S.estimate_topic(filter_name), ns, S.dumps(estimate_msg).encode())
-        pose = pose_in_frame_json(step, estimate_msg["gx"], estimate_msg["gy"], estimate_msg["theta"])
-        self._add(S.estimate_pose_topic(filter_name), ns, pose.encode())
-        if particles_xyt is not None:
-            self._add(S.estimate_particles_topic(filter_name), ns, poses_in_frame_json(step, particles_xyt).encode())
-
-    def copy_raw(self, raw) -> None:
-        """Pass messages of an input log through unchanged (Step.raw, LogReader.preamble)."""
-        for r in raw:
-            cid = self._channel(r.topic, r.schema_name, r.schema_encoding, r.schema_data, r.message_encoding)
-            self._add(r.topic, r.log_time, r.data, cid)
-
-    def finish(self) -> None:
-        if not self._finished:
-            self._finished = True
-            self._w.finish()
-            self._sink.flush()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.finish()
-        return False
-
-
-# ====================================================================== reader
 def _finite(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
@@ -488,6 +216,25 @@ class LogReader:
             else:
                 self._believed_map = map_from_bytes(self.believed_map_bytes, f"{self.path}:{S.BELIEVED_MAP_NAME}")
         return self._believed_map
+
+    def start_pose(self, needed_by: str | None = None) -> HybridPose | None:
+        """The start pose of the metadata, a pose of the believed map, or None when the log has none.
+
+        With ``needed_by`` (what needs it, for the message) a missing or
+        unusable start pose is an InputError instead of None.
+        """
+        sp = self.metadata.get("start_pose")
+        try:
+            pose = HybridPose(sp["element"] == "node", int(sp["index"]), float(sp["x"]), int(sp["d"]))
+        except (TypeError, KeyError, ValueError):
+            pose = None
+        if pose is not None and not self.believed_map.has_pose(pose):
+            if needed_by is None:
+                return None
+            raise InputError(f"start_pose {sp} is not a pose of the believed map", self.path)
+        if pose is None and needed_by is not None:
+            raise InputError(f"log metadata has no usable start_pose (needed by {needed_by})", self.path)
+        return pose
 
     @property
     def complete_steps(self) -> int:

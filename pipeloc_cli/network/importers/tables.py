@@ -1,24 +1,9 @@
-"""Read the files water utilities have into a raw pipe network.
-
-Three input forms, recognised from the files themselves:
-
-1. a node table and a link table, ``NODES.csv LINKS.csv`` in either order
-   (node id, x, y; link id, start node, end node, optional length, optional
-   WKT geometry), as GIS packages export them;
-2. one or more tables of pipe geometries with a WKT column (``LINESTRING`` or
-   ``MULTILINESTRING``), as QGIS "save as CSV, geometry as WKT" or ``ogr2ogr``
-   write them; the nodes are the pipe ends, joined later by snapping
-   (:func:`pipeloc_cli.network.simplify.simplify`);
-3. an EPANET ``.inp`` file, read with wntr (the ``epanet`` extra).
+"""The CSV input forms: a node table with a link table, or tables of WKT pipe geometries.
 
 Column names are matched case-insensitively against the names GIS exports use
 (:data:`COLUMN_ALIASES`); the delimiter (comma, semicolon or tab) is taken
-from the header line. Every mistake in a file raises
-:class:`~pipeloc_cli.errors.InputError` naming the file and, where there is
-one, the line (the header is line 1).
-
-The result is a :class:`RawNetwork`: flat numpy arrays in metres, links'
-polylines as one vertex array with row pointers, no simplification yet.
+from the header line. Every mistake names the file and the line (the header
+is line 1).
 """
 
 from __future__ import annotations
@@ -26,178 +11,15 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-
-FOOT = 0.3048  # metres
-UNIT_SCALE = {"m": 1.0, "ft": FOOT}
-
-# EPANET flow units that go with US customary lengths (feet).
-US_FLOW_UNITS = ("CFS", "GPM", "MGD", "IMGD", "AFD")
-
-# Accepted column names, in order of preference, after lower-casing and
-# turning spaces and dashes into underscores.
-COLUMN_ALIASES = {
-    "node_id": ("id", "node_id", "nodeid", "node", "name", "fid", "objectid", "gid"),
-    "link_id": ("id", "link_id", "linkid", "pipe_id", "pipeid", "name", "fid", "objectid", "gid"),
-    "x": ("x", "easting", "xcoord", "x_coord", "xcoordinate", "x_coordinate", "point_x", "coord_x", "east"),
-    "y": ("y", "northing", "ycoord", "y_coord", "ycoordinate", "y_coordinate", "point_y", "coord_y", "north"),
-    "start": (
-        "start_node", "startnode", "start", "from", "from_node", "fromnode", "node_from", "fnode", "fnode_",
-        "node1", "us_node", "usnode", "us_node_id", "upstream", "source", "u",
-    ),
-    "end": (
-        "end_node", "endnode", "end", "to", "to_node", "tonode", "node_to", "tnode", "tnode_",
-        "node2", "ds_node", "dsnode", "ds_node_id", "downstream", "target", "v",
-    ),
-    "length": ("length", "len", "shape_length", "shape_leng", "length_m", "pipe_length", "lengthm"),
-    "wkt": ("wkt", "geometry", "geom", "the_geom", "wkt_geom"),
-}
-GEOGRAPHIC = ("lon", "lng", "long", "longitude", "lat", "latitude")
-DELIMITERS = (",", ";", "\t")
+from ...errors import InputError
+from .raw import COLUMN_ALIASES, DELIMITERS, GEOGRAPHIC, UNIT_SCALE, RawNetwork
 
 
-@dataclass
-class RawNetwork:
-    """A pipe network as read, before simplification; positions and lengths in metres.
-
-    Link ``l``'s polyline is ``geom_xy[geom_ptr[l]:geom_ptr[l+1]]`` (at least two
-    vertices, first and last at its end nodes). ``link_length`` is NaN where
-    the source gives no length (the polyline length is used then). For the
-    WKT form ``node_id`` is None and the nodes are the pipe ends, ``2l`` and
-    ``2l+1`` for link ``l``, to be snapped.
-    """
-
-    form: str  # "csv-pair", "wkt" or "epanet"
-    sources: list[str]
-    node_xy: np.ndarray
-    node_id: list[str] | None
-    link_u: np.ndarray
-    link_v: np.ndarray
-    link_id: list[str]
-    link_length: np.ndarray
-    geom_ptr: np.ndarray
-    geom_xy: np.ndarray
-    units: str = "m"
-    notes: list[str] = field(default_factory=list)
-
-    @property
-    def n_nodes(self) -> int:
-        return len(self.node_xy)
-
-    @property
-    def n_links(self) -> int:
-        return len(self.link_u)
-
-    @property
-    def needs_snapping(self) -> bool:
-        return self.form == "wkt"
-
-    def to_networkx(self):
-        """A networkx MultiGraph: node attribute ``xy``, edge key the link index, attributes ``id``, ``length``."""
-        import networkx as nx
-
-        g = nx.MultiGraph()
-        for n in range(self.n_nodes):
-            g.add_node(n, xy=tuple(self.node_xy[n]))
-        for l in range(self.n_links):
-            g.add_edge(int(self.link_u[l]), int(self.link_v[l]), key=l, id=self.link_id[l], length=float(self.link_length[l]))
-        return g
-
-
-# ----------------------------------------------------------------- dispatch
-def _columns_text(header, limit: int = 120) -> str:
-    """The header's column names for a message, cut short if the 'header' is not one."""
-    text = ", ".join(h.strip() for h in header)
-    return text if len(text) <= limit else text[:limit] + "..."
-
-
-def _refuse_pipeloc_file(path) -> None:
-    """A map file or a log given as import input: say what it is instead of parsing it as CSV."""
-    try:
-        with open(path, "rb") as f:
-            head = f.read(64)
-    except OSError:
-        return  # _read_table reports it
-    if head.startswith(b"\x89MCAP"):
-        raise InputError("is an MCAP log, not a network to import", path)
-    if head.lstrip().startswith(b'{"format":"pipeloc-map"'):
-        raise InputError("is already a pipeloc map file (pipeloc info shows it); import reads CSV or EPANET", path)
-
-
-def read_network(sources, units: str | None = None, snap: float = 0.5) -> RawNetwork:
-    """Read one input form, recognised from the files: see the module docstring.
-
-    ``units`` is "m", "ft" or None (metres for CSV; for EPANET inferred from
-    the flow units). ``snap`` (metres) is the distance within which parts of a
-    MULTILINESTRING count as touching.
-    """
-    paths = [Path(s) for s in sources]
-    if not paths:
-        raise InputError("no input files given")
-    if units is not None and units not in UNIT_SCALE:
-        raise InputError(f"unknown units {units!r} (use m or ft)")
-    for p in paths:
-        _check_readable(p)
-    epanet = [p for p in paths if _is_epanet(p)]
-    if epanet:
-        if len(paths) != 1:
-            raise InputError("an EPANET file is read on its own; give it as the only SOURCE", epanet[0])
-        return read_epanet(paths[0], units)
-    for p in paths:
-        _refuse_pipeloc_file(p)
-    tables = [_read_table(p) for p in paths]
-    kinds = [_classify(t) for t in tables]
-    if all(k == "pipes" for k in kinds):
-        return read_wkt_tables(tables, units, snap)
-    if len(tables) == 2 and sorted(kinds) == ["links", "nodes"]:
-        nodes, links = (tables[0], tables[1]) if kinds[0] == "nodes" else (tables[1], tables[0])
-        return read_node_link_tables(nodes, links, units, snap)
-    for t, k in zip(tables, kinds):
-        if k is None:
-            raise InputError(
-                "neither a node table (id, x, y), a link table (start_node, end_node) nor a pipe table "
-                f"with a WKT column (columns found: {_columns_text(t.header)})",
-                t.path,
-            )
-    if len(tables) == 1:
-        what = {"nodes": "a node table", "links": "a link table"}[kinds[0]]
-        raise InputError(f"is {what}; give both tables: pipeloc import-map NODES.csv LINKS.csv -o MAP", tables[0].path)
-    if len(tables) == 2 and kinds[0] == kinds[1]:
-        raise InputError(f"both files are {kinds[0]} tables; give one node table and one link table", tables[1].path)
-    raise InputError(
-        "expected one EPANET file, pipe tables with a WKT column, or one node table and one link table "
-        f"(got {', '.join(f'{t.path} ({k})' for t, k in zip(tables, kinds))})"
-    )
-
-
-def _check_readable(p: Path) -> None:
-    if not p.exists():
-        raise InputError("no such file", p)
-    if p.is_dir():
-        raise InputError("is a directory, not a file", p)
-    if not os.access(p, os.R_OK):
-        raise InputError("permission denied", p)
-
-
-def _is_epanet(p: Path) -> bool:
-    if p.suffix.lower() == ".inp":
-        return True
-    with open(p, "rb") as f:
-        head = f.read(4096)
-    for line in head.decode("latin-1").splitlines():
-        s = line.strip()
-        if s and not s.startswith(";"):
-            return s.upper() in ("[TITLE]", "[JUNCTIONS]")
-    return False
-
-
-# -------------------------------------------------------------- CSV tables
 @dataclass
 class _Table:
     path: Path
@@ -625,120 +447,7 @@ def read_wkt_tables(tables: list[_Table], units: str | None = None, snap: float 
     )
 
 
-def _flatten_geometries(node_xy, u, v, geoms):
-    """Row pointers and vertices of all links; a link without geometry is the straight segment u-v."""
-    n = len(u)
-    if geoms is None:
-        ptr = np.arange(0, 2 * n + 1, 2, dtype=np.int64)
-        gxy = np.empty((2 * n, 2))
-        gxy[0::2], gxy[1::2] = node_xy[u], node_xy[v]
-        return ptr, gxy
-    parts = [np.array([node_xy[u[l]], node_xy[v[l]]]) if g is None else np.asarray(g, float).reshape(-1, 2) for l, g in enumerate(geoms)]
-    counts = np.array([len(p) for p in parts], dtype=np.int64)
-    ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    gxy = np.concatenate(parts) if parts else np.zeros((0, 2))
-    gxy[ptr[:-1]] = node_xy[u]
-    gxy[ptr[1:] - 1] = node_xy[v]
-    return ptr, gxy
-
-
-# ------------------------------------------------------------------ EPANET
-def read_epanet(path, units: str | None = None) -> RawNetwork:
-    """Form 3: an EPANET .inp file through wntr.
-
-    Junctions, tanks and reservoirs are nodes; pipes, pumps and valves are
-    links, their polylines from [VERTICES]. wntr gives pipe lengths in metres
-    whatever the file's units; coordinates stay in the file's units, so
-    ``units`` ("m" or "ft") scales them. Without ``units``, feet are inferred
-    when the flow units are US customary (CFS, GPM, MGD, IMGD, AFD).
-    Pumps and valves have no length: their polyline length is used.
-    """
-    path = Path(path)
-    try:
-        import wntr
-    except ImportError:
-        raise InputError("reading EPANET files needs the epanet extra: pip install 'pipeloc[epanet]'", path) from None
-    import logging
-    import warnings
-
-    logger = logging.getLogger("wntr")
-    level = logger.level
-    logger.setLevel(logging.CRITICAL)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            wn = wntr.network.WaterNetworkModel(str(path))
-    except Exception as e:  # wntr reports a bad file with many exception types
-        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise InputError(f"not a readable EPANET file ({msg})", path) from None
-    finally:
-        logger.setLevel(level)
-
-    notes = []
-    flow_units = str(getattr(wn.options.hydraulic, "inpfile_units", "") or "").upper()
-    if units is None:
-        units = "ft" if flow_units in US_FLOW_UNITS else "m"
-        if units == "ft":
-            notes.append(f"flow units {flow_units} are US customary: coordinates read as feet (--units m to override)")
-    scale = UNIT_SCALE[units]
-
-    node_names = list(wn.node_name_list)
-    if not node_names:
-        raise InputError("no nodes in [JUNCTIONS], [TANKS] or [RESERVOIRS]", path)
-    index = {s: i for i, s in enumerate(node_names)}
-    # wntr puts a node without coordinates at (0, 0): find them in the file itself.
-    located = _coordinate_ids(path)
-    missing = [s for s in node_names if s not in located]
-    if missing:
-        raise InputError(f"node {missing[0]!r} has no [COORDINATES] entry ({len(missing)} nodes without)", path)
-    xy = np.array([tuple(wn.get_node(s).coordinates) for s in node_names], dtype=np.float64).reshape(-1, 2)
-    if not np.all(np.isfinite(xy)):
-        bad = node_names[int(np.flatnonzero(~np.all(np.isfinite(xy), axis=1))[0])]
-        raise InputError(f"node {bad!r} has a non-finite coordinate", path)
-    xy *= scale
-
-    link_names = list(wn.link_name_list)
-    if not link_names:
-        raise InputError("no links: a network needs at least one pipe", path)
-    u = np.empty(len(link_names), dtype=np.int64)
-    v = np.empty(len(link_names), dtype=np.int64)
-    length = np.full(len(link_names), np.nan)
-    geoms = []
-    for l, s in enumerate(link_names):
-        link = wn.get_link(s)
-        u[l], v[l] = index[link.start_node_name], index[link.end_node_name]
-        if link.link_type == "Pipe":
-            length[l] = float(link.length)  # metres: wntr converts
-        verts = list(getattr(link, "vertices", None) or [])
-        geoms.append(np.vstack([xy[u[l]], np.asarray(verts, float).reshape(-1, 2) * scale, xy[v[l]]]) if verts else None)
-    ptr, gxy = _flatten_geometries(xy, u, v, geoms)
-    return RawNetwork(
-        form="epanet",
-        sources=[str(path)],
-        node_xy=xy,
-        node_id=node_names,
-        link_u=u,
-        link_v=v,
-        link_id=link_names,
-        link_length=length,
-        geom_ptr=ptr,
-        geom_xy=gxy,
-        units=units,
-        notes=notes,
-    )
-
-
-def _coordinate_ids(path: Path) -> set[str]:
-    """Node ids listed in the [COORDINATES] section of an .inp file."""
-    ids, inside = set(), False
-    with open(path, encoding="latin-1") as f:
-        for line in f:
-            s = line.split(";", 1)[0].strip()
-            if not s:
-                continue
-            if s.startswith("["):
-                inside = s.upper().startswith("[COORDINATES]")
-                continue
-            if inside:
-                ids.add(s.split()[0])
-    return ids
+def _columns_text(header, limit: int = 120) -> str:
+    """The header's column names for a message, cut short if the 'header' is not one."""
+    text = ", ".join(h.strip() for h in header)
+    return text if len(text) <= limit else text[:limit] + "..."

@@ -1,0 +1,153 @@
+"""Localize: a log in, the same log plus every filter's estimates out.
+
+The filters see only what a robot has: the measurements of each step, the
+believed map and the start pose of the log's metadata. Ground truth and the
+true map are copied through to the output for scoring, never shown to a
+filter (a test checks that a log without truth gives byte-identical
+estimates). Filter parameters come from the log's scenario (or
+``--scenario``), then the overrides; the filters run through the one
+filtering loop, :mod:`pipeloc_cli.filters.run`.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from .. import seeds
+from ..errors import InputError
+from ..filters import run as filtering
+from ..filters.base import Measurement
+from ..io import atomic_output, check_output
+from ..logs import schema as S
+from ..logs.reader import Step, open_log
+from ..logs.writer import LogWriter
+from ..scenario import apply_overrides, filter_params, load_scenario, validate
+from .parallel import run_parallel
+
+
+@dataclass(frozen=True)
+class LocalizeSpec:
+    """What to run: filters, start, seed (None: the log's), the scenario and its overrides (``--set``)."""
+
+    filters: tuple = ("hybrid",)
+    init: str = "known"
+    seed: int | None = None
+    scenario_path: str | None = None
+    overrides: tuple = ()
+    particles_topic: int = 0  # particles per step to log (0: none)
+
+
+def scenario_for(meta: dict, spec: LocalizeSpec, where: str) -> dict:
+    """The scenario the filters take their parameters from: --scenario, else the log's; then the overrides."""
+    if spec.scenario_path is not None:
+        return load_scenario(spec.scenario_path, spec.overrides)
+    sc = meta.get("scenario")
+    if not isinstance(sc, dict):
+        raise InputError("log metadata has no scenario; give one with --scenario", where)
+    sc = validate(sc, where=f"{where}:scenario")
+    return apply_overrides(sc, list(spec.overrides)) if spec.overrides else sc
+
+
+def step_measurement(step: Step) -> Measurement:
+    """The filters' view of a log step: its pipeloc.Measurement message."""
+    m = step.measurement
+    turn = m.get("turn")
+    return Measurement(float(m["dx"]), float(m.get("bend", 0.0)), None if turn is None else float(turn), m["z"] == "node")
+
+
+def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None, progress=None) -> dict:
+    """Read a log from ``source``, run the filters, write the log plus estimates to ``out_stream``.
+
+    Returns a small summary (steps, filters, recoveries). ``progress(done, total)``
+    is called every 100 steps when given.
+    """
+    reader = open_log(source, name)
+    where = reader.path or "-"
+    meta = reader.metadata
+    scenario = scenario_for(meta, spec, where)
+    seed = spec.seed if spec.seed is not None else int(meta.get("seed", 0))
+    trajectory = int(meta.get("trajectory", 0))
+    hmap = reader.believed_map
+    pose = reader.start_pose(needed_by="--init known") if spec.init == "known" else None
+    runs, record = {}, {}
+    for fname in spec.filters:
+        params = filter_params(scenario, fname)
+        f = filtering.make(fname, hmap, params, seeds.rng(seeds.localize_filter(seed, fname, trajectory)))
+        runs[fname] = filtering.start(f, spec.init, pose)
+        record[fname] = {"particles": params.particles, "init": spec.init, "seed": seed, "trajectory": trajectory,
+                         "params": asdict(params)}
+    out_meta = {k: v for k, v in meta.items() if k not in ("format", "format_version", "maps")}
+    out_meta["localize"] = {**meta.get("localize", {}), **record}
+    # This run's filters replace their own earlier estimates in the log; other filters' pass through.
+    replaced = tuple(S.estimate_topic(f) for f in spec.filters) + tuple(f"/estimate/{f}/" for f in spec.filters)
+    total = int(meta.get("steps", 0)) or None
+    n_steps = 0
+    with LogWriter(out_stream, out_meta, reader.true_map_bytes, reader.believed_map_bytes) as w:
+
+        def copy_preamble():
+            w.copy_raw([r for r in reader.preamble if not r.topic.startswith(replaced)])
+
+        for step, estimates in filtering.track(runs, reader.steps(), step_measurement):
+            if n_steps == 0:  # messages at time 0 are read with the first step
+                copy_preamble()
+            w.write_step(step.measurement, step.truth)
+            w.copy_raw([r for r in step.raw if not r.topic.startswith(replaced)])
+            for fname, est in estimates.items():
+                parts = runs[fname].particles_xyt(spec.particles_topic) if spec.particles_topic else None
+                w.write_estimate(fname, step.step, est.to_message(step.step), parts)
+            n_steps += 1
+            if progress is not None and n_steps % 100 == 0:
+                progress(n_steps, total)
+        if n_steps == 0:
+            copy_preamble()
+    if progress is not None:
+        progress(n_steps, n_steps)
+    return {"steps": n_steps, "filters": {fname: {"recoveries": int(f.n_recoveries)} for fname, f in runs.items()}}
+
+
+def localize_to(source, output, spec: LocalizeSpec, force: bool = False, name: str | None = None, progress=None) -> dict:
+    """One log into one output: a file (atomically) or ``-`` for stdout."""
+    if output == "-":
+        out = sys.stdout.buffer
+        if out.isatty():
+            raise InputError("refusing to write a binary log to a terminal; redirect stdout or give a file", "-o -")
+        summary = localize_log(source, out, spec, name=name, progress=progress)
+        out.flush()
+        return summary
+    with atomic_output(output, force) as f:
+        return localize_log(source, f, spec, name=name, progress=progress)
+
+
+@dataclass(frozen=True)
+class _ManyContext:
+    spec: LocalizeSpec
+    force: bool
+
+
+def _localize_one(ctx: _ManyContext, job: tuple[str, str]) -> dict:
+    src, dst = job
+    with atomic_output(dst, ctx.force) as f:
+        return localize_log(src, f, ctx.spec)
+
+
+def localize_many(logs, out_dir: Path, spec: LocalizeSpec, force: bool = False, workers=None, progress=None) -> list[Path]:
+    """Each LOG into ``OUT/<its file name>``, in parallel processes; everything is checked before any work."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError("exists and is not a directory", out_dir)
+    names = [Path(p).name for p in logs]
+    if len(set(names)) != len(names):
+        raise InputError("several LOGs share a file name; they would overwrite each other in the output directory")
+    for p in logs:
+        if not Path(p).is_file():
+            raise InputError("no such file", p)
+    if not out_dir.parent.is_dir():
+        raise InputError("folder does not exist", out_dir.parent)
+    out_dir.mkdir(exist_ok=True)
+    dsts = [out_dir / n for n in names]
+    for dst in dsts:  # refuse before any work is done
+        check_output(dst, force)
+    run_parallel(_localize_one, [(str(p), str(d)) for p, d in zip(logs, dsts)], workers,
+                 context=_ManyContext(spec, force), progress=progress)
+    return dsts

@@ -1,0 +1,127 @@
+"""Foxglove messages of a log: poses, particles and the maps as scenes, in frame ``map``.
+
+JSON encodings of ``foxglove.PoseInFrame``, ``foxglove.PosesInFrame`` and
+``foxglove.SceneUpdate`` (schemas in package data, from Foxglove's own
+repository). The pose encoders are templates giving the same bytes as
+:func:`pipeloc_cli.logs.schema.dumps` of the dicts, a quarter of the time:
+they are written with every truth and estimate.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from ..network.mapfile import map_from_bytes, map_hash
+from . import schema as S
+
+
+def _stamp(step: int) -> dict:
+    return {"sec": int(step), "nsec": 0}
+
+
+def _quat_z(theta: float) -> dict:
+    """Quaternion of a rotation by theta about +z (the map is planar)."""
+    h = 0.5 * float(theta)
+    return {"x": 0.0, "y": 0.0, "z": math.sin(h), "w": math.cos(h)}
+
+
+def pose_in_frame(step: int, gx: float, gy: float, theta: float) -> dict:
+    """A foxglove.PoseInFrame in frame "map" at step ``step``."""
+    return {
+        "timestamp": _stamp(step),
+        "frame_id": S.FRAME_ID,
+        "pose": {"position": {"x": float(gx), "y": float(gy), "z": 0.0}, "orientation": _quat_z(theta)},
+    }
+
+
+def pose_in_frame_json(step: int, gx: float, gy: float, theta: float) -> str:
+    """pose_in_frame encoded by a template: the same bytes as dumps(), a quarter of the time.
+
+    Written with every truth and estimate, it is the hottest message of a log.
+    """
+    x, y, h = float(gx), float(gy), 0.5 * float(theta)
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(h)):
+        raise ValueError(f"non-finite pose ({gx}, {gy}, {theta})")
+    return (
+        f'{{"frame_id":"{S.FRAME_ID}","pose":{{"orientation":{{"w":{math.cos(h)!r},"x":0.0,"y":0.0,"z":{math.sin(h)!r}}},'
+        f'"position":{{"x":{x!r},"y":{y!r},"z":0.0}}}},"timestamp":{{"nsec":0,"sec":{int(step)}}}}}'
+    )
+
+
+def poses_in_frame_json(step: int, xyt: np.ndarray) -> str:
+    """A foxglove.PosesInFrame of particles (M, 3) [x, y, theta], encoded directly.
+
+    Built by a template rather than dicts: it is the one message whose size
+    grows with the number of particles. Same number formatting as dumps().
+    """
+    xyt = np.asarray(xyt, dtype=np.float64).reshape(-1, 3)
+    if not np.all(np.isfinite(xyt)):
+        raise ValueError("non-finite particle pose")
+    h = 0.5 * xyt[:, 2]
+    cols = zip(xyt[:, 0].tolist(), xyt[:, 1].tolist(), np.cos(h).tolist(), np.sin(h).tolist())
+    poses = ",".join(
+        f'{{"orientation":{{"w":{w!r},"x":0.0,"y":0.0,"z":{z!r}}},"position":{{"x":{x!r},"y":{y!r},"z":0.0}}}}'
+        for x, y, w, z in cols
+    )
+    return f'{{"frame_id":"{S.FRAME_ID}","poses":[{poses}],"timestamp":{{"nsec":0,"sec":{int(step)}}}}}'
+
+
+_MAP_COLORS = {
+    "true": {"r": 0.25, "g": 0.55, "b": 0.95, "a": 1.0},
+    "believed": {"r": 1.0, "g": 0.6, "b": 0.1, "a": 1.0},
+}
+
+
+def scene_update(hmap, entity_id: str, map_hash_str: str = "") -> dict:
+    """A foxglove.SceneUpdate drawing every link polyline as one LINE_LIST primitive.
+
+    Kept compact: vertices are rounded to the millimetre (the exact map is
+    the attachment) and shared between links through ``indices``.
+    """
+    ptr = hmap.geom_ptr
+    xy = np.round(np.asarray(hmap.geom_xy, dtype=np.float64), 3) + 0.0  # + 0.0 turns -0.0 into 0.0
+    first = np.ones(len(xy), dtype=bool)
+    if len(xy):
+        first[ptr[1:] - 1] = False  # a segment starts at every vertex but a link's last
+    starts = np.flatnonzero(first)
+    uniq, inv = np.unique(xy, axis=0, return_inverse=True) if len(xy) else (np.zeros((0, 2)), np.zeros(0, int))
+    inv = np.asarray(inv).reshape(-1)
+    idx = np.column_stack([inv[starts], inv[starts + 1]]).reshape(-1)
+    points = [{"x": x, "y": y, "z": 0.0} for x, y in uniq.tolist()]
+    identity = {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+    line = {
+        "type": 2,  # LINE_LIST
+        "pose": identity,
+        "thickness": 2.0,
+        "scale_invariant": True,
+        "points": points,
+        "color": _MAP_COLORS.get(entity_id, _MAP_COLORS["true"]),
+        "colors": [],
+        "indices": idx.tolist(),
+    }
+    entity = {
+        "timestamp": _stamp(0),
+        "frame_id": S.FRAME_ID,
+        "id": entity_id,
+        "lifetime": {"sec": 0, "nsec": 0},
+        "frame_locked": False,
+        "metadata": [{"key": "map", "value": entity_id}, {"key": "hash", "value": map_hash_str}],
+        "arrows": [],
+        "cubes": [],
+        "spheres": [],
+        "cylinders": [],
+        "lines": [line],
+        "triangles": [],
+        "texts": [],
+        "models": [],
+    }
+    return {"deletions": [], "entities": [entity]}
+
+
+@lru_cache(maxsize=4)
+def scene_bytes(map_bytes: bytes, entity_id: str) -> bytes:
+    # Cached: every trajectory of a simulate run draws the same two maps.
+    return S.dumps(scene_update(map_from_bytes(map_bytes, entity_id + ".map"), entity_id, map_hash(map_bytes))).encode()

@@ -1,0 +1,171 @@
+"""Writing a pipeloc log (MCAP, JSON messages; docs/log-format.md).
+
+The writer puts the metadata record and the two map attachments first, then
+the maps as Foxglove scenes at time 0, then the time steps in order, so a
+reader on a pipe has everything it needs before the first step. Messages go
+into zstd-compressed chunks: memory stays constant however long the log.
+
+Bytes are deterministic: no wall clock (attachment times are 0), JSON with
+sorted keys and ``repr`` floats, the same chunking for the same messages.
+"""
+
+from __future__ import annotations
+
+import io
+from typing import BinaryIO
+
+import numpy as np
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
+from .. import __version__
+from ..network.mapfile import map_hash
+from . import schema as S
+from .foxglove import pose_in_frame_json, poses_in_frame_json, scene_bytes
+
+CHUNK_SIZE = 512 * 1024  # bytes of uncompressed messages per chunk
+
+
+class _CountingSink:
+    """Counts the bytes written, so the MCAP writer can ``tell()`` on a pipe."""
+
+    def __init__(self, stream):
+        # A raw stream (stdout under PYTHONUNBUFFERED) is written to directly: wrapping it in a
+        # BufferedWriter would close it, and with it stdout, when the wrapper is collected.
+        self._raw = isinstance(stream, io.RawIOBase)
+        self._stream = stream
+        self._n = 0
+
+    def write(self, data) -> int:
+        n = len(data)
+        if self._raw:
+            view = memoryview(data)
+            while view:
+                k = self._stream.write(view)
+                view = view[k if k is not None else 0 :]
+        else:
+            self._stream.write(data)
+        self._n += n
+        return n
+
+    def tell(self) -> int:
+        return self._n
+
+    def flush(self) -> None:
+        self._stream.flush()
+
+
+def log_metadata(metadata: dict, true_map_bytes: bytes, believed_map_bytes: bytes) -> dict:
+    """The metadata document of a log: the caller's keys plus format, version and map hashes."""
+    doc = dict(metadata)
+    doc["format"] = S.LOG_FORMAT
+    doc["format_version"] = S.LOG_FORMAT_VERSION
+    doc.setdefault("pipeloc_version", __version__)
+    doc["maps"] = {
+        "true": {"name": S.TRUE_MAP_NAME, "hash": map_hash(true_map_bytes)},
+        "believed": {"name": S.BELIEVED_MAP_NAME, "hash": map_hash(believed_map_bytes)},
+    }
+    return doc
+
+
+class LogWriter:
+    """Writes one pipeloc log to a binary stream (a file, or stdout for a pipe).
+
+    ``metadata`` holds the caller's keys (scenario, seed, trajectory, steps,
+    start_pose, ...); format, format_version, pipeloc_version and the map
+    hashes are added here. Use as a context manager: the log is finished
+    (summary, footer) only when the block ends without an exception, so an
+    interrupted log reads as truncated, never as complete.
+    """
+
+    def __init__(
+        self,
+        stream: BinaryIO,
+        metadata: dict,
+        true_map_bytes: bytes,
+        believed_map_bytes: bytes,
+        *,
+        chunk_size: int = CHUNK_SIZE,
+    ):
+        self._sink = _CountingSink(stream)
+        self._w = Writer(self._sink, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._w.start(profile="", library=f"pipeloc/{__version__}; {LIBRARY_IDENTIFIER}")
+        self.metadata = log_metadata(metadata, true_map_bytes, believed_map_bytes)
+        self._w.add_metadata(S.METADATA_NAME, {S.METADATA_KEY: S.dumps(self.metadata)})
+        for name, data in ((S.TRUE_MAP_NAME, true_map_bytes), (S.BELIEVED_MAP_NAME, believed_map_bytes)):
+            self._w.add_attachment(create_time=0, log_time=0, name=name, media_type=S.MAP_MEDIA_TYPE, data=bytes(data))
+        self._schemas: dict[tuple, int] = {}
+        self._channels: dict[tuple, int] = {}
+        self._seq: dict[int, int] = {}
+        self._last_time = 0
+        self._last_step = 0
+        self._finished = False
+        self._add(S.TOPIC_MAP_TRUE, 0, scene_bytes(bytes(true_map_bytes), "true"))
+        self._add(S.TOPIC_MAP_BELIEVED, 0, scene_bytes(bytes(believed_map_bytes), "believed"))
+
+    # ------------------------------------------------------------ plumbing
+    def _channel(self, topic, schema_name, schema_encoding=S.SCHEMA_ENCODING, schema_data=None, message_encoding=S.MESSAGE_ENCODING):
+        key = (topic, schema_name, schema_encoding, message_encoding, schema_data)
+        cid = self._channels.get(key)
+        if cid is None:
+            data = S.schema_bytes(schema_name) if schema_data is None else schema_data
+            skey = (schema_name, schema_encoding, data)
+            sid = self._schemas.get(skey)
+            if sid is None:
+                sid = self._schemas[skey] = self._w.register_schema(schema_name, schema_encoding, data)
+            cid = self._channels[key] = self._w.register_channel(topic, message_encoding, sid)
+            self._seq[cid] = 0
+        return cid
+
+    def _add(self, topic: str, log_time: int, data: bytes, cid: int | None = None) -> None:
+        if log_time < self._last_time:
+            raise ValueError(f"log_time {log_time} before {self._last_time}: messages must be written in time order")
+        self._last_time = log_time
+        if cid is None:
+            cid = self._channel(topic, S.topic_schema(topic))
+        seq = self._seq[cid]
+        self._seq[cid] = seq + 1
+        self._w.add_message(channel_id=cid, log_time=log_time, data=data, publish_time=log_time, sequence=seq & 0xFFFFFFFF)
+
+    # ------------------------------------------------------------- public
+    def write_step(self, measurement: dict, truth: dict | None = None) -> None:
+        """One time step: the measurement, and the ground truth (and its Foxglove pose) when known."""
+        t = int(measurement["step"])
+        if t <= self._last_step:
+            raise ValueError(f"step {t} written after step {self._last_step}")
+        self._last_step = t
+        ns = t * S.NS_PER_STEP
+        self._add(S.TOPIC_MEASUREMENT, ns, S.dumps(measurement).encode())
+        if truth is not None:
+            if int(truth["step"]) != t:
+                raise ValueError(f"truth of step {truth['step']} written with measurement of step {t}")
+            self._add(S.TOPIC_TRUTH, ns, S.dumps(truth).encode())
+            self._add(S.TOPIC_TRUTH_POSE, ns, pose_in_frame_json(t, truth["gx"], truth["gy"], truth["theta"]).encode())
+
+    def write_estimate(self, filter_name: str, step: int, estimate_msg: dict, particles_xyt: np.ndarray | None = None) -> None:
+        """A filter's estimate of step ``step`` (Estimate.to_message), its pose, and optionally its particles."""
+        ns = int(step) * S.NS_PER_STEP
+        self._add(S.estimate_topic(filter_name), ns, S.dumps(estimate_msg).encode())
+        pose = pose_in_frame_json(step, estimate_msg["gx"], estimate_msg["gy"], estimate_msg["theta"])
+        self._add(S.estimate_pose_topic(filter_name), ns, pose.encode())
+        if particles_xyt is not None:
+            self._add(S.estimate_particles_topic(filter_name), ns, poses_in_frame_json(step, particles_xyt).encode())
+
+    def copy_raw(self, raw) -> None:
+        """Pass messages of an input log through unchanged (Step.raw, LogReader.preamble)."""
+        for r in raw:
+            cid = self._channel(r.topic, r.schema_name, r.schema_encoding, r.schema_data, r.message_encoding)
+            self._add(r.topic, r.log_time, r.data, cid)
+
+    def finish(self) -> None:
+        if not self._finished:
+            self._finished = True
+            self._w.finish()
+            self._sink.flush()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.finish()
+        return False
