@@ -7,7 +7,7 @@ format: pipeloc-scenario/1
 seed: 0                       # default seed; --seed overrides
 steps: 1000                   # time steps per trajectory (section V: 1000 steps, about 4.5 km)
 start: random                 # or {link: "<link id in the map>", x: 12.5, d: 1} (x metres from the link's start)
-noise_reading: variance       # "variance": sigma_x*dx, sigma_theta*|dtheta|, sigma_psi*dx are variances (decision 1); "std": standard deviations
+noise_reading: variance       # "variance": sigma_x*dx, sigma_theta*|dtheta|, sigma_psi*dx are variances (D1 in docs/decisions.md); "std": standard deviations
 
 robot:                        # Table I
   dx: 5.0                     # Δx, commanded step, odometry when not stopped at a node (m), eq. 3
@@ -28,7 +28,7 @@ filters:                      # Table II
     particles: 100            # M
     sigma_psi: 1.2 * sigma_x  # σ_ψ, eq. 18 motion model noise: variance sigma_psi*dx (m²/m)
     sigma_n: dx               # σ_n, eq. 19 node transition std (m)
-    sigma_rho: 10 * sigma_theta  # σ_ρ, eq. 23 angular weight std (rad); Table II's 1D "σ_ω" (decision 3)
+    sigma_rho: 10 * sigma_theta  # σ_ρ, eq. 23 angular weight std (rad); Table II's 1D "σ_ω" (D3)
     sigma_g: 5 * dx           # σ_g, eq. 27 kernel std (m); Table II's "5x m" read as 5 Δx (docs/algorithms.md)
     epsilon_alpha: 0.1        # ε_α, eq. 20-21 weight floor
     mixture: true             # section IV-B mixture distribution sampling (eq. 24-28)
@@ -38,8 +38,8 @@ filters:                      # Table II
     sigma_psi: 1.2 * sigma_x  # σ_ψ, eq. 14 motion model noise: variance sigma_psi*dx (m²/m)
     sigma_omega: 1.2 * sigma_theta  # σ_ω, eq. 14 angular motion model noise: variance sigma_omega*|dtheta| + sigma_omega_min
     sigma_omega_min: 0.1      # σ_ω,min, eq. 14 floor: rad² added to the variance (rad added to the std under noise_reading: std)
-    sigma_l: dx               # σ_l, eq. 16 link measurement std, distance to the nearest link when z = L (m) (decision 2)
-    sigma_n: dx               # σ_n, eq. 16 node measurement std, distance to the nearest node when z = N (m) (decision 2)
+    sigma_l: dx               # σ_l, eq. 16 link measurement std, distance to the nearest link when z = L (m) (D2)
+    sigma_n: dx               # σ_n, eq. 16 node measurement std, distance to the nearest node when z = N (m) (D2)
   map_error:                  # section V: replaces the keys above, in whichever filter has them, when map.dx_M > 0
     sigma_psi: 0.4
     sigma_omega: 0.2

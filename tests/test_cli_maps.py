@@ -6,11 +6,11 @@ import json
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner
 
-from pipeloc_cli.cli import main
 from pipeloc_cli.network.bundled import bundled_map
 from pipeloc_cli.network.mapfile import read_map
+
+from conftest import cli
 
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ROOT / "maps"
@@ -20,7 +20,7 @@ LINKS = "id,from,to\np,a,b\nq,b,c\n"
 
 
 def invoke(*args):
-    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+    return cli(*args, catch=False)
 
 
 def files(tmp_path, nodes=NODES, links=LINKS):

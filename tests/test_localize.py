@@ -3,21 +3,18 @@
 import io
 
 import pytest
-from click.testing import CliRunner
 
-from pipeloc_cli.cli import main
 from pipeloc_cli.flows.localize import LocalizeSpec, localize_log
 from pipeloc_cli.logs.reader import open_log
 from pipeloc_cli.logs.writer import LogWriter
+
+from conftest import cli, ok
 
 TINY = "maps/tiny.map"
 LTOWN = "maps/l-town.map"
 
 
-def run_cli(*args):
-    r = CliRunner().invoke(main, [str(a) for a in args])
-    assert r.exit_code == 0, r.output
-    return r
+run_cli = ok
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +78,7 @@ def test_output_keeps_the_input_and_adds_estimates(log, tmp_path):
 def test_existing_output_is_kept_without_force(log, tmp_path):
     out = tmp_path / "est.mcap"
     out.write_bytes(b"keep me")
-    r = CliRunner().invoke(main, ["localize", str(log), "-o", str(out)])
+    r = cli("localize", log, "-o", out)
     assert r.exit_code == 2
     assert out.read_bytes() == b"keep me"
     assert r.output.strip().startswith("error: ") and "--force" in r.output
@@ -103,7 +100,7 @@ def test_several_logs_go_to_a_directory_in_parallel(tmp_path):
 def test_bad_log_is_one_line_error(tmp_path):
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"not a log at all")
-    r = CliRunner().invoke(main, ["localize", str(bad), "-o", str(tmp_path / "o.mcap")])
+    r = cli("localize", bad, "-o", tmp_path / "o.mcap")
     assert r.exit_code == 2
     assert r.output.count("\n") == 1 and r.output.startswith("error: ") and str(bad) in r.output
     assert not (tmp_path / "o.mcap").exists()
@@ -168,7 +165,7 @@ def test_corrupt_log_fields_are_one_line_errors(log, tmp_path, edit_meta, edit_m
     for args in (["localize", str(bad), "-o", str(tmp_path / "o.mcap")], ["score", str(bad)], ["info", str(bad)]):
         if what == "start_pose" and args[0] != "localize":
             continue
-        r = CliRunner().invoke(main, args)
+        r = cli(*args)
         assert r.exit_code == 2, (args, r.output)
         assert r.output.startswith("error: ") and r.output.count("\n") == 1 and what in r.output
     assert not (tmp_path / "o.mcap").exists()
@@ -178,5 +175,5 @@ def test_output_with_a_trailing_slash_is_a_directory(log, tmp_path):
     out = tmp_path / "est"
     run_cli("localize", log, "-o", f"{out}/")
     assert (out / log.name).is_file()
-    r = CliRunner().invoke(main, ["simulate", "--map", TINY, "--steps", 5, "-o", f"{tmp_path / 'new'}/"])
+    r = cli("simulate", "--map", TINY, "--steps", 5, "-o", f"{tmp_path / 'new'}/")
     assert r.exit_code == 2 and "directory" in r.output and not (tmp_path / "new").exists()

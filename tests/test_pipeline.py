@@ -2,7 +2,7 @@
 
 Hand-made logs: the robot drives along a straight pipe from (0, 0) at dx
 per step, the truth at (dx t, 0); each estimate is the truth shifted by an
-offset chosen in the test, so the error of every step (decision 8, the
+offset chosen in the test, so the error of every step (D8 in docs/decisions.md, the
 Euclidean distance) is known exactly, and with it the error rate (steps
 with error strictly over 25 m), RMSE, median, maximum and first step over.
 """
@@ -18,29 +18,20 @@ from pathlib import Path
 
 import mcap.writer
 import pytest
-from click.testing import CliRunner
 
-from pipeloc_cli.cli import main
 from pipeloc_cli.logs.reader import open_log
 from pipeloc_cli.logs.writer import LogWriter
 from pipeloc_cli.network.mapfile import map_to_bytes
 from pipeloc_cli.network.model import HybridMap
 from pipeloc_cli.scenario import load_scenario
 
+from conftest import cli, one_line_error
+
 ROOT = Path(__file__).resolve().parent.parent
 LTOWN = ROOT / "maps" / "l-town.map"
 PIPELOC = os.path.join(os.path.dirname(sys.executable), "pipeloc")
 
 
-def cli(*args, input=None):
-    return CliRunner().invoke(main, [str(a) for a in args], input=input)
-
-
-def one_line_error(r):
-    assert r.exit_code == 2, r.output
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
-    return lines[0]
 
 
 # ================================================================ hand-made logs

@@ -5,34 +5,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
-from pipeloc_cli.cli import main
 from pipeloc_cli.flows.plot import read_tracks
 from pipeloc_cli.plots.log import FILTER_STYLE, track_errors
 from pipeloc_cli.flows.score import score_log
 
+from conftest import cli, ok, one_line_error
+
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ROOT / "maps" / "tiny.map"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-
-def cli(*args, input=None):
-    return CliRunner().invoke(main, [str(a) for a in args], input=input)
-
-
-def ok(*args, input=None):
-    r = cli(*args, input=input)
-    assert r.exit_code == 0, r.output
-    return r
-
-
-def one_line_error(r):
-    assert r.exit_code == 2, r.output
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
-    assert "Traceback" not in r.output
-    return lines[0]
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +85,7 @@ def test_plot_reads_a_pipe(logs, tmp_path):
 
 
 def test_tracks_agree_with_the_score(logs):
-    """The error the figure draws is the error pipeloc score counts (decision 8)."""
+    """The error the figure draws is the error pipeloc score counts (D8)."""
     _, est = logs
     tr = read_tracks(est, baseline=True)
     sc = score_log(str(est), baseline=True)

@@ -284,7 +284,7 @@ def check_trajectory(m, out, misses=False):
     for a, b in zip(truth, truth[1:]):
         if misses or b["event"] != "node":
             continue
-        # arriving at the end of a's link: the robot leaves by another incidence unless a dead end (decision 5)
+        # arriving at the end of a's link: the robot leaves by another incidence unless a dead end (D5)
         la, _, da = _link_entry(m, a) if a["element"] == "node" else (a["index"], a["x"], a["d"])
         arrive = int(m.link_end_slot[la, 1 if da > 0 else 0])
         first = int(m.adj_ptr[b["index"]])

@@ -11,11 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 from jsonschema import Draft202012Validator
 from mcap.reader import make_reader
 
-from pipeloc_cli.cli import main
 from pipeloc_cli.seeds import simulated_trajectory as trajectory_seed
 from pipeloc_cli.errors import TruncatedLogError
 from pipeloc_cli.logs import schema as S
@@ -25,14 +23,15 @@ from pipeloc_cli.network.mapfile import map_hash, read_map
 from pipeloc_cli.sim import robot
 from pipeloc_cli.scenario import load_scenario
 
+from conftest import cli
+
 REPO = Path(__file__).resolve().parents[1]
 TINY = REPO / "maps" / "tiny.map"
 PIPELOC = [sys.executable, "-c", "from pipeloc_cli.cli import main; main()"]
 
 
 def run(*args):
-    r = CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
-    return r
+    return cli(*args, catch=False)
 
 
 def sim(out, *extra):

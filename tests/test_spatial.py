@@ -3,7 +3,7 @@
 Random maps of random polylines (dense clusters, degenerate short segments,
 zero-length links), queried at random points near and far, on vertices and
 on segments. Both paths of the query are exercised: the candidate grid
-(points on or near the map) and the KD-tree indexes of network/spatial.py
+(points on or near the map) and the KD-tree indexes of network/geometry.py
 for points off the grid (far away), whose ball-query fallback the dense
 clusters trigger.
 """
@@ -17,8 +17,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeloc_cli.network import geometry as spatial
-from pipeloc_cli.network.geometry import CandidateGrid, MapDistance, nearest_link_distance, nearest_node_distance
+from pipeloc_cli.network import candidates as spatial
+from pipeloc_cli.network.candidates import CandidateGrid, MapDistance, nearest_link_distance, nearest_node_distance
 from pipeloc_cli.network.model import HybridMap
 
 

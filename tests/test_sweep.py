@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from click.testing import CliRunner
 
-from pipeloc_cli.cli import main
 from pipeloc_cli.errors import PipelocError
 from pipeloc_cli.flows.sweep import load_sweep, run_sweep
 from pipeloc_cli.flows.sweep.results import RESULTS, RUN_COLUMNS, TIMING_COLUMNS, read_results
 from pipeloc_cli.flows.sweep.summary import median_table
+
+from conftest import cli
 
 LTOWN = Path(__file__).resolve().parents[1] / "maps" / "l-town.map"
 
@@ -43,8 +43,7 @@ def write_sweep(path, **changes):
     return path
 
 
-def invoke(*args):
-    return CliRunner().invoke(main, [str(a) for a in args])
+invoke = cli
 
 
 def stable(rows):
@@ -164,6 +163,43 @@ def test_missing_dask_is_a_clear_error(reference, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import fails as when not installed
     with pytest.raises(PipelocError, match=r"pipeloc\[dask\]"):
         run_sweep(sw, tmp_path / "d", dask="tcp://127.0.0.1:1")
+
+
+def test_each_row_is_its_documented_seeds_alone(reference):
+    """A row is recomputed from the seed scheme (docs/sweeps.md "Seeds"), outside the sweep machinery:
+    the trajectory from seeds.sweep_trajectory, the filter from seeds.sweep_filter, whose stream depends on
+    the particle count, run through the one filtering loop. Every filter and particle count is checked."""
+    import dataclasses
+
+    from pipeloc_cli import seeds
+    from pipeloc_cli.filters import run as filtering
+    from pipeloc_cli.flows.simulate import simulate_in_memory
+    from pipeloc_cli.network.mapfile import read_map
+    from pipeloc_cli.network.model import HybridPose
+    from pipeloc_cli.scenario import filter_params
+    from pipeloc_cli.scoring import score_errors, step_errors
+
+    sw, run = reference
+    cond = sw.conditions[1]  # (a) sigma_x = 1.0
+    j = 1
+    m = read_map(sw.map_path)
+    start, meas, truth = simulate_in_memory(m, cond.scenario, seeds.rng(seeds.sweep_trajectory(sw.seed, cond.world_crc, j)),
+                                            sw.steps)
+    pose = HybridPose(start.is_node, start.index, start.x, start.d)  # no map error: the believed map is the true one
+    rows = {(r["filter"], r["particles"]): r for r in run.rows
+            if (r["panel"], r["condition"], r["trajectory"]) == (cond.panel, cond.label, j)}
+    assert len(rows) == len(sw.filters) * len(sw.particles)
+    rates = set()
+    for name in sw.filters:
+        for n in sw.particles:
+            params = dataclasses.replace(filter_params(cond.scenario, name), particles=n)
+            f = filtering.start(filtering.make(name, m, params, seeds.rng(seeds.sweep_filter(sw.seed, cond.world_crc, j, name, n))),
+                                "known", pose)
+            est = np.array([[e[name].gx, e[name].gy] for _, e in filtering.track({name: f}, meas, lambda x: x)])
+            s = score_errors(step_errors(est[:, 0], est[:, 1], truth[:, 0], truth[:, 1]), np.arange(1, len(meas) + 1), sw.threshold_m)
+            assert rows[(name, n)]["error_rate"] == s.error_rate and rows[(name, n)]["rmse_m"] == s.rmse_m
+            rates.add(s.rmse_m)
+    assert len(rates) == len(sw.filters) * len(sw.particles)  # every run its own result
 
 
 def test_a_cell_is_its_conditions_alone(reference, tmp_path):

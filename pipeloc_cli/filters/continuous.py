@@ -116,7 +116,7 @@ class ContinuousFilter:
     resampling = "multinomial"  # sequential importance resampling, eq. 17
 
     def __init__(self, hmap: HybridMap, params: ContinuousParams, rng: np.random.Generator):
-        from ..network.geometry import map_distance  # scipy: imported when a continuous filter is made
+        from ..network.candidates import map_distance  # scipy: imported when a continuous filter is made
         from .median import median_particle
 
         p = params

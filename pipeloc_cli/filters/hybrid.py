@@ -57,11 +57,10 @@ from .. import noise
 from ..network.model import HybridMap, HybridPose, wrap_angle
 from ..values import Flag, Integer, Number
 from .base import Estimate, Measurement, from_scenario, param
+from .groups import dense_unique, group_sum, ragged_arange
 from .resampling import resample
 
 _MAX_PASSES = 10_000  # cycles of zero-length links cannot trap a particle forever
-_DENSE_FACTOR = 16  # a table over 16 keys per particle costs about what sorting them does
-_DENSE_MIN = 1024  # below this a table is cheaper than any sort's overhead
 
 
 @dataclass(frozen=True)
@@ -259,7 +258,7 @@ class HybridFilter:
         """
         if turn is None:
             return np.ones(len(arr_row)), self._other_link(self._row_node[arr_row], arr_row)
-        rows_u, inv = _dense_unique(arr_row)
+        rows_u, inv = dense_unique(arr_row)
         n = self._row_node[rows_u]
         deg = self._deg[n]
         K = max(self._maxdeg, 1)
@@ -374,12 +373,12 @@ class HybridFilter:
         k_u = c0 * np.exp(-0.5 * np.square(x) / s2)
         k_v = c0 * np.exp(-0.5 * np.square(L - x) / s2)
         keys = np.concatenate([self._u[idx], self._v[idx]])
-        nodes, mass = _group_sum(keys, np.concatenate([k_u, k_v]))
+        nodes, mass = group_sum(keys, np.concatenate([k_u, k_v]))
         keep = mass > 1e-9 * mass.max() if len(mass) else mass > 0
         nodes, mass = nodes[keep], mass[keep] / self.n_particles
         deg = self._deg[nodes]
         # One proposal per discrete direction: -k (arrived by k) and +k (leaving by k).
-        rows = np.repeat(self._ptr[nodes], deg) + _ragged_arange(deg)
+        rows = np.repeat(self._ptr[nodes], deg) + ragged_arange(deg)
         share = np.repeat(mass / (2 * deg), deg) * (1.0 - self.beta_p)
         alpha, leave = self._turn_weights(rows, turn)
         back = 0.5 if turn is not None else 1.0
@@ -401,7 +400,7 @@ class HybridFilter:
         share. Far-apart modes are never averaged.
         """
         cell = self._cells()
-        keys, counts = _group_sum(cell, None)
+        keys, counts = group_sum(cell, None)
         score = counts.astype(np.float64)
         if len(keys) > 1:
             # Neighbouring cells of one link: consecutive ids, not across a link's last cell.
@@ -448,61 +447,3 @@ class HybridFilter:
         """Global poses (x, y, theta) of the particles, or of a strided subsample of at most n."""
         s = self._subsample(n) if n else slice(None)
         return self.map.to_global(self.is_node[s], self.idx[s], self.x[s], self.d[s])
-
-
-def _ragged_arange(counts: np.ndarray) -> np.ndarray:
-    """[0..c0-1, 0..c1-1, ...] for counts c."""
-    total = int(counts.sum())
-    starts = np.repeat(np.cumsum(counts) - counts, counts)
-    return np.arange(total) - starts
-
-
-def _key_span(keys: np.ndarray):
-    """(offset, width) of a dense table for keys, or None when sorting them is cheaper.
-
-    Particles gather on a few links, so their keys usually span a narrow range
-    even on a map of 100 000 links: a table over that range costs what the
-    particles cost, not what the map does.
-    """
-    if len(keys) == 0:
-        return None
-    lo, hi = int(keys.min()), int(keys.max())
-    if hi - lo < _DENSE_FACTOR * len(keys) + _DENSE_MIN:
-        return lo, hi - lo + 1
-    return None
-
-
-def _dense_unique(keys: np.ndarray):
-    """(sorted distinct keys, inverse): by a mark table when the key span is small, else by sorting."""
-    span = _key_span(keys)
-    if span is None:
-        return np.unique(keys, return_inverse=True)
-    lo, width = span
-    k = keys - lo if lo else keys
-    mark = np.zeros(width, dtype=bool)
-    mark[k] = True
-    u = np.flatnonzero(mark)
-    pos = np.empty(width, dtype=np.int64)
-    pos[u] = np.arange(len(u))
-    return u + lo, pos[k]
-
-
-def _group_sum(keys: np.ndarray, weights):
-    """Sorted distinct keys and the sum of weights (or the count) per key.
-
-    A dense bincount (cost ~ keys + span) when the keys' span is small
-    against the sort it replaces (cost ~ keys log keys), so the cost follows
-    the particles and not the map's size.
-    """
-    span = _key_span(keys)
-    if span is None:
-        order = np.argsort(keys, kind="stable")
-        s = keys[order]
-        first = np.flatnonzero(np.concatenate(([True], s[1:] != s[:-1])))
-        if weights is None:
-            return s[first], np.diff(np.append(first, len(s)))
-        return s[first], np.add.reduceat(np.asarray(weights)[order], first)
-    lo, width = span
-    s = np.bincount(keys - lo if lo else keys, weights=weights, minlength=width)
-    nz = np.flatnonzero(s)
-    return nz + lo, s[nz]

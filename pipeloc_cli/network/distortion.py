@@ -7,7 +7,7 @@ displacement
 
 so nearby points move alike and the error is smooth over space, of
 magnitude up to ``2 dx_M``. The paper moves the nodes; here the links keep
-their polylines (decision 9 in DESIGN.md), so every polyline vertex moves by
+their polylines (D9 in docs/decisions.md), so every polyline vertex moves by
 the same rule, and a pipe's along-pipe length is scaled by how much its
 polyline stretched. The robot drives the true map; the filters are given the
 distorted one.

@@ -30,7 +30,9 @@ from ...errors import InputError
 from ..simplify import DEFAULT_CORNER_ANGLE, DEFAULT_SNAP, simplify
 from .epanet import read_epanet
 from .raw import UNIT_SCALE, RawNetwork
-from .tables import _classify, _columns_text, _read_table, read_node_link_tables, read_wkt_tables
+from .csvtable import _classify, _columns_text, _read_table
+from .nodelinks import read_node_link_tables
+from .wkt import read_wkt_tables
 
 __all__ = ["RawNetwork", "import_network", "read_network"]
 

@@ -1,0 +1,71 @@
+"""Grouping particles by an integer key (a cell, a node, an incidence) at the cost of the particles, not the map.
+
+Particles gather on a few links, so their keys usually span a narrow range
+even on a map of 100 000 links: a dense table over that range costs what the
+particles cost; a sort takes over when the keys are spread too wide.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_DENSE_FACTOR = 16  # a table over 16 keys per particle costs about what sorting them does
+_DENSE_MIN = 1024  # below this a table is cheaper than any sort's overhead
+
+
+def ragged_arange(counts: np.ndarray) -> np.ndarray:
+    """[0..c0-1, 0..c1-1, ...] for counts c."""
+    total = int(counts.sum())
+    starts = np.repeat(np.cumsum(counts) - counts, counts)
+    return np.arange(total) - starts
+
+
+def _key_span(keys: np.ndarray):
+    """(offset, width) of a dense table for keys, or None when sorting them is cheaper.
+
+    Particles gather on a few links, so their keys usually span a narrow range
+    even on a map of 100 000 links: a table over that range costs what the
+    particles cost, not what the map does.
+    """
+    if len(keys) == 0:
+        return None
+    lo, hi = int(keys.min()), int(keys.max())
+    if hi - lo < _DENSE_FACTOR * len(keys) + _DENSE_MIN:
+        return lo, hi - lo + 1
+    return None
+
+
+def dense_unique(keys: np.ndarray):
+    """(sorted distinct keys, inverse): by a mark table when the key span is small, else by sorting."""
+    span = _key_span(keys)
+    if span is None:
+        return np.unique(keys, return_inverse=True)
+    lo, width = span
+    k = keys - lo if lo else keys
+    mark = np.zeros(width, dtype=bool)
+    mark[k] = True
+    u = np.flatnonzero(mark)
+    pos = np.empty(width, dtype=np.int64)
+    pos[u] = np.arange(len(u))
+    return u + lo, pos[k]
+
+
+def group_sum(keys: np.ndarray, weights):
+    """Sorted distinct keys and the sum of weights (or the count) per key.
+
+    A dense bincount (cost ~ keys + span) when the keys' span is small
+    against the sort it replaces (cost ~ keys log keys), so the cost follows
+    the particles and not the map's size.
+    """
+    span = _key_span(keys)
+    if span is None:
+        order = np.argsort(keys, kind="stable")
+        s = keys[order]
+        first = np.flatnonzero(np.concatenate(([True], s[1:] != s[:-1])))
+        if weights is None:
+            return s[first], np.diff(np.append(first, len(s)))
+        return s[first], np.add.reduceat(np.asarray(weights)[order], first)
+    lo, width = span
+    s = np.bincount(keys - lo if lo else keys, weights=weights, minlength=width)
+    nz = np.flatnonzero(s)
+    return nz + lo, s[nz]

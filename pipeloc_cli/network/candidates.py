@@ -1,0 +1,390 @@
+"""The candidate grid: exact distance to the nearest node and link for every particle, every step (zeta, eq. 7).
+
+The continuous filter weighs every particle by its distance to the nearest
+node (z = N) or to the nearest link (z = L) of the map, eq. 7, at every
+step: for M particles that is M nearest-element queries per step, and it is
+the cost that dominates the filter. The paper searched only the elements
+near k = 10 k-means centroids of the particles, an approximation; here the
+query is exact and cheaper.
+
+Candidate grid
+--------------
+The map's bounding box (plus a margin) is cut into square cells of side
+``c``. For the centre ``q`` of a cell let ``D(q)`` be any upper bound of the
+distance from ``q`` to the nearest element, and ``r = c / sqrt(2)`` the half
+diagonal. For a point ``p`` in the cell, ``|p - q| <= r``, so
+
+- the nearest element of ``p`` is at most ``D(q) + r`` from ``p``;
+- an element ``e`` that is nearest to ``p`` therefore has
+  ``dist(q, e) <= dist(p, e) + r <= D(q) + 2 r``.
+
+The cell's candidate list holds every element within ``D(q) + 2 r`` of its
+centre: a superset of the elements that can be nearest to any point of the
+cell. A query looks up each particle's cell (integer arithmetic) and takes
+the exact minimum over that cell's few candidates, all particles at once
+(one ragged gather, one ``minimum.at``): no tree walk, no Python loop
+over particles, and the result equals brute force (``tests/test_spatial.py``
+checks it on random maps).
+
+Building: ``D(q)`` is the distance to an element passing through the cell
+where one does, and elsewhere the distance to the nearest such cell plus
+that cell's bound (triangle inequality; one Euclidean distance transform of
+the grid). The lists come from a KD-tree of points at most ``c / 2`` apart
+along every element. Cells more than ``_NEAR_CELLS`` cells from every
+element keep no list: points there (far off the map, rare for particles,
+which die there) and off the grid are answered exactly by the KD-tree
+indexes of NodeIndex and SegmentIndex.
+
+Elements are the polyline segments of the links (a link's distance is the
+minimum over its segments) and the nodes (points, segments of length zero).
+
+The cell side is chosen so that there are about ``CELLS_PER_ELEMENT`` cells
+per element over the bounding box, and no wider than an eighth of the
+typical element spacing, with at most ``MAX_CELLS`` cells: on L-Town
+(1400 segments of 49 m median, 2.7 km x 1.5 km) cells are 6 m and a point
+on the network scores about two segments; the grid builds in about 0.3 s.
+
+The paper's k-means variant is not kept: it is approximate (a particle far
+from every centroid may get a wrong zeta) and slower than the grid.
+"""
+
+from __future__ import annotations
+
+import weakref
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .geometry import NodeIndex, inverse_sq_length, segment_projection
+
+CELLS_PER_ELEMENT = 64
+MAX_CELLS = 1 << 20
+_BUILD_CHUNK = 1 << 16  # cells per block while building
+_NEAR_CELLS = 8  # cells whose nearest element is farther than this many cells keep no list
+_FIRST_K = 16  # midpoints first fetched per cell centre (doubled where more lie in the ball)
+_DIRECT_MAX = 1 << 20  # candidates copied in cell order up to this many (48 bytes each), else indexed
+
+
+class CandidateGrid:
+    """Exact nearest-element distance over a fixed set of segments (points: a == b).
+
+    ``a``, ``b``: (E, 2) segment end points. ``cell``: cell side in metres
+    (None chooses it from the element count and the extent).
+    """
+
+    def __init__(self, a, b, cell=None):
+        a = np.asarray(a, dtype=np.float64).reshape(-1, 2)
+        b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
+        if len(a) == 0:
+            raise ValueError("no elements to search")
+        self.n_elements = n_el = len(a)
+        lo = np.minimum(a.min(axis=0), b.min(axis=0))
+        hi = np.maximum(a.max(axis=0), b.max(axis=0))
+        span = hi - lo
+        seg_len = np.hypot(*(b - a).T)
+        if cell is None:
+            cell = self._choose_cell(a, b, span, seg_len)
+        self.cell = cell = float(cell)
+        self._inv_cell = 1.0 / cell
+        margin = 2.0 * cell
+        self.origin = lo - margin
+        self.shape = np.maximum(1, np.ceil((span + 2.0 * margin) / cell).astype(np.int64))  # (nx, ny)
+        nx, ny = self._nx, self._ny = int(self.shape[0]), int(self.shape[1])
+        n_cells = nx * ny
+        if n_cells > 4 * MAX_CELLS:
+            raise ValueError("cell too small for the extent")
+
+        ab = b - a
+        inv_den = inverse_sq_length(ab)
+        self.a, self.ab, self.inv_den = a, ab, inv_den
+
+        def elem_dist_sq(q, e):
+            return segment_projection(q[..., 0], q[..., 1], a[e, 0], a[e, 1], ab[e, 0], ab[e, 1], inv_den[e])[1]
+
+        def centre(ids):
+            return self.origin + (np.stack([ids % nx, ids // nx], axis=-1) + 0.5) * cell
+
+        # Pieces no longer than a cell, each inside the grid (the margin), midpoints in a KD-tree.
+        n_pieces = np.maximum(1, np.ceil(seg_len / cell).astype(np.int64))
+        owner = np.repeat(np.arange(n_el), n_pieces)
+        first = np.cumsum(n_pieces) - n_pieces
+        j = np.arange(len(owner)) - np.repeat(first, n_pieces)
+        frac = (j + 0.5) / n_pieces[owner]
+        mid = a[owner] + ab[owner] * frac[:, None]
+        half = float((seg_len / n_pieces).max()) / 2.0  # every point of a piece is this close to its midpoint
+        r = cell * np.sqrt(0.5)
+
+        # D(q), an upper bound of the distance from each centre to the nearest element, without a tree
+        # walk per cell: in a cell holding a piece midpoint, the distance to that piece's element; elsewhere,
+        # the distance to the nearest such cell's centre plus that cell's bound (triangle inequality).
+        g = np.floor((mid - self.origin) * self._inv_cell).astype(np.int64)
+        pcell = np.clip(g[:, 1], 0, ny - 1) * nx + np.clip(g[:, 0], 0, nx - 1)
+        d_occ = np.full(n_cells, np.inf)
+        np.minimum.at(d_occ, pcell, np.sqrt(elem_dist_sq(centre(pcell), owner)))
+        occupied = np.isfinite(d_occ).reshape(ny, nx)
+        from scipy.ndimage import distance_transform_edt  # slow to import: only when a grid is built
+
+        step, (iy, ix) = distance_transform_edt(~occupied, return_indices=True)
+        upper = step.ravel() * cell + d_occ[(iy * nx + ix).ravel()]
+        # A little slack for rounding: a superset of candidates is still exact.
+        radius = (upper + 2.0 * r) * (1.0 + 1e-9) + 1e-9 * cell
+        # Cells farther than a few cells from every element keep no list: their points take the KD-tree.
+        near = np.flatnonzero(upper <= _NEAR_CELLS * cell)
+        self._cellmap = np.full(n_cells, -1, dtype=np.int64)
+        self._cellmap[near] = np.arange(len(near))
+        self.n_far = n_cells - len(near)
+
+        tree = cKDTree(mid)
+        parts_count, parts_elem = [], []
+        for c0 in range(0, len(near), _BUILD_CHUNK):  # in chunks: memory O(chunk), not O(cells)
+            ids = near[c0 : c0 + _BUILD_CHUNK]
+            centres = centre(ids)
+            # Every element within radius of the centre has a piece midpoint within radius + half: take
+            # the k nearest midpoints, doubling k for the cells whose k-th midpoint is still inside that ball.
+            bound = radius[ids] + half
+            top = float(bound.max())
+            todo = np.arange(len(ids))
+            k = min(_FIRST_K, len(mid))
+            found_cell, found_elem = [], []
+            while len(todo):
+                dk, ik = tree.query(centres[todo], k=k, distance_upper_bound=top)
+                dk, ik = dk.reshape(len(todo), k), ik.reshape(len(todo), k)
+                inside = dk <= bound[todo, None]
+                more = inside[:, -1] & (k < len(mid))
+                r_, c_ = np.nonzero(inside & ~more[:, None])
+                found_cell.append(todo[r_])
+                found_elem.append(owner[ik[r_, c_]])
+                todo = todo[more]
+                k = min(2 * k, len(mid))
+            key = np.sort(np.concatenate(found_cell) * n_el + np.concatenate(found_elem))  # by cell, element
+            key = key[np.concatenate([[True], key[1:] != key[:-1]])]  # an element once per cell
+            local, e = np.divmod(key, n_el)
+            keep = elem_dist_sq(centres[local], e) <= radius[ids][local] ** 2
+            parts_count.append(np.bincount(local[keep], minlength=len(ids)))
+            parts_elem.append(e[keep].astype(np.int32 if n_el < 2**31 else np.int64))
+        self.cand = np.concatenate(parts_elem) if parts_elem else np.zeros(0, dtype=np.int64)
+        counts = np.concatenate(parts_count) if parts_count else np.zeros(0, dtype=np.int64)
+        self.ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+
+        # Elements as complex numbers (x + iy): a query then gathers three arrays and does few operations.
+        ca = a[:, 0] + 1j * a[:, 1]
+        cab = ab[:, 0] + 1j * ab[:, 1]
+        cabn = np.conj(cab) * inv_den  # Re((p - a) * cabn) = (p - a) . ab / |ab|^2
+        # Copied in candidate order when that fits (one gather per array), else gathered through cand.
+        self._direct = len(self.cand) <= _DIRECT_MAX
+        if self._direct:
+            ca, cab, cabn = ca[self.cand], cab[self.cand], cabn[self.cand]
+        self._ca, self._cab, self._cabn = ca, cab, cabn
+
+    @staticmethod
+    def _choose_cell(a, b, span, seg_len) -> float:
+        """About CELLS_PER_ELEMENT cells per element over the box, and no wider than an eighth of the
+        typical spacing of the elements (the median segment; for points, the median distance to the
+        nearest other point), so that lists stay short on maps with wide empty regions; at most MAX_CELLS."""
+        # Degenerate extents (all elements on a line or at a point) still get a 2-D grid.
+        scale = max(float(span.max()), float(seg_len.max()), 1.0)
+        side = np.maximum(span, scale / 64.0)
+        area = float(side[0] * side[1])
+        cell = np.sqrt(area / (CELLS_PER_ELEMENT * len(a)))
+        if np.any(seg_len > 0):
+            spacing = float(np.median(seg_len[seg_len > 0]))
+        elif len(a) > 1:
+            d, _ = cKDTree(a).query(a, k=2)
+            spacing = float(np.median(d[:, 1]))
+        else:
+            spacing = np.inf
+        if spacing > 0:
+            cell = min(cell, spacing / 8.0)
+        return float(max(cell, np.sqrt(area / MAX_CELLS)))
+
+    @property
+    def mean_candidates(self) -> float:
+        """Mean list length over the cells that have one."""
+        return float(len(self.cand) / max(len(self.ptr) - 1, 1))
+
+    def cell_of(self, xy):
+        """Row of each point's cell in the candidate lists, -1 off the grid or in a far cell."""
+        gx = (xy[:, 0] - self.origin[0]) * self._inv_cell
+        gy = (xy[:, 1] - self.origin[1]) * self._inv_cell
+        inside = (gx >= 0.0) & (gx < self._nx) & (gy >= 0.0) & (gy < self._ny)
+        cells = gy.astype(np.int64) * self._nx + gx.astype(np.int64)  # truncation = floor when inside
+        if not inside.all():
+            cells[~inside] = 0
+            cells = np.take(self._cellmap, cells)
+            cells[~inside] = -1
+            return cells
+        return np.take(self._cellmap, cells)
+
+    def _gather(self, cells):
+        """Ragged expansion of the points' cell candidates: (point row of each pair, index into the data)."""
+        start = self.ptr[cells]
+        cnt = self.ptr[cells + 1] - start
+        off = np.cumsum(cnt) - cnt
+        rows = np.repeat(np.arange(len(cells)), cnt)
+        idx = np.arange(len(rows)) + (start - off)[rows]
+        return rows, (idx if self._direct else np.take(self.cand, idx))
+
+    def distance_sq(self, xy):
+        """Squared distance to the nearest element, for points in near cells of the grid (cell_of >= 0)."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        cells = self.cell_of(xy)
+        if np.any(cells < 0):
+            raise ValueError("point outside the grid")
+        return self._distance_sq_cells(xy, cells)
+
+    def _pairs(self, xy, cells):
+        rows, idx = self._gather(cells)
+        p = np.ascontiguousarray(xy, dtype=np.float64).view(np.complex128)[:, 0]
+        take = np.take
+        ap = take(p, rows) - take(self._ca, idx)
+        t = (ap * take(self._cabn, idx)).real
+        np.clip(t, 0.0, 1.0, out=t)
+        e = ap - t * take(self._cab, idx)
+        return rows, idx, t, e.real * e.real + e.imag * e.imag
+
+    def _distance_sq_cells(self, xy, cells):
+        rows, _, _, d2 = self._pairs(xy, cells)
+        best = np.full(len(cells), np.inf)
+        np.minimum.at(best, rows, d2)  # every cell has a candidate, so no inf survives
+        return best
+
+    def nearest_cells(self, xy, cells):
+        """(element, t along it, distance) for points inside the grid, exact."""
+        rows, idx, t, d2 = self._pairs(xy, cells)
+        best = np.full(len(cells), np.inf)
+        np.minimum.at(best, rows, d2)
+        # First candidate reaching the minimum of its row.
+        hit = np.flatnonzero(d2 == best[rows])
+        first = hit[np.unique(rows[hit], return_index=True)[1]]
+        e = idx[first]
+        return (self.cand[e] if self._direct else e), t[first], np.sqrt(best)
+
+    def nearest_point(self, x: float, y: float):
+        """(element, t, distance) of one point inside the grid, or None outside, with little overhead."""
+        gx = (x - self.origin[0]) * self._inv_cell
+        gy = (y - self.origin[1]) * self._inv_cell
+        if not (0.0 <= gx < self._nx and 0.0 <= gy < self._ny):
+            return None
+        c = int(self._cellmap[int(gy) * self._nx + int(gx)])
+        if c < 0:
+            return None
+        lo, hi = int(self.ptr[c]), int(self.ptr[c + 1])
+        idx = slice(lo, hi) if self._direct else self.cand[lo:hi]
+        ap = complex(x, y) - self._ca[idx]
+        t = np.clip((ap * self._cabn[idx]).real, 0.0, 1.0)
+        e = ap - t * self._cab[idx]
+        j = int(np.argmin(e.real * e.real + e.imag * e.imag))
+        return int(self.cand[lo + j]), float(t[j]), float(abs(e[j]))
+
+
+class MapDistance:
+    """zeta of eq. 7 for a HybridMap: distance to the nearest node and to the nearest link.
+
+    ``node(xy)`` and ``link(xy)`` take (M, 2) positions and return (M,)
+    distances in metres; ``node_sq`` / ``link_sq`` the squares (what eq. 16
+    needs, without a square root). Exact (module docstring).
+    """
+
+    def __init__(self, hmap, cell_nodes=None, cell_links=None):
+        self.hmap = hmap
+        xy = hmap.geom_xy
+        seg_end = np.setdiff1d(np.arange(len(xy)), hmap.geom_ptr[:-1])  # vertex ids that end a segment
+        self.seg_end = seg_end
+        self.nodes = CandidateGrid(hmap.node_xy, hmap.node_xy, cell=cell_nodes) if hmap.n_nodes else None
+        self.links = CandidateGrid(xy[seg_end - 1], xy[seg_end], cell=cell_links) if len(seg_end) else None
+        self._node_index = None
+
+    # Points off the grids: exact KD-tree indexes (rare, so built on first use).
+    def _far_node_sq(self, xy):
+        if self._node_index is None:
+            self._node_index = NodeIndex(self.hmap.node_xy)
+        return np.square(self._node_index.nearest(xy)[1])
+
+    def _far_link_sq(self, xy):
+        return np.square(self.hmap.segment_index.nearest(xy)[2])
+
+    @staticmethod
+    def _query(grid, far, xy):
+        if grid is None:
+            raise ValueError("map has no elements of this kind")
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        cells = grid.cell_of(xy)
+        inside = cells >= 0
+        if np.all(inside):
+            return grid._distance_sq_cells(xy, cells)
+        out = np.empty(len(xy))
+        out[inside] = grid._distance_sq_cells(xy[inside], cells[inside])
+        out[~inside] = far(xy[~inside])
+        return out
+
+    def node_sq(self, xy):
+        return self._query(self.nodes, self._far_node_sq, xy)
+
+    def link_sq(self, xy):
+        return self._query(self.links, self._far_link_sq, xy)
+
+    def node(self, xy):
+        """Distance to the nearest node, eq. 7 with z = N (the function f)."""
+        return np.sqrt(self.node_sq(xy))
+
+    def link(self, xy):
+        """Distance to the nearest link, eq. 7 with z = L (the function g)."""
+        return np.sqrt(self.link_sq(xy))
+
+    def locate_point(self, x: float, y: float):
+        """locate() of one point, without the array machinery: (link, x along it, distance, segment)."""
+        if self.links is None:
+            raise ValueError("map has no links")
+        hit = self.links.nearest_point(x, y)
+        if hit is None:
+            link, xa, dist, seg = self.locate(np.array([[x, y]]))
+            return int(link[0]), float(xa[0]), float(dist[0]), int(seg[0])
+        e, t, dist = hit
+        h = self.hmap
+        seg = int(self.seg_end[e])
+        link = int(h.seg_link[seg])
+        s0 = float(h.geom_s[seg - 1])
+        s = s0 + t * (float(h.geom_s[seg]) - s0)
+        poly = float(h.poly_length[link])
+        xa = s * float(h.link_length[link]) / poly if poly > 0 else 0.0
+        return link, xa, dist, seg
+
+    def locate(self, xy):
+        """Nearest point of the network (link, x along it, distance), as HybridMap.locate, exact.
+
+        Also returns the segment (vertex id, as HybridMap.seg_heading indexes
+        it) so a caller can read the link's heading there.
+        """
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if self.links is None:
+            raise ValueError("map has no links")
+        h = self.hmap
+        cells = self.links.cell_of(xy)
+        if len(xy) == 0 or np.any(cells < 0):
+            seg, t, dist = h.segment_index.nearest(xy)
+        else:
+            e, t, dist = self.links.nearest_cells(xy, cells)
+            seg = self.seg_end[e]
+        link, x = h.segment_position(seg, t)
+        return link, x, dist, seg
+
+
+_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def map_distance(hmap) -> MapDistance:
+    """The MapDistance of a map, built once per map object."""
+    md = _CACHE.get(hmap)
+    if md is None:
+        md = _CACHE[hmap] = MapDistance(hmap)
+    return md
+
+
+def nearest_node_distance(hmap, xy) -> np.ndarray:
+    """(M,) distance from each point to the nearest node of hmap (eq. 7, z = N)."""
+    return map_distance(hmap).node(xy)
+
+
+def nearest_link_distance(hmap, xy) -> np.ndarray:
+    """(M,) distance from each point to the nearest link of hmap (eq. 7, z = L)."""
+    return map_distance(hmap).link(xy)
