@@ -268,6 +268,7 @@ def default_path():
 
 
 _DEFAULT_CACHE = {}
+_MISSING = object()
 
 
 def default_scenario():
@@ -275,19 +276,11 @@ def default_scenario():
     if "d" not in _DEFAULT_CACHE:
         data = yaml.safe_load(default_path().read_text(encoding="utf-8"))
         checked = _check_mapping(data, SCHEMA, "", "default.yaml")
-        missing = [k for k in ALL_KEYS if not _has(checked, k)]
+        missing = [k for k in ALL_KEYS if get_dotted(checked, k, _MISSING) is _MISSING]
         if missing:
             raise RuntimeError(f"bundled default.yaml lacks {missing}")
         _DEFAULT_CACHE["d"] = checked
     return copy.deepcopy(_DEFAULT_CACHE["d"])
-
-
-def _has(d, path):
-    for key in path.split("."):
-        if not isinstance(d, dict) or key not in d:
-            return False
-        d = d[key]
-    return True
 
 
 def load_scenario(path=None, overrides=()):

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..scoring import BASELINE, DEFAULT_THRESHOLD, score_errors, step_errors
+from ..values import fmt_g
 
 TRUTH_COLOR = "black"
 FILTER_STYLE = {
@@ -133,10 +134,6 @@ def _symlog_ticks(threshold: float, top: float) -> list[float]:
     return ticks
 
 
-def _g(v) -> str:
-    return f"{float(v):g}"
-
-
 def _subtitle(tr: LogTracks) -> str:
     meta = tr.metadata
     sc = meta.get("scenario") if isinstance(meta.get("scenario"), dict) else {}
@@ -151,16 +148,16 @@ def _subtitle(tr: LogTracks) -> str:
     if robot:
         noise = robot.get("motion_noise", "gaussian")
         if noise == "uniform":
-            motion = f"uniform motion $u_x$={_g(robot.get('u_x', 0))}, $k_v$={_g(robot.get('k_v', 0))}"
+            motion = f"uniform motion $u_x$={fmt_g(robot.get('u_x', 0))}, $k_v$={fmt_g(robot.get('k_v', 0))}"
         else:
-            motion = f"Gaussian motion $\\sigma_x$={_g(robot.get('sigma_x', 0))}"
+            motion = f"Gaussian motion $\\sigma_x$={fmt_g(robot.get('sigma_x', 0))}"
         parts.append(
-            f"$\\Delta x$={_g(robot.get('dx', 0))} m, {motion}, $\\sigma_\\theta$={_g(robot.get('sigma_theta', 0))}, "
-            f"$\\beta_p$={_g(robot.get('beta_p', 0))}, $\\beta_n$={_g(robot.get('beta_n', 0))}"
+            f"$\\Delta x$={fmt_g(robot.get('dx', 0))} m, {motion}, $\\sigma_\\theta$={fmt_g(robot.get('sigma_theta', 0))}, "
+            f"$\\beta_p$={fmt_g(robot.get('beta_p', 0))}, $\\beta_n$={fmt_g(robot.get('beta_n', 0))}"
         )
     if mapd:
         dxm = float(mapd.get("dx_M", 0.0))
-        parts.append(f"map error $\\Delta x_M$={_g(dxm)} m" + (f", $k_M$={_g(mapd.get('k_M', 0))}" if dxm else ""))
+        parts.append(f"map error $\\Delta x_M$={fmt_g(dxm)} m" + (f", $k_M$={fmt_g(mapd.get('k_M', 0))}" if dxm else ""))
     m = tr.believed_map
     parts.append(f"{m.n_nodes} node{'s' * (m.n_nodes != 1)}, {m.n_links} link{'s' * (m.n_links != 1)}, "
                  f"{m.total_length / 1000:.1f} km")

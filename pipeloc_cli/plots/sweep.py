@@ -18,6 +18,8 @@ import math
 
 import numpy as np
 
+from ..values import fmt_g, get_dotted
+
 #: Filter colours of the paper's Fig. 4 (red: 1D, blue: 2D), light to dark with more particles.
 COLOURS = {
     "hybrid": ("#f4a582", "#d6604d", "#b2182b", "#67001f"),
@@ -38,22 +40,9 @@ SYMBOLS = {
 }
 
 
-def _num(v) -> str:
-    if isinstance(v, float):
-        return f"{v:g}"
-    return str(v)
-
-
 def _value(base: dict, cond: dict, key: str):
     """A scenario key's value in a condition: its override, else the base scenario's."""
-    if key in cond["set"]:
-        return cond["set"][key]
-    node = base
-    for part in key.split("."):
-        if not isinstance(node, dict) or part not in node:
-            return None
-        node = node[part]
-    return node
+    return cond["set"][key] if key in cond["set"] else get_dotted(base, key)
 
 
 def _tick_labels(base: dict, conditions: list[dict]) -> list[str]:
@@ -70,9 +59,9 @@ def _tick_labels(base: dict, conditions: list[dict]) -> list[str]:
     for c in conditions:
         vals = [(k, _value(base, c, k)) for k in varying]
         if len(varying) == 2 and vals[0][1] == vals[1][1]:  # (d): beta_p = beta_n = 0.1
-            out.append(f"{SYMBOLS.get(vals[0][0], vals[0][0])} = {SYMBOLS.get(vals[1][0], vals[1][0])} = {_num(vals[0][1])}")
+            out.append(f"{SYMBOLS.get(vals[0][0], vals[0][0])} = {SYMBOLS.get(vals[1][0], vals[1][0])} = {fmt_g(vals[0][1])}")
         else:
-            out.append("\n".join(f"{SYMBOLS.get(k, k.rsplit('.', 1)[-1])} = {'-' if v is None else _num(v)}" for k, v in vals))
+            out.append("\n".join(f"{SYMBOLS.get(k, k.rsplit('.', 1)[-1])} = {'-' if v is None else fmt_g(v)}" for k, v in vals))
     return out
 
 
