@@ -1,16 +1,25 @@
-"""Accuracy on L-Town, default scenario (Tables I and II): error rate per filter and particle count.
+"""Accuracy, paired and per map: every filter, particle count, start and parameter variant on the same trajectories.
 
-For each of K trajectories of S steps (simulated once, in memory), runs each
-filter at each particle count with a known start and with global
-initialisation, and dead reckoning; reports the error rate (share of steps
-with error over 25 m), its mean and median over trajectories, and the mean
-and median error.
+For each map, K trajectories of S steps are simulated once, in memory, each
+exactly as ``pipeloc simulate --seed SEED --trajectories K`` writes them
+(seeds.simulated_trajectory). Every run then filters the same measurements,
+seeded as ``pipeloc localize`` seeds it (seeds.localize_filter), so a row is
+what ``simulate | localize | score`` gives for that trajectory. A *variant*
+is a named set of filter-parameter overrides applied to the filters only
+(the robot stays the same): an ablation is paired by construction.
 
-    python benchmarks/bench_accuracy.py                       # 100 x 1000, hybrid
-    python benchmarks/bench_accuracy.py --filters hybrid continuous --particles 100 200 400 1000
-    python benchmarks/bench_accuracy.py --trajectories 10 --steps 300   # a quick look
+    python benchmarks/bench_accuracy.py --maps l-town --runs hybrid:100 hybrid:400 continuous:400
+    python benchmarks/bench_accuracy.py --maps l-town grid rural --runs hybrid:100 --trajectories 40 \\
+        --variant paper filters.hybrid.turn_weight=fixed filters.hybrid.sigma_rho=10*sigma_theta
+    python benchmarks/bench_accuracy.py --set robot.motion_noise=uniform robot.u_x=4 --runs hybrid:100 hybrid:400
 
-Writes benchmarks/results/accuracy.json (or --out).
+``--set`` changes the scenario of the robot and the filters (as ``pipeloc
+simulate --set``); ``--variant NAME KEY=VALUE ...`` adds a variant (the first,
+``base``, has no overrides unless given). Writes JSON (``--out``): the
+command, the machine, every row and the summary per map, variant, filter,
+particle count and start: trajectories, mean, median and quartiles of the
+error rate (share of steps with error over 25 m), and how many trajectories
+each variant beats the first on.
 """
 
 from __future__ import annotations
@@ -26,111 +35,145 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 from pipeloc_cli import seeds  # noqa: E402
 from pipeloc_cli.filters import run as filtering  # noqa: E402
-from pipeloc_cli.filters.base import Measurement  # noqa: E402
 from pipeloc_cli.flows.parallel import run_parallel  # noqa: E402
-from pipeloc_cli.flows.simulate import believed_map_of, believed_start_pose  # noqa: E402
-from pipeloc_cli.network.bundled import bundled_map  # noqa: E402
-from pipeloc_cli.network.mapfile import map_from_bytes  # noqa: E402
+from pipeloc_cli.flows.simulate import believed_map_of, believed_start_pose, simulate_in_memory  # noqa: E402
+from pipeloc_cli.network.mapfile import read_map  # noqa: E402
 from pipeloc_cli.network.model import HybridPose  # noqa: E402
-from pipeloc_cli.scenario import filter_params, load_scenario  # noqa: E402
-from pipeloc_cli.scoring import DeadReckoning  # noqa: E402
-from pipeloc_cli.sim import robot  # noqa: E402
-
-THRESHOLD = 25.0
+from pipeloc_cli.scenario import apply_overrides, filter_params, load_scenario  # noqa: E402
+from pipeloc_cli.scoring import DEFAULT_THRESHOLD, DeadReckoning, step_errors  # noqa: E402
 
 
-def _context(map_bytes, scenario, seed, steps, filters, particles, inits):
-    true_map = map_from_bytes(map_bytes)
-    believed, _ = believed_map_of(true_map, map_bytes, scenario)
-    return dict(true_map=true_map, believed=believed, scenario=scenario, seed=seed, steps=steps,
-                filters=filters, particles=particles, inits=inits)
+def map_path(name: str) -> Path:
+    """A map by name (maps/NAME.map) or by path."""
+    p = ROOT / "maps" / f"{name}.map"
+    return p if p.is_file() else Path(name)
 
 
-def _trajectory(c, j: int) -> list[dict]:
-    rng = seeds.rng(seeds.simulated_trajectory(c["seed"], j))
-    start = robot.draw_start(c["true_map"], c["scenario"], rng)
-    data = list(robot.run(c["true_map"], c["scenario"], rng, c["steps"], start))
-    truth = np.array([[t["gx"], t["gy"]] for _, t in data])
-    sp = believed_start_pose(start, c["true_map"], c["believed"])
-    known = HybridPose(sp["element"] == "node", sp["index"], sp["x"], sp["d"])
+def _context(maps, scenario, variants, runs, inits, seed, steps, baseline):
+    worlds = {}
+    for name in maps:
+        true = read_map(map_path(name))
+        worlds[name] = (true, believed_map_of(true, b"", scenario)[0] if scenario["map"]["dx_M"] > 0 else true)
+    vparams = {}
+    for v, over in variants:
+        sc = apply_overrides(scenario, over) if over else scenario
+        vparams[v] = {f: filter_params(sc, f) for f in {r[0] for r in runs}}
+    return dict(worlds=worlds, scenario=scenario, vparams=vparams, runs=runs, inits=inits, seed=seed, steps=steps,
+                baseline=baseline)
+
+
+def run_filter(f, meas) -> tuple[np.ndarray, float]:
+    t0 = time.perf_counter()
+    est = np.array([[e.gx, e.gy] for e in (f.step(m) for m in meas)])
+    return est, time.perf_counter() - t0
+
+
+def _trajectory(c, job) -> list[dict]:
+    map_name, j = job
+    true, believed = c["worlds"][map_name]
+    sc = c["scenario"]
+    start, meas, truth = simulate_in_memory(true, sc, seeds.rng(seeds.simulated_trajectory(c["seed"], j)), c["steps"])
+    sp = believed_start_pose(start, true, believed)
+    pose = HybridPose(sp["element"] == "node", sp["index"], sp["x"], sp["d"])
     rows = []
 
-    def record(name, n, init, xy, secs):
-        err = np.hypot(xy[:, 0] - truth[:, 0], xy[:, 1] - truth[:, 1])
-        rows.append({"trajectory": j, "filter": name, "particles": n, "init": init,
-                     "error_rate": float(np.mean(err > THRESHOLD)), "mean_m": float(err.mean()),
+    def record(variant, name, n, init, est, secs):
+        err = step_errors(est[:, 0], est[:, 1], truth[:, 0], truth[:, 1])
+        rows.append({"map": map_name, "trajectory": j, "variant": variant, "filter": name, "particles": n, "init": init,
+                     "error_rate": float(np.mean(err > DEFAULT_THRESHOLD)), "mean_m": float(err.mean()),
                      "median_m": float(np.median(err)), "seconds": secs})
 
-    gx, gy, th = c["believed"].pose_at(known.is_node, known.index, known.x, known.d)
-    dr = DeadReckoning(gx, gy, th)
-    record("dead-reckoning", 0, "known",
-           np.array([dr.step(m["dx"], m["bend"], m["turn"]) for m, _ in data]), 0.0)
-    for name in c["filters"]:
-        for n in c["particles"]:
+    if c["baseline"]:
+        dr = DeadReckoning(*believed.pose_at(pose.is_node, pose.index, pose.x, pose.d))
+        record("-", "dead-reckoning", 0, "known", np.array([dr.step(m.dx, m.bend, m.turn) for m in meas]), 0.0)
+    for variant, by_filter in c["vparams"].items():
+        for name, n in c["runs"]:
+            params = dataclasses.replace(by_filter[name], particles=n)
             for init in c["inits"]:
-                params = dataclasses.replace(filter_params(c["scenario"], name), particles=n)
-                rng = seeds.rng(seeds.localize_filter(c["seed"] * 1000 + j, f"{name}/{n}/{init}"))
-                f = filtering.start(filtering.make(name, c["believed"], params, rng), init, known)
-                t0 = time.perf_counter()
-                est = [f.step(Measurement(m["dx"], m["bend"], m["turn"], m["z"] == "node")) for m, _ in data]
-                secs = time.perf_counter() - t0
-                record(name, n, init, np.array([[e.gx, e.gy] for e in est]), secs)
+                f = filtering.make(name, believed, params, seeds.rng(seeds.localize_filter(c["seed"], name, j)))
+                filtering.start(f, init, pose)
+                est, secs = run_filter(f, meas)
+                record(variant, name, n, init, est, secs)
     return rows
 
 
-def summarize(rows):
-    out = {}
+def summarize(rows, variants):
+    groups = {}
     for r in rows:
-        out.setdefault((r["filter"], r["particles"], r["init"]), []).append(r)
+        groups.setdefault((r["map"], r["variant"], r["filter"], r["particles"], r["init"]), []).append(r)
+    first = variants[0][0] if variants else None
     table = []
-    for (name, n, init), rs in sorted(out.items(), key=lambda kv: (kv[0][0], kv[0][2], kv[0][1])):
+    for key, rs in groups.items():
+        m, v, f, n, init = key
+        rs = sorted(rs, key=lambda r: r["trajectory"])
         rate = np.array([r["error_rate"] for r in rs])
-        table.append({
-            "filter": name, "particles": n, "init": init, "trajectories": len(rs),
-            "error_rate_mean": float(rate.mean()), "error_rate_median": float(np.median(rate)),
-            "error_rate_q1": float(np.quantile(rate, 0.25)), "error_rate_q3": float(np.quantile(rate, 0.75)),
-            "mean_error_m": float(np.mean([r["mean_m"] for r in rs])),
-            "median_error_m": float(np.median([r["median_m"] for r in rs])),
-            "seconds_per_run": float(np.mean([r["seconds"] for r in rs])),
-        })
+        entry = {"map": m, "variant": v, "filter": f, "particles": n, "init": init, "trajectories": len(rs),
+                 "error_rate_mean": float(rate.mean()), "error_rate_median": float(np.median(rate)),
+                 "error_rate_q1": float(np.quantile(rate, 0.25)), "error_rate_q3": float(np.quantile(rate, 0.75)),
+                 "mean_error_m": float(np.mean([r["mean_m"] for r in rs])),
+                 "seconds_per_run": float(np.mean([r["seconds"] for r in rs]))}
+        ref = groups.get((m, first, f, n, init))
+        if ref is not None and v != first:
+            ref = sorted(ref, key=lambda r: r["trajectory"])
+            a = rate
+            b = np.array([r["error_rate"] for r in ref])
+            entry["vs_first"] = {"better": int(np.sum(a < b)), "worse": int(np.sum(a > b)), "equal": int(np.sum(a == b))}
+        table.append(entry)
+    order = {v: i for i, (v, _) in enumerate(variants)}
+    table.sort(key=lambda e: (e["map"], e["filter"], e["init"], order.get(e["variant"], -1), e["particles"]))
     return table
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--maps", nargs="+", default=["l-town"], help="map names (maps/NAME.map) or paths")
+    ap.add_argument("--runs", nargs="+", default=["hybrid:100"], help="FILTER:PARTICLES, e.g. hybrid:400")
+    ap.add_argument("--inits", nargs="+", default=["known"], choices=filtering.INITS)
     ap.add_argument("--trajectories", type=int, default=100)
     ap.add_argument("--steps", type=int, default=1000)
-    ap.add_argument("--filters", nargs="+", default=["hybrid"])
-    ap.add_argument("--particles", nargs="+", type=int, default=[100, 200, 400])
-    ap.add_argument("--inits", nargs="+", default=["known", "global"])
     ap.add_argument("--seed", type=int, default=2021)
-    ap.add_argument("--set", dest="overrides", nargs="*", default=[])
+    ap.add_argument("--set", dest="overrides", nargs="*", default=[], help="scenario overrides (robot and filters)")
+    ap.add_argument("--variant", nargs="+", action="append", default=[], metavar=("NAME", "KEY=VALUE"),
+                    help="a named set of filter overrides; repeat for several")
+    ap.add_argument("--baseline", action="store_true", help="also dead reckoning")
     ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "accuracy.json"))
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "accuracy.json"))
     a = ap.parse_args(argv)
     scenario = load_scenario(None, tuple(a.overrides))
-    map_path = bundled_map()
+    runs = []
+    for r in a.runs:
+        name, _, n = r.partition(":")
+        runs.append((name, int(n or 100)))
+    variants = [(v[0], tuple(v[1:])) for v in a.variant]
+    if not variants or variants[0][0] != "base" and not any(v[0] == "base" for v in variants):
+        variants.insert(0, ("base", ()))
     t0 = time.perf_counter()
-    ctx = _context(map_path.read_bytes(), scenario, a.seed, a.steps, a.filters, a.particles, a.inits)
-    results = run_parallel(_trajectory, range(a.trajectories), a.workers, context=ctx)
-    rows = [r for rs in results for r in rs]
-    table = summarize(rows)
+    ctx = _context(a.maps, scenario, variants, runs, a.inits, a.seed, a.steps, a.baseline)
+    jobs = [(m, j) for m in a.maps for j in range(a.trajectories)]
+    rows = [r for rs in run_parallel(_trajectory, jobs, a.workers, context=ctx) for r in rs]
+    table = summarize(rows, variants)
     doc = {
         "command": "python benchmarks/bench_accuracy.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
-        "map": "L-Town (bundled)", "trajectories": a.trajectories, "steps": a.steps, "seed": a.seed,
-        "overrides": a.overrides, "wall_seconds": time.perf_counter() - t0, "summary": table,
+        "maps": a.maps, "trajectories": a.trajectories, "steps": a.steps, "seed": a.seed, "overrides": a.overrides,
+        "variants": {v: list(o) for v, o in variants}, "wall_seconds": time.perf_counter() - t0,
+        "summary": table, "rows": rows,
     }
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"{'filter':16s} {'init':7s} {'M':>5s} {'rate mean':>10s} {'median':>8s} {'mean err':>9s} {'s/run':>7s}")
+    Path(a.out).write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"{'map':8s} {'variant':12s} {'filter':15s} {'init':6s} {'M':>5s} {'n':>4s} {'mean':>7s} {'median':>7s}"
+          f" {'q1..q3':>14s} {'vs first':>12s} {'s/run':>6s}")
     for r in table:
-        print(f"{r['filter']:16s} {r['init']:7s} {r['particles']:5d} {100 * r['error_rate_mean']:9.2f}% "
-              f"{100 * r['error_rate_median']:7.2f}% {r['mean_error_m']:8.1f}m {r['seconds_per_run']:7.2f}")
+        vs = r.get("vs_first")
+        vs_text = f"+{vs['better']}/-{vs['worse']}" if vs else ""
+        print(f"{r['map']:8s} {r['variant']:12s} {r['filter']:15s} {r['init']:6s} {r['particles']:5d} {r['trajectories']:4d}"
+              f" {100 * r['error_rate_mean']:6.2f}% {100 * r['error_rate_median']:6.2f}%"
+              f" {100 * r['error_rate_q1']:5.1f}..{100 * r['error_rate_q3']:5.1f}% {vs_text:>12s} {r['seconds_per_run']:6.2f}")
     print(f"wall {doc['wall_seconds']:.0f} s -> {a.out}")
 
 

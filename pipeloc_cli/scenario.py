@@ -101,7 +101,9 @@ def _filter_section(params_cls) -> dict:
     out = {}
     for key, f in scenario_keys(params_cls).items():
         check = f.metadata["check"]
-        out[key] = Expression.over(check, SYMBOLS) if f.metadata["expression"] and isinstance(check, Number) else check
+        if f.metadata["expression"] and isinstance(check, Number):
+            check = Expression.over(check, SYMBOLS, tuple(f.metadata["keywords"]))
+        out[key] = check
     return out
 
 
@@ -125,6 +127,7 @@ SCHEMA = {
             "sigma_l": Expression(SYMBOLS, **_STD),
             "sigma_n": Expression(SYMBOLS, **_STD),
             "sigma_rho": Expression(SYMBOLS, **_STD),
+            "turn_weight": OneOf("gyro", "fixed"),
         },
     },
 }
@@ -192,7 +195,7 @@ def _check_resolved(scenario, where):
         spec = SCHEMA["filters"][fname]
         for key, value in params.items():
             leaf = spec[key]
-            if not isinstance(leaf, Expression) or not isinstance(value, str):
+            if not isinstance(leaf, Expression) or not isinstance(value, str) or value in leaf.keywords:
                 continue
             v = leaf.evaluate(value, robot)
             if not leaf.in_range(v):
@@ -306,18 +309,30 @@ def filter_params(scenario: dict, name: str):
     filter has. Fields declared ``from_scenario`` take their scenario key.
     """
     cls = filter_class(name).Params
+    keys = scenario_keys(cls)
     robot = scenario["robot"]
-    section = SCHEMA["filters"][name]
-    values = {}
-    for key, value in scenario["filters"][name].items():
-        leaf = section[key]
-        values[key] = leaf.evaluate(value, robot) if isinstance(leaf, Expression) else value
+    section = dict(scenario["filters"][name])
     if scenario["map"]["dx_M"] > 0:
-        errs = SCHEMA["filters"]["map_error"]
-        for key, value in scenario["filters"]["map_error"].items():
-            if key in values:
-                values[key] = errs[key].evaluate(value, robot)
+        section.update({k: v for k, v in scenario["filters"]["map_error"].items() if k in section})
+        leaves = {**SCHEMA["filters"][name], **{k: v for k, v in SCHEMA["filters"]["map_error"].items() if k in section}}
+    else:
+        leaves = SCHEMA["filters"][name]
+    values = {}
+    for key, value in section.items():
+        leaf = leaves[key]
+        if isinstance(leaf, Expression) and isinstance(value, str) and value in leaf.keywords:
+            values[key] = float(keys[key].metadata["keywords"][value](scenario))
+        elif isinstance(leaf, Expression):
+            values[key] = leaf.evaluate(value, robot)
+        else:
+            values[key] = value
+    others = {}
     for f in fields(cls):
         if "from" in f.metadata:
             values[f.name] = get_dotted(scenario, f.metadata["from"])
+        elif "same_as" in f.metadata:
+            other, key = f.metadata["same_as"]
+            if other not in others:
+                others[other] = filter_params(scenario, other)
+            values[f.name] = getattr(others[other], key)
     return cls(**values)

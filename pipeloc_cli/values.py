@@ -184,24 +184,35 @@ class Exactly(Check):
 
 
 class Expression(Number):
-    """A filter parameter: a number or "FACTOR * SYMBOL"; the range applies to the resolved value.
+    """A filter parameter: a number, "FACTOR * SYMBOL" or a keyword; the range applies to the resolved value.
 
     ``symbols`` are the names an expression may use (the robot's keys); the
     expression is kept as text, so an override of the symbol carries through.
+    ``keywords`` are words the value may be instead (``matched``), resolved by
+    the scenario against the whole scenario.
     """
 
-    def __init__(self, symbols=(), **kw):
+    def __init__(self, symbols=(), keywords=(), **kw):
         super().__init__(**kw)
         self.symbols = tuple(symbols)
+        self.keywords = tuple(keywords)
 
     @classmethod
-    def over(cls, rng: Number, symbols) -> "Expression":
+    def over(cls, rng: Number, symbols, keywords=()) -> "Expression":
         """An expression over ``symbols`` whose resolved value must satisfy ``rng``'s range."""
-        return cls(symbols, lo=rng.lo, hi=rng.hi, lo_open=rng.lo_open, hi_open=rng.hi_open)
+        return cls(symbols, keywords, lo=rng.lo, hi=rng.hi, lo_open=rng.lo_open, hi_open=rng.hi_open)
 
     def check(self, value):
+        if isinstance(value, str) and value.strip() in self.keywords:
+            return value.strip()
         if isinstance(value, str) and as_number(value) is None:
-            parse_expression(value, self.symbols)  # raises ValueError
+            try:
+                parse_expression(value, self.symbols)
+            except ValueError as e:
+                if self.keywords and " " not in value.strip() and "*" not in value:
+                    words = ", ".join(f"'{k}'" for k in self.keywords)
+                    raise ValueError(f"{e}; or one of {words}") from None
+                raise
             return value.strip()
         return super().check(value)
 

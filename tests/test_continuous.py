@@ -256,7 +256,7 @@ def test_prediction_noise_matches_eq_14(reading):
         omega = wrap_angle(f.theta - (bend + t))
         if reading == "variance":
             var_psi = 0.24 * DX
-            var_omega = 0.12 * (abs(bend) + abs(t)) + 0.1
+            var_omega = 0.12 * (abs(bend) + abs(t)) + 0.1**2  # sigma_omega_min is given in rad (D1)
         else:
             var_psi = (0.24 * DX) ** 2
             var_omega = (0.12 * np.hypot(bend, t) + 0.1) ** 2
@@ -311,3 +311,22 @@ def test_bad_parameters_are_refused():
         ContinuousFilter(hmap, cparams(dict(NOISE_FREE, noise_reading="sd"), 10), rng)
     with pytest.raises(ValueError, match="particles"):
         ContinuousFilter(hmap, cparams(NOISE_FREE, 0), rng)
+
+
+def test_drift_motion_follows_eq4_and_survives_resampling():
+    """Under drift motion each particle advances dx (1 + b / dx_cmd), b following eq. 4 (D17), and resampling
+    keeps each particle's drift with it."""
+    from scipy import stats
+
+    hmap = HybridMap.from_parts([[0.0, 0.0], [1e6, 0.0]], [0], [1])
+    m, u, k = 20000, 2.0, 0.8
+    f = ContinuousFilter(hmap, cparams(dict(NOISE_FREE, motion="drift", u_psi=u, k_psi=k, step_dx=5.0), m),
+                         np.random.default_rng(5))
+    f.init_particles(np.column_stack([np.full(m, 100.0), np.zeros(m), np.zeros(m)]))
+    f.predict(5.0, 0.0, None)
+    np.testing.assert_allclose(f.xy[:, 0], 105.0 + f.b, rtol=0, atol=1e-9)
+    assert stats.kstest(f.b / ((1 - k) * u), "uniform", args=(-1, 2)).pvalue > 1e-4
+    pairs = dict(zip(np.round(f.xy[:, 0], 9), np.round(f.b, 12)))
+    f.weigh(False)
+    f.resample()
+    assert all(pairs[x] == b for x, b in zip(np.round(f.xy[:, 0], 9), np.round(f.b, 12)))

@@ -13,7 +13,8 @@ from pipeloc_cli.network.model import HybridMap, HybridPose, wrap_angle
 
 from conftest import params
 
-QUIET = dict(sigma_psi=0.0, sigma_n=5.0, sigma_rho=1.0, sigma_g=5.0, epsilon_alpha=0.1, beta_p=0.0, beta_n=0.0)
+QUIET = dict(sigma_psi=0.0, sigma_n=5.0, turn_weight="fixed", sigma_rho=1.0, sigma_g=5.0, epsilon_alpha=0.1,
+             beta_p=0.0, beta_n=0.0, motion="gaussian")
 
 
 def chain(lengths):
@@ -72,6 +73,96 @@ def test_eq18_motion_noise_variance():
     # The sample variance of M normals lies within a 5-sigma chi-square band.
     assert abs(s.var(ddof=1) / var - 1) < 5 * math.sqrt(2 / (M - 1))
     assert abs(s.mean() - 5.0) < 5 * math.sqrt(var / M)
+
+
+@pytest.mark.parametrize("reading", ["std", "variance"])
+def test_eq18_noise_follows_the_reading(reading):
+    """sigma_psi dx is the std of the move under the std reading, its variance under the variance reading (D1)."""
+    m = chain([1e6])
+    M = 20000
+    f = filt(m, M=M, sigma_psi=0.2, mixture=False, noise_reading=reading)
+    f.init_known(HybridPose(False, 0, 1000.0, 1))
+    f._predict(5.0)
+    var = (0.2 * 5.0) ** 2 if reading == "std" else 0.2 * 5.0
+    assert abs((f.x - 1005.0).var(ddof=1) / var - 1) < 5 * math.sqrt(2 / (M - 1))
+
+
+def test_drift_motion_follows_eq4_per_particle():
+    """Under drift motion each particle's bias follows eq. 4 with the filter's u_psi, k_psi, and its move is
+    dx (1 + b / dx_cmd): after one step b is uniform on (1 - k) u [-1, 1]; after many its variance tends to
+    the AR(1)'s (1 - k) / (1 + k) u^2 / 3."""
+    from scipy import stats
+
+    m = chain([1e7])
+    M, u, k = 20000, 2.0, 0.8
+    f = filt(m, M=M, mixture=False, motion="drift", u_psi=u, k_psi=k, step_dx=5.0)
+    f.init_known(HybridPose(False, 0, 0.0, 1))
+    f._predict(5.0)
+    b1 = f.b.copy()
+    np.testing.assert_allclose(f.x, 5.0 + b1)
+    assert stats.kstest(b1 / ((1 - k) * u), "uniform", args=(-1, 2)).pvalue > 1e-4
+    x0 = f.x.copy()
+    f._predict(2.5)  # a half step (stopped at a node): the bias scales with it
+    np.testing.assert_allclose(f.x - x0, 2.5 * (1 + f.b / 5.0))
+    np.testing.assert_allclose(f.b, k * b1 + (f.b - k * b1))  # the new bias builds on the old one
+    for _ in range(60):
+        f._predict(5.0)
+    var = (1 - k) / (1 + k) * u**2 / 3
+    assert abs(f.b.var(ddof=1) / var - 1) < 5 * math.sqrt(2 / (M - 1)) + 0.03  # 0.03: uniform fourth moment
+
+
+def test_drift_survives_resampling_and_proposals_carry_the_mean_drift():
+    """Resampling keeps each particle's drift with it; a proposal at a node gets the mean drift of the particles
+    that gave the node its eq. 28 mass, weighted as they did. With u_psi = 0 eq. 4 is deterministic (b <- k b),
+    so every drift after a step is known in advance."""
+
+    def make():
+        f = filt(tee(), M=400, mixture=True, motion="drift", u_psi=0.0, k_psi=0.5, step_dx=5.0, sigma_n=5.0)
+        f.init_known(HybridPose(False, 0, 80.0, 1))
+        f.b[:] = np.linspace(-4.0, 4.0, 400)
+        return f
+
+    g = make()
+    g._predict(5.0)
+    np.testing.assert_allclose(g.b, 0.5 * np.linspace(-4.0, 4.0, 400))
+    np.testing.assert_allclose(g.x, 80.0 + 5.0 * (1 + g.b / 5.0))
+    L = g._L[g.idx]
+    p_node, _, _, p_b, _ = g._proposals(g.idx, g.x, L, 0.0)
+    s2 = g.sigma_n**2 + g.sigma_g**2
+    k0 = np.exp(-0.5 * (L - g.x) ** 2 / s2)  # node 0 is link 0's end
+    assert set(p_node.tolist()) == {0}
+    np.testing.assert_allclose(p_b, np.sum(k0 * g.b) / np.sum(k0))
+    f = make()
+    f.step(Measurement(5.0, 0.0, 0.0, True))
+    allowed = np.concatenate([g.b, p_b])
+    assert np.all(np.isclose(f.b[:, None], allowed[None, :], rtol=0, atol=1e-12).any(axis=1))
+
+
+def test_auto_motion_follows_the_robot():
+    assert filt(chain([10.0]), motion="auto", robot_motion="uniform").drift
+    assert not filt(chain([10.0]), motion="auto", robot_motion="gaussian").drift
+    assert filt(chain([10.0]), motion="drift", robot_motion="gaussian").drift
+
+
+@pytest.mark.parametrize("reading", ["std", "variance"])
+def test_eq23_kernel_follows_the_gyro(reading):
+    """turn_weight: gyro: the kernel std of a measured turn is its eq. 5 std under the reading, sigma_rho
+    per radian turned, plus the floor (D18); the exit probabilities at a tee are the kernel's ratios."""
+    m = tee()
+    sigma_rho, floor = 0.2, 0.05
+    turn = -math.pi / 2
+    f = filt(m, M=4000, mixture=False, sigma_n=1e-3, turn_weight="gyro", sigma_rho=sigma_rho, sigma_rho_min=floor,
+             noise_reading=reading)
+    rho = sigma_rho * abs(turn) + floor if reading == "std" else math.sqrt(sigma_rho * abs(turn) + floor**2)
+    assert f.turn_kernel_std(turn) == pytest.approx(rho)
+    assert f.turn_kernel_std(0.0) == pytest.approx(floor)  # straight through: only the floor
+    f.init_known(HybridPose(False, 0, 95.0, 1))
+    f.step(Measurement(5.0, 0.0, turn, True))
+    other = math.exp(-((math.pi / 2) ** 2) / (2 * rho**2))
+    np.testing.assert_allclose(f.last_w_reg, 0.5 * (1 + other))
+    took = m.adj_link[m.adj_ptr[f.idx] + f.d - 1]
+    p = 1 / (1 + other)
+    assert abs(np.mean(took == 2) - p) < 5 * math.sqrt(p * (1 - p) / 4000) + 1e-12
 
 
 @pytest.mark.parametrize("xi", [0.0, 2.0, 5.0, 9.0])
@@ -151,7 +242,7 @@ def test_mixture_proposals_cover_every_direction_of_adjacent_nodes():
     f = filt(m, M=10, mixture=True, sigma_n=5.0, sigma_g=5.0)
     f.init_known(HybridPose(False, 0, 40.0, 1))
     L = f._L[f.idx]
-    p_node, p_d, p_w = f._proposals(f.idx, f.x, L, 0.0)
+    p_node, p_d, p_w, _, _ = f._proposals(f.idx, f.x, L, 0.0)
     # Link 0 joins nodes 1 (degree 1) and 0 (degree 3): 2 * (1 + 3) proposals.
     assert len(p_node) == 8
     assert set(zip(p_node.tolist(), np.abs(p_d).tolist())) == {(0, 1), (0, 2), (0, 3), (1, 1)}
@@ -167,7 +258,7 @@ def test_mixture_proposes_only_where_the_weight_is_not_negligible():
     m = tee()
     f = filt(m, M=10, mixture=True)
     f.init_known(HybridPose(False, 0, 99.0, 1))
-    p_node, _, _ = f._proposals(f.idx, f.x, f._L[f.idx], 0.0)
+    p_node, _, _, _, _ = f._proposals(f.idx, f.x, f._L[f.idx], 0.0)
     assert set(p_node.tolist()) == {0}  # node 1 lies 99 m behind every particle
 
 

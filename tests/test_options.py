@@ -10,7 +10,7 @@ from pipeloc_cli import filters as registry
 from pipeloc_cli import seeds
 from pipeloc_cli.filters.base import scenario_keys
 from pipeloc_cli.scenario import default_scenario, filter_params
-from pipeloc_cli.values import Flag, Integer, Number
+from pipeloc_cli.values import Flag, Integer, Number, OneOf
 
 from conftest import ok
 
@@ -107,6 +107,8 @@ def _other_value(check, current):
     """A valid value different from ``current`` for a parameter checked by ``check``."""
     if isinstance(check, Flag):
         return not current
+    if isinstance(check, OneOf):
+        return next(c for c in check.choices if c != current)
     if isinstance(check, Integer):
         return int(current) + 3
     assert isinstance(check, Number)
@@ -127,7 +129,7 @@ def test_every_set_key_of_every_filter_reaches_it(spies, log, tmp_path, name, ke
     check = scenario_keys(base)[key].metadata["check"]
     current = getattr(filter_params(sc, name), key)
     value = _other_value(check, current)
-    text = ("true" if value else "false") if isinstance(value, bool) else repr(value)
+    text = ("true" if value else "false") if isinstance(value, bool) else (value if isinstance(value, str) else repr(value))
     localize(log, tmp_path, "--filter", name, "--set", f"filters.{name}.{key}={text}")
     (f,) = spies
     assert getattr(f.params, key) == value

@@ -3,6 +3,8 @@
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -25,7 +27,8 @@ def test_bundled_default_is_scenarios_default():
 def test_default_is_tables_I_and_II():
     s = load_scenario()
     assert s["format"] == "pipeloc-scenario/1"
-    assert s["steps"] == 1000 and s["start"] == "random" and s["noise_reading"] == "variance"
+    # D1: Table II's sigmas are in m and rad, the units of a standard deviation
+    assert s["steps"] == 1000 and s["start"] == "random" and s["noise_reading"] == "std"
     # Table I
     assert s["robot"] == {
         "dx": 5.0,
@@ -38,22 +41,29 @@ def test_default_is_tables_I_and_II():
         "beta_n": 0.0,
     }
     assert s["map"] == {"dx_M": 0.0, "k_M": 0.01}
-    # Table II, 1D: sigma_psi = 1.2 sigma_x, sigma_n = dx, sigma_omega (our sigma_rho) = 10 sigma_theta,
-    # sigma_g = "5x m" read as 5 dx (docs/algorithms.md)
+    # Table II, 1D: sigma_psi = 1.2 sigma_x (matched to eq. 3, D17), sigma_n = dx, sigma_g = "5x m" read as 5 dx (D4);
+    # the eq. 23 kernel from the gyro's eq. 5 model of the measured turn (D18), Table II's fixed 10 sigma_theta selectable
     h = resolved(s, "hybrid")
     assert h == pytest.approx(
         {
             "particles": 100,
+            "motion": "auto",
             "sigma_psi": 1.2 * 0.2,
+            "u_psi": 1.2 * 1.0,
+            "k_psi": 0.8,
             "sigma_n": 5.0,
-            "sigma_rho": 10 * 0.1,
+            "turn_weight": "gyro",
+            "sigma_rho": 2 * 0.1,
+            "sigma_rho_min": 0.05,
             "sigma_g": 25.0,
             "epsilon_alpha": 0.1,
             "mixture": True,
             "mixture_weight": 1.0,
             "beta_p": 0.0,
             "beta_n": 0.0,
-            "noise_reading": "variance",
+            "noise_reading": "std",
+            "robot_motion": "gaussian",
+            "step_dx": 5.0,
         }
     )
     # Table II, 2D: sigma_psi = 1.2 sigma_x, sigma_omega = 1.2 sigma_theta, 0.1 rad, sigma_l = sigma_n = dx
@@ -61,33 +71,63 @@ def test_default_is_tables_I_and_II():
     assert c == pytest.approx(
         {
             "particles": 100,
+            "motion": "auto",
             "sigma_psi": 1.2 * 0.2,
+            "u_psi": 1.2 * 1.0,
+            "k_psi": 0.8,
             "sigma_omega": 1.2 * 0.1,
             "sigma_omega_min": 0.1,
             "sigma_l": 5.0,
             "sigma_n": 5.0,
-            "noise_reading": "variance",
+            "noise_reading": "std",
+            "robot_motion": "gaussian",
+            "step_dx": 5.0,
         }
     )
 
 
 def test_map_error_overrides_apply_only_under_distortion():
     s = load_scenario(overrides=["map.dx_M=5"])
-    # section V: sigma_psi = 0.4, sigma_omega = 0.2, sigma_l = 10, sigma_n = 10, sigma_rho = 2.5
+    # section V: sigma_psi = 0.4, sigma_omega = 0.2, sigma_l = 10, sigma_n = 10, sigma_rho = 2.5 (a fixed kernel)
     h = resolved(s, "hybrid")
     c = resolved(s, "continuous")
     assert (h["sigma_psi"], h["sigma_n"], h["sigma_rho"], h["sigma_g"]) == pytest.approx((0.4, 10, 2.5, 25.0))
+    assert h["turn_weight"] == "fixed"
     assert (c["sigma_psi"], c["sigma_omega"], c["sigma_l"], c["sigma_n"]) == pytest.approx((0.4, 0.2, 10, 10))
-    assert "sigma_omega" not in h and "sigma_rho" not in c
+    assert "sigma_omega" not in h and "sigma_rho" not in c and "turn_weight" not in c
+    d = load_scenario()
+    assert resolved(d, "hybrid")["turn_weight"] == "gyro" and resolved(d, "hybrid")["sigma_n"] == 5.0
 
 
 def test_expressions_follow_the_robot_section():
-    s = load_scenario(overrides=["robot.sigma_x=0.5", "robot.dx=4", "robot.sigma_theta=0.3"])
+    s = load_scenario(overrides=["robot.sigma_x=0.5", "robot.dx=4", "robot.sigma_theta=0.3", "robot.u_x=2"])
     h = resolved(s, "hybrid")
     assert h["sigma_psi"] == pytest.approx(1.2 * 0.5)
     assert h["sigma_n"] == 4.0 and h["sigma_g"] == 5 * 4.0
-    assert h["sigma_rho"] == pytest.approx(10 * 0.3)
-    assert s["filters"]["hybrid"]["sigma_psi"] == "1.2 * sigma_x"  # kept unevaluated
+    assert h["sigma_rho"] == pytest.approx(2 * 0.3) and h["u_psi"] == pytest.approx(1.2 * 2)
+    assert s["filters"]["hybrid"]["sigma_psi"] == "matched" and s["filters"]["hybrid"]["u_psi"] == "1.2 * u_x"
+
+
+@pytest.mark.parametrize("reading", ["std", "variance"])
+@pytest.mark.parametrize("u_x, dx", [(1.0, 5.0), (4.0, 5.0), (8.0, 2.5)])
+def test_matched_sigma_psi_has_eq4s_long_run_variance(reading, u_x, dx):
+    """Under eq. 4, sigma_psi: matched gives each Gaussian step 1.2 times the drift's long-run std, u_x / sqrt(3):
+    the variance of a sum of n eq. 4 steps over n tends to Var(U[-u, u]) = u^2 / 3 whatever k_v (D17)."""
+    from pipeloc_cli import noise
+
+    s = load_scenario(overrides=[f"noise_reading={reading}", "robot.motion_noise=uniform", f"robot.u_x={u_x}", f"robot.dx={dx}"])
+    h = filter_params(s, "hybrid")
+    assert noise.std(h.sigma_psi, dx, reading == "std") == pytest.approx(1.2 * u_x / np.sqrt(3))
+    assert h.uses_drift() and not filter_params(load_scenario(overrides=[f"noise_reading={reading}"]), "hybrid").uses_drift()
+    # The long-run variance of eq. 4 itself, by simulation: the sum of 400 steps, 4000 times.
+    rng = np.random.default_rng(0)
+    b, total = np.zeros(4000), np.zeros(4000)
+    for _ in range(400):
+        b = noise.drift_step(b, 0.8, u_x, rng.random(4000))
+        total += b
+    per_step = total.var() / 400
+    # The AR(1) start-up costs the sum about 2 k / (1 - k) steps' worth: (400 - 8) / 400 of u^2/3; 4000 samples: +-5 %
+    assert per_step == pytest.approx(u_x**2 / 3 * (1 - 8 / 400), rel=0.08)
 
 
 @pytest.mark.parametrize(

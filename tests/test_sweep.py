@@ -322,9 +322,9 @@ def test_a_different_sweep_into_the_same_directory_is_refused(reference, tmp_pat
 
 def test_set_changes_the_base_scenario_and_is_part_of_the_sweep(tmp_path):
     path = write_sweep(tmp_path / "s.yaml", trajectories=1)
-    sw = load_sweep(path, overrides=["noise_reading=std"])
-    assert all(c.scenario["noise_reading"] == "std" for c in sw.conditions)
-    assert invoke("sweep", path, "-o", tmp_path / "out", "-j", "1", "--set", "noise_reading=std").exit_code == 0
+    sw = load_sweep(path, overrides=["noise_reading=variance"])
+    assert all(c.scenario["noise_reading"] == "variance" for c in sw.conditions)
+    assert invoke("sweep", path, "-o", tmp_path / "out", "-j", "1", "--set", "noise_reading=variance").exit_code == 0
     r = invoke("sweep", path, "-o", tmp_path / "out", "-j", "1")
     assert r.exit_code == 2 and "differ at 'scenario.noise_reading'" in r.output
     r = invoke("sweep", path, "-o", tmp_path / "bad", "--set", "robot.beta_p=2")

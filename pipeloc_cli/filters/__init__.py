@@ -9,10 +9,11 @@ from __future__ import annotations
 
 from .base import Estimate, Filter, Measurement
 from .continuous import ContinuousFilter
+from .grid import GridFilter
 from .hybrid import HybridFilter
 
 #: {name: class} of every filter, in the order commands list them.
-REGISTRY: dict[str, type] = {cls.name: cls for cls in (HybridFilter, ContinuousFilter)}
+REGISTRY: dict[str, type] = {cls.name: cls for cls in (HybridFilter, ContinuousFilter, GridFilter)}
 NAMES: tuple[str, ...] = tuple(REGISTRY)
 
 __all__ = ["Estimate", "Filter", "Measurement", "NAMES", "REGISTRY", "filter_class"]

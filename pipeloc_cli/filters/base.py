@@ -76,17 +76,24 @@ class Estimate:
 
 
 # ------------------------------------------------------------ typed parameters
-def param(check: Check, doc: str, *, expression: bool = True):
+def param(check: Check, doc: str, *, expression: bool = True, keywords: dict | None = None):
     """A field that is a key of the filter's scenario section, checked by ``check``.
 
     ``expression``: the value may be written "FACTOR * SYMBOL" over the robot's keys.
+    ``keywords``: {word: resolver(scenario) -> value}, words the value may be
+    instead, resolved against the whole scenario (``sigma_psi: matched``).
     """
-    return field(metadata={"check": check, "doc": doc, "expression": expression})
+    return field(metadata={"check": check, "doc": doc, "expression": expression, "keywords": keywords or {}})
 
 
 def from_scenario(key: str, doc: str):
     """A field the filter takes from another scenario key (dotted, e.g. ``robot.beta_p``)."""
     return field(metadata={"from": key, "doc": doc})
+
+
+def same_as(filter_name: str, key: str, doc: str):
+    """A field that is another filter's parameter, as resolved for that filter (the grid takes the hybrid's)."""
+    return field(metadata={"same_as": (filter_name, key), "doc": doc})
 
 
 def scenario_keys(params_cls) -> dict:

@@ -8,10 +8,15 @@ paper's four steps, all vectorized over the M particles:
    ``omega ~ N(0, sigma_omega |dtheta| + sigma_omega_min)``.
 
    *Noise reading* (D1, ``params.noise_reading``, the same switch
-   as the robot's): with ``"variance"`` those expressions are variances
-   (``sigma_psi`` in m^2/m, ``sigma_omega`` in rad^2/rad, ``sigma_omega_min``
-   in rad^2); with ``"std"`` they are standard deviations (``sigma_psi dx``
-   in m, ...).
+   as the robot's): with ``"std"`` those expressions are standard
+   deviations (``sigma_psi dx`` in m, ...); with ``"variance"`` they are
+   variances (``sigma_psi`` in m^2/m, ``sigma_omega`` in rad^2/rad), and
+   ``sigma_omega_min``, which Table II gives in rad, enters squared.
+
+   *Drift* (D17). Under the robot's eq. 4 (``motion: auto`` with a uniform
+   robot, or ``motion: drift``) each particle carries a drift ``b`` that
+   follows eq. 4 with the filter's ``u_psi`` and ``k_psi`` and advances
+   ``dx (1 + b / Delta x)`` instead of ``dx + psi``.
 
    *Curved pipes* (D9). The gyro reports the heading change of the
    step in two parts: ``bend``, while moving along the pipe's geometry, and
@@ -26,7 +31,7 @@ paper's four steps, all vectorized over the M particles:
    expected displacement. One ``omega`` per step carries the noise of both
    parts, so ``sigma_omega_min`` is applied once per step: the robot
    measures the bend and the turn with independent noise, so the variance
-   reading uses ``sigma_omega (|bend| + |turn|) + sigma_omega_min`` and the
+   reading uses ``sigma_omega (|bend| + |turn|) + sigma_omega_min^2`` and the
    std reading ``sigma_omega sqrt(bend^2 + turn^2) + sigma_omega_min``; both
    are the paper's expression when only one part is non-zero.
 
@@ -80,8 +85,9 @@ import numpy as np
 
 from .. import noise
 from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
-from ..values import Integer, Number
+from ..values import Integer, Number, OneOf
 from .base import Estimate, Measurement, from_scenario, param
+from .hybrid import MOTIONS
 from .resampling import SCHEMES
 
 # Below this log-likelihood exp() underflows to zero in double precision.
@@ -93,12 +99,22 @@ class ContinuousParams:
     """The continuous filter's parameters (Table II, "2D"); defaults in the bundled default.yaml."""
 
     particles: int = param(Integer(1), "M, the number of particles", expression=False)
-    sigma_psi: float = param(Number(lo=0.0), "σ_ψ, eq. 14 motion model noise: sigma_psi*dx read as D1 says")
+    motion: str = param(OneOf(*MOTIONS), "eq. 14 noise: auto (as the robot moves), gaussian, drift (eq. 4)",
+                        expression=False)
+    sigma_psi: float = param(Number(lo=0.0), "σ_ψ, eq. 14 Gaussian motion noise per metre (D1); matched: D17",
+                             keywords={"matched": noise.matched_sigma_psi})
+    u_psi: float = param(Number(lo=0.0), "u of the filter's eq. 4 drift (m)")
+    k_psi: float = param(Number(lo=0.0, hi=1.0, hi_open=True), "k of the filter's eq. 4 drift")
     sigma_omega: float = param(Number(lo=0.0), "σ_ω, eq. 14 angular motion noise per radian turned")
     sigma_omega_min: float = param(Number(lo=0.0), "σ_ω,min, eq. 14 angular noise floor of every step")
     sigma_l: float = param(Number(lo=0.0, lo_open=True), "σ_l, eq. 16 link measurement std (m), D2")
     sigma_n: float = param(Number(lo=0.0, lo_open=True), "σ_n, eq. 16 node measurement std (m), D2")
     noise_reading: str = from_scenario("noise_reading", "how sigma * magnitude is read (D1)")
+    robot_motion: str = from_scenario("robot.motion_noise", "the robot's motion model (eq. 3 or 4), for motion: auto")
+    step_dx: float = from_scenario("robot.dx", "the commanded step Δx, which eq. 4's drift is relative to (m)")
+
+    def uses_drift(self) -> bool:
+        return self.motion == "drift" or (self.motion == "auto" and self.robot_motion == "uniform")
 
 
 class ContinuousFilter:
@@ -138,6 +154,9 @@ class ContinuousFilter:
         self.sigma_l = float(p.sigma_l)
         self.sigma_n = float(p.sigma_n)
         self.std_reading = noise.is_std(p.noise_reading)
+        self.drift = p.uses_drift()
+        self.u_psi, self.k_psi, self.step_dx = float(p.u_psi), float(p.k_psi), float(p.step_dx)
+        self.b = np.zeros(0)  # eq. 4 drift of each particle (under drift motion)
         self._resample = SCHEMES[self.resampling]
         self._dist = map_distance(hmap)
         self._median = median_particle
@@ -147,6 +166,7 @@ class ContinuousFilter:
         self.weights = np.zeros(0)  # their normalised weights, the eq. 17 resampling distribution
         self.n_recoveries = 0  # steps whose weights collapsed and were replaced by uniform weights
         self.last_estimate: Estimate | None = None
+        self.last_parents = None  # each particle's index before the last resampling (smoothing)
 
     # ------------------------------------------------------------ initialisation
     def init_known(self, start: HybridPose) -> None:
@@ -196,6 +216,7 @@ class ContinuousFilter:
 
     def _reset_weights(self):
         m = self.n_particles
+        self.b = np.zeros(m)  # the robot's drift starts at v_0 = 0 (eq. 4)
         self.log_weights = np.zeros(m)
         self.weights = np.full(m, 1.0 / m)
         self.last_estimate = None
@@ -207,15 +228,15 @@ class ContinuousFilter:
         bend = 0.0 if bend is None else float(bend)
         turn = 0.0 if turn is None else float(turn)
         dx = float(dx)
-        sd_psi = noise.std(self.sigma_psi, abs(dx), self.std_reading)
-        # Bend and turn are measured with independent noise: their variances add, or their stds in quadrature.
-        if self.std_reading:
-            sd_omega = self.sigma_omega * np.hypot(bend, turn) + self.sigma_omega_min
-        else:
-            sd_omega = np.sqrt(self.sigma_omega * (abs(bend) + abs(turn)) + self.sigma_omega_min)
+        sd_omega = noise.heading_std(self.sigma_omega, self.sigma_omega_min, (bend, turn), self.std_reading)
         # Always draw both, so the random stream does not depend on the parameter values.
         psi, omega = self.rng.standard_normal((2, m))
-        advance = (dx + sd_psi * psi) * np.cos(0.5 * bend)
+        if self.drift:  # eq. 4 per particle, the bias of a full step scaled to this step's odometry (D17)
+            self.b = noise.drift_step(self.b, self.k_psi, self.u_psi, self.rng.random(m))
+            move = dx + self.b * (dx / self.step_dx)
+        else:
+            move = dx + noise.std(self.sigma_psi, abs(dx), self.std_reading) * psi
+        advance = move * np.cos(0.5 * bend)
         heading = self.theta + 0.5 * bend
         self.xy[:, 0] += advance * np.cos(heading)
         self.xy[:, 1] += advance * np.sin(heading)
@@ -253,6 +274,8 @@ class ContinuousFilter:
         a = self._resample(self.weights, self.n_particles, self.rng)
         self.xy = self.xy[a]
         self.theta = self.theta[a]
+        if self.drift:
+            self.b = self.b[a]
         return a
 
     def step(self, m: Measurement) -> Estimate:
@@ -260,6 +283,7 @@ class ContinuousFilter:
         self.predict(m.dx, m.bend, m.turn)
         self.weigh(bool(m.z_node))
         a = self.resample()
+        self.last_parents = a
         self.last_estimate = self._estimate(a)
         return self.last_estimate
 
@@ -281,19 +305,43 @@ class ContinuousFilter:
 
     def _estimate_from(self, first: np.ndarray, counts: np.ndarray) -> Estimate:
         k = first[self._median(self.xy[first], counts)] if len(first) > 1 else first[0]
-        px, py = float(self.xy[k, 0]), float(self.xy[k, 1])
-        theta = float(wrap_angle(self.theta[k]))
-        link, x, _, seg = self._dist.locate_point(px, py)
-        # d: the median particle's heading against the link's forward heading at the nearest point.
-        d = 1 if np.cos(theta - float(self.map.seg_heading[seg])) >= 0.0 else -1
-        dist = np.hypot(self.xy[:, 0] - px, self.xy[:, 1] - py)
+        dist = np.hypot(self.xy[:, 0] - self.xy[k, 0], self.xy[:, 1] - self.xy[k, 1])
         half = len(dist) // 2
         if len(dist) % 2:
             spread = float(np.partition(dist, half)[half])
         else:  # the median of an even count: the mean of the two middle distances, as numpy.median
             lo_hi = np.partition(dist, (half - 1, half))
             spread = 0.5 * float(lo_hi[half - 1] + lo_hi[half])
+        return self._pose_estimate(self.xy[k, 0], self.xy[k, 1], self.theta[k], spread)
+
+    def _pose_estimate(self, px, py, theta, spread) -> Estimate:
+        px, py, theta = float(px), float(py), float(wrap_angle(theta))
+        link, x, _, seg = self._dist.locate_point(px, py)
+        # d: the median particle's heading against the link's forward heading at the nearest point.
+        d = 1 if np.cos(theta - float(self.map.seg_heading[seg])) >= 0.0 else -1
         return Estimate(is_node=False, index=link, x=x, d=d, gx=px, gy=py, theta=theta, spread=spread)
+
+    # ------------------------------------------------------------ smoothing
+    def snapshot(self) -> tuple:
+        """The particles after the last step (for the smoother): copies of (x, y, theta)."""
+        return self.xy[:, 0].copy(), self.xy[:, 1].copy(), self.theta.copy()
+
+    def estimate_of(self, particles, counts) -> Estimate:
+        """The median particle of distinct particles ``(x, y, theta)`` with multiplicities ``counts``."""
+        x, y, theta = particles
+        xy = np.column_stack([x, y])
+        w = np.asarray(counts, dtype=np.float64)
+        k = self._median(xy, w) if len(xy) > 1 else 0
+        dist = np.hypot(x - x[k], y - y[k])
+        order = np.argsort(dist)
+        cw = np.cumsum(w[order])
+        spread = float(dist[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(cw) - 1)])
+        return self._pose_estimate(x[k], y[k], theta[k], spread)
+
+    def smoother(self, lag: int | None = None, viterbi: bool = False):
+        from .smoothing import LineageSmoother
+
+        return LineageSmoother(self, lag)
 
     # ------------------------------------------------------------ outputs
     def particles_xyt(self, n: int | None = None) -> np.ndarray:

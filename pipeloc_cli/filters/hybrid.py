@@ -6,9 +6,14 @@ runs, for one time step's measurements (``dx``, ``turn``, ``z``):
 
 1. Prediction (eq. 18). Particles at nodes enter the link of their leaving
    direction; every particle moves ``dx + psi`` along its direction,
-   ``psi ~ N(0, sigma_psi dx)``. A particle that runs past the end of its link
-   passes the node there onto another incident link chosen uniformly (back
-   only at a dead end), as many times as the step requires (short links).
+   ``psi ~ N(0, sigma_psi dx)`` read as D1 says. Under the robot's eq. 4
+   (``motion: auto`` with ``robot.motion_noise: uniform``, or ``motion:
+   drift``) each particle instead carries a drift ``b`` that follows eq. 4
+   with the filter's ``u_psi`` and ``k_psi`` and moves ``dx (1 + b / Delta x)``
+   (the robot's bias scales with the step, D17); the drift is carried through
+   resampling. A particle that runs past the end of its link passes the
+   node there onto another incident link chosen uniformly (back only at a
+   dead end), as many times as the step requires (short links).
 2. Node transition when z = N (eq. 9, 19): a particle moves into its nearest
    node with probability ``exp(-xi^2 / 2 sigma_n^2)``. It arrives *forwards*
    (direction ``-k``: it came by incidence k) when the node lies ahead of it,
@@ -19,8 +24,12 @@ runs, for one time step's measurements (``dx``, ``turn``, ``z``):
    particle disagrees when it passed a node during the step.
    Turn weighting (eq. 22, 23) when a turn was measured: a forward particle
    predicts its heading ``theta_arrival + dtheta`` (eq. 22) and is weighted by
-   ``exp(-delta^2 / 2 sigma_rho^2)``, delta the angle between that prediction
-   and the link it leaves by; a backward particle gets 1/2 (eq. 23).
+   ``exp(-delta^2 / 2 rho^2)``, delta the angle between that prediction
+   and the link it leaves by; a backward particle gets 1/2 (eq. 23). The
+   kernel's std ``rho`` follows the gyro (``turn_weight: gyro``, D18): the
+   eq. 5 model of the measured turn, ``sigma_rho |dtheta|`` read as D1 says,
+   plus ``sigma_rho_min``; or Table II's fixed ``rho = sigma_rho``
+   (``turn_weight: fixed``, and under map error, section V).
    The leaving link is drawn in proportion to that weight among the node's
    other links and the particle's weight is the mean of the weight over
    them: the expectation of eq. 23 under the robot's uniform choice of link,
@@ -37,14 +46,15 @@ runs, for one time step's measurements (``dx``, ``turn``, ``z``):
    Eq. 28 does not depend on the direction; the node's predicted mass is
    shared equally among its 2 D^n discrete directions, and each proposal
    is then weighted by the detection and the turn like any particle at a
-   node. The proposals and the predicted particles are combined before
-   resampling.
+   node. A proposal's drift is the mean drift of the particles that gave its
+   node mass, weighted as they did. The proposals and the predicted
+   particles are combined before resampling.
 5. Resampling of the combined set back to M particles with the
    stratified/low-variance combination (``resampling.stratified_systematic``).
 6. Estimate: the mode of the particle distribution on the network (see
    :meth:`HybridFilter.estimate` and docs/algorithms.md).
 
-Parameters: :class:`HybridParams` (Table II; docs/decisions.md D1, D3, D4).
+Parameters: :class:`HybridParams` (Table II; docs/decisions.md D1, D3, D4, D17, D18).
 """
 
 from __future__ import annotations
@@ -55,12 +65,17 @@ import numpy as np
 
 from .. import noise
 from ..network.model import HybridMap, HybridPose, wrap_angle
-from ..values import Flag, Integer, Number
+from ..values import Flag, Integer, Number, OneOf
 from .base import Estimate, Measurement, from_scenario, param
 from .groups import dense_unique, group_sum, ragged_arange
+from .mode import mode_cells
 from .resampling import resample
 
 _MAX_PASSES = 10_000  # cycles of zero-length links cannot trap a particle forever
+
+
+MOTIONS = ("auto", "gaussian", "drift")
+TURN_WEIGHTS = ("gyro", "fixed")
 
 
 @dataclass(frozen=True)
@@ -68,9 +83,17 @@ class HybridParams:
     """The hybrid filter's parameters (Table II, "1D"); defaults in the bundled default.yaml."""
 
     particles: int = param(Integer(1), "M, the number of particles", expression=False)
-    sigma_psi: float = param(Number(lo=0.0), "σ_ψ, eq. 18 motion model noise: sigma_psi*dx read as D1 says")
+    motion: str = param(OneOf(*MOTIONS), "eq. 18 noise: auto (as the robot moves), gaussian, drift (eq. 4)",
+                        expression=False)
+    sigma_psi: float = param(Number(lo=0.0), "σ_ψ, eq. 18 Gaussian motion noise per metre (D1); matched: D17",
+                             keywords={"matched": noise.matched_sigma_psi})
+    u_psi: float = param(Number(lo=0.0), "u of the filter's eq. 4 drift (m)")
+    k_psi: float = param(Number(lo=0.0, hi=1.0, hi_open=True), "k of the filter's eq. 4 drift")
     sigma_n: float = param(Number(lo=0.0, lo_open=True), "σ_n, eq. 19 node transition std (m)")
-    sigma_rho: float = param(Number(lo=0.0, lo_open=True), "σ_ρ, eq. 23 angular weight std (rad), D3")
+    turn_weight: str = param(OneOf(*TURN_WEIGHTS), "eq. 23 kernel std: gyro (the measured turn's eq. 5 model) or "
+                             "fixed (sigma_rho itself, Table II)", expression=False)
+    sigma_rho: float = param(Number(lo=0.0, lo_open=True), "σ_ρ, eq. 23: per radian turned (gyro) or the std (fixed), D3")
+    sigma_rho_min: float = param(Number(lo=0.0), "eq. 23 kernel std floor under turn_weight: gyro (rad)")
     sigma_g: float = param(Number(lo=0.0, lo_open=True), "σ_g, eq. 27 kernel std (m), D4")
     epsilon_alpha: float = param(Number(lo=0.0), "ε_α, eq. 20-21 weight floor")
     mixture: bool = param(Flag(), "mixture distribution sampling, section IV-B (eq. 24-28)", expression=False)
@@ -78,6 +101,11 @@ class HybridParams:
     beta_p: float = from_scenario("robot.beta_p", "β_p, the detector's false-positive rate (eq. 20)")
     beta_n: float = from_scenario("robot.beta_n", "β_n, the detector's false-negative rate (eq. 21)")
     noise_reading: str = from_scenario("noise_reading", "how sigma * magnitude is read (D1)")
+    robot_motion: str = from_scenario("robot.motion_noise", "the robot's motion model (eq. 3 or 4), for motion: auto")
+    step_dx: float = from_scenario("robot.dx", "the commanded step Δx, which eq. 4's drift is relative to (m)")
+
+    def uses_drift(self) -> bool:
+        return self.motion == "drift" or (self.motion == "auto" and self.robot_motion == "uniform")
 
 
 class HybridFilter:
@@ -110,9 +138,15 @@ class HybridFilter:
         self.mixture = bool(p.mixture)
         self.mixture_weight = float(p.mixture_weight)
         self.std_reading = noise.is_std(p.noise_reading)
+        self.drift = p.uses_drift()
+        self.u_psi, self.k_psi, self.step_dx = float(p.u_psi), float(p.k_psi), float(p.step_dx)
+        self.gyro_turns = p.turn_weight == "gyro"
+        self.sigma_rho_min = float(p.sigma_rho_min)
         self.n_recoveries = 0  # steps whose weights all vanished (reset to equal weights)
         self.last_n_proposals = 0  # eq. 24 proposals of the last node detection
         self.last_w_reg = None  # eq. 20-23 weights of the last step's predicted particles (None: all equal)
+        self.track_parents = False  # set by a smoother: keep each particle's parent of the last step
+        self.last_parents = None  # each particle's index before the last step (smoothing.LineageSmoother)
         self._any_node = False  # some particle is at a node
 
         m = hmap
@@ -129,29 +163,14 @@ class HybridFilter:
         # Node of each incidence row, and the row's index k (1-based) at its node.
         self._row_node = np.repeat(np.arange(m.n_nodes), self._deg)
         self._row_k = np.arange(len(self._alink)) - self._ptr[self._row_node] + 1
-        # Cells of the mode estimate: links cut into cells of about cell_length.
-
-        n_cells = np.maximum(1, np.ceil(self._L / self.cell_length).astype(np.int64))
-        self._cell_off = np.concatenate([[0], np.cumsum(n_cells)])
-        self._cell_h = np.where(self._L > 0, self._L / n_cells, 1.0)
-        self._n_link_cells = int(self._cell_off[-1])
-        self._cell_link = np.repeat(np.arange(m.n_links), n_cells)
-        self._cell_last = self._cell_off[1:] - 1
-        self._inv_h = 1.0 / self._cell_h
-        self._has_next = np.zeros(self._n_link_cells + m.n_nodes, dtype=bool)  # cell c+1 is in the same link
-        self._has_next[: self._n_link_cells] = True
-        self._has_next[self._cell_last] = False
-        # Cell centres in global coordinates (nodes after the link cells), for the spread.
-        ci = np.arange(self._n_link_cells) - self._cell_off[self._cell_link]
-        cxy, _ = m.point_on_link(self._cell_link, (ci + 0.5) * self._cell_h[self._cell_link])
-        cell_xy = np.concatenate([cxy.reshape(-1, 2), m.node_xy])
-        self._cell_x, self._cell_y = cell_xy[:, 0].copy(), cell_xy[:, 1].copy()
+        self._cells_of = mode_cells(m, self.cell_length)  # cells of the mode estimate (D13)
         self._link_p = self._L / self._L.sum() if self._L.sum() > 0 else np.full(m.n_links, 1.0 / m.n_links)
 
         self.is_node = np.zeros(M, dtype=bool)
         self.idx = np.zeros(M, dtype=np.int64)
         self.x = np.zeros(M)
         self.d = np.ones(M, dtype=np.int64)
+        self.b = np.zeros(M)  # eq. 4 drift of each particle (zero and unused under Gaussian motion)
 
     # ------------------------------------------------------------ initialisation
     def init_known(self, start: HybridPose) -> None:
@@ -160,6 +179,7 @@ class HybridFilter:
         self.idx[:] = int(start.index)
         self.x[:] = 0.0 if start.is_node else float(start.x)
         self.d[:] = int(start.d)
+        self.b[:] = 0.0  # the robot's drift starts at v_0 = 0 (eq. 4)
         self._any_node = bool(start.is_node)
 
     def init_global(self) -> None:
@@ -169,6 +189,7 @@ class HybridFilter:
         self.idx[:] = rng.choice(self.map.n_links, size=self.n_particles, p=self._link_p)
         self.x[:] = rng.random(self.n_particles) * self._L[self.idx]
         self.d[:] = np.where(rng.random(self.n_particles) < 0.5, 1, -1)
+        self.b[:] = 0.0
         self._any_node = False
 
     # ------------------------------------------------------------------ helpers
@@ -213,8 +234,12 @@ class HybridFilter:
         (None, None) when no particle reached the end of its link.
         """
         M = self.n_particles
-        psi = self.rng.standard_normal(M) * noise.std(self.sigma_psi, abs(dx), self.std_reading)  # eq. 18
-        s = np.maximum(dx + psi, 0.0)  # the robot cannot turn round in a pipe
+        if self.drift:  # eq. 4 per particle; the bias of a full step, scaled to this step's odometry
+            self.b = noise.drift_step(self.b, self.k_psi, self.u_psi, self.rng.random(M))
+            s = np.maximum(dx + self.b * (dx / self.step_dx), 0.0)
+        else:  # eq. 18
+            psi = self.rng.standard_normal(M) * noise.std(self.sigma_psi, abs(dx), self.std_reading)
+            s = np.maximum(dx + psi, 0.0)  # the robot cannot turn round in a pipe (D5)
         x = self.x
         x += self.d * s
         idx, d = self.idx, self.d
@@ -247,12 +272,18 @@ class HybridFilter:
             x[j] = np.clip(x[j], 0.0, self._L[idx[j]])
         return passed, arr_row
 
+    def turn_kernel_std(self, turn: float) -> float:
+        """Eq. 23's rho for a measured turn: the gyro's eq. 5 std of it plus a floor (D18), or fixed (Table II)."""
+        if not self.gyro_turns:
+            return self.sigma_rho
+        return float(noise.heading_std(self.sigma_rho, self.sigma_rho_min, (turn,), self.std_reading))
+
     def _turn_weights(self, arr_row: np.ndarray, turn: float | None):
         """Eq. 22-23 for forward arrivals by ``arr_row``: (weight, chosen leaving row).
 
         The leaving row is drawn among the node's other incidences in proportion
-        to ``exp(-delta^2 / 2 sigma_rho^2)``; the weight is that kernel's mean over
-        them. Without a turn measurement the choice is uniform and the weight 1.
+        to ``exp(-delta^2 / 2 rho^2)``; the weight is that kernel's mean over
+        them (D11). Without a turn measurement the choice is uniform and the weight 1.
         The kernel depends only on the arrival row: it is computed once per
         distinct row and shared by the particles that arrived by it.
         """
@@ -268,7 +299,7 @@ class HybridFilter:
         rows = np.where(valid, rows, 0)
         theta_pred = self._hout[rows_u] + np.pi + turn  # eq. 22: arrival heading + measured turn
         delta = wrap_angle(self._hout[rows] - theta_pred[:, None])
-        lik = np.where(valid, np.exp(-0.5 * np.square(delta / self.sigma_rho)), 0.0)
+        lik = np.where(valid, np.exp(-0.5 * np.square(delta / self.turn_kernel_std(turn))), 0.0)
         tot = lik.sum(axis=1)
         alpha = tot / valid.sum(axis=1)
         # Draw a column with probability lik / tot (uniform among valid where all underflow).
@@ -297,6 +328,8 @@ class HybridFilter:
             # Equal weights (eq. 21, nobody passed a node): resampling would return every particle once.
             self.last_w_reg = None
             self._any_node = False
+            if self.track_parents:
+                self.last_parents = np.arange(M)
             return self.estimate()
         if passed is None:
             passed = np.zeros(M, dtype=np.int64)
@@ -310,14 +343,15 @@ class HybridFilter:
         self.last_w_reg = w_reg  # eq. 20-23 weights of the predicted particles, for inspection
         w = w_reg / M  # each predicted particle carries 1/M of the predicted belief
         if prop is not None:
-            p_node, p_d, p_w = prop
+            p_node, p_d, p_w, p_b, p_parent = prop
             all_w = np.concatenate([w, p_w])
             all_node = np.concatenate([self.is_node, np.ones(len(p_node), dtype=bool)])
             all_idx = np.concatenate([idx, p_node])
             all_x = np.concatenate([x, np.zeros(len(p_node))])
             all_d = np.concatenate([d, p_d])
+            all_b = np.concatenate([self.b, p_b]) if self.drift else None
         else:
-            all_w, all_node, all_idx, all_x, all_d = w, self.is_node, idx, x, d
+            all_w, all_node, all_idx, all_x, all_d, all_b = w, self.is_node, idx, x, d, self.b
         tot = all_w.sum()
         if not np.isfinite(tot) or tot <= 0:
             # Every hypothesis was ruled out: keep them all, equally weighted.
@@ -326,10 +360,14 @@ class HybridFilter:
         else:
             W = all_w / tot
         a = resample(self.resampling, W, M, self.rng)
+        if self.track_parents:
+            self.last_parents = a if prop is None else np.concatenate([np.arange(M), p_parent])[a]
         self.is_node = all_node[a] if (z_node or self._any_node) else np.zeros(M, dtype=bool)
         self.idx = all_idx[a]
         self.x = all_x[a]
         self.d = all_d[a]
+        if self.drift:
+            self.b = all_b[a]
         self._any_node = bool(z_node)
         return self.estimate()
 
@@ -373,8 +411,17 @@ class HybridFilter:
         k_u = c0 * np.exp(-0.5 * np.square(x) / s2)
         k_v = c0 * np.exp(-0.5 * np.square(L - x) / s2)
         keys = np.concatenate([self._u[idx], self._v[idx]])
-        nodes, mass = group_sum(keys, np.concatenate([k_u, k_v]))
+        kernel = np.concatenate([k_u, k_v])
+        nodes, mass = group_sum(keys, kernel)
         keep = mass > 1e-9 * mass.max() if len(mass) else mass > 0
+        if self.drift:  # each node's proposals carry the drift of the particles that gave it mass, as they gave it
+            drift = group_sum(keys, kernel * np.concatenate([self.b, self.b]))[1][keep] / mass[keep]
+        if self.track_parents:  # a proposal's parent: the particle that gave its node the most mass
+            owner = np.concatenate([np.arange(len(idx)), np.arange(len(idx))])
+            order = np.lexsort((-kernel, keys))
+            ks = keys[order]
+            first = order[np.concatenate([[True], ks[1:] != ks[:-1]])]
+            parent = owner[first][keep]
         nodes, mass = nodes[keep], mass[keep] / self.n_particles
         deg = self._deg[nodes]
         # One proposal per discrete direction: -k (arrived by k) and +k (leaving by k).
@@ -385,65 +432,52 @@ class HybridFilter:
         p_node = np.concatenate([self._row_node[rows], self._row_node[rows]])
         p_d = np.concatenate([self._row_k[leave], self._row_k[rows]])
         p_w = np.concatenate([share * alpha, share * back]) * self.mixture_weight
+        p_b = np.tile(np.repeat(drift, deg), 2) if self.drift else None
+        p_parent = np.tile(np.repeat(parent, deg), 2) if self.track_parents else None
         self.last_n_proposals = len(p_node)
-        return p_node, p_d, p_w
+        return p_node, p_d, p_w, p_b, p_parent
 
     # ---------------------------------------------------------------- estimate
     def estimate(self) -> Estimate:
-        """The mode of the particle distribution on the network.
+        """The mode of the particle distribution on the network (D13, :mod:`.mode`), and its spread."""
+        return self.estimate_of((self.is_node, self.idx, self.x, self.d), None, self._any_node)
 
-        Particles are counted in cells: each node is a cell, each link is cut
-        into cells of about ``cell_length`` metres. A cell's score is its count
-        plus half its neighbours' in the same link; the best cell wins (ties:
-        the lowest cell), and the estimate is the mean distance of the
-        particles in it and its neighbours, in the direction most of them
-        share. Far-apart modes are never averaged.
-        """
-        cell = self._cells()
-        keys, counts = group_sum(cell, None)
-        score = counts.astype(np.float64)
-        if len(keys) > 1:
-            # Neighbouring cells of one link: consecutive ids, not across a link's last cell.
-            nb = (keys[1:] == keys[:-1] + 1) & self._has_next[keys[:-1]]
-            half = 0.5 * nb
-            score[1:] += half * counts[:-1]
-            score[:-1] += half * counts[1:]
-        best = int(keys[int(np.argmax(score))])
-        if best >= self._n_link_cells:
-            node = best - self._n_link_cells
-            sel = cell == best
-            K = self._maxdeg
-            dd = int(np.argmax(np.bincount(self.d[sel] + K, minlength=2 * K + 1))) - K
-            est = (True, node, 0.0, dd) + self.map.pose_at(True, node, 0.0, dd)
-        else:
-            link = int(self._cell_link[best])
-            lo = max(best - 1, int(self._cell_off[link]))
-            hi = min(best + 1, int(self._cell_last[link]))
-            sel = (cell >= lo) & (cell <= hi)
-            xs = self.x[sel]
-            xm = float(xs.sum()) / len(xs)
-            dd = 1 if self.d[sel].sum() >= 0 else -1
-            est = (False, link, xm, dd) + self.map.pose_at(False, link, xm, dd)
-        # Spread: median distance of (at most 256) particles' cells to the estimate, to half a cell.
-        c = cell[self._subsample(256)]
-        r = np.sort(np.hypot(self._cell_x[c] - est[4], self._cell_y[c] - est[5]))
-        return Estimate(*est, spread=float(r[len(r) // 2]))
+    def estimate_of(self, particles, counts=None, any_node: bool = True) -> Estimate:
+        """The estimate of particles ``(is_node, idx, x, d)`` with multiplicities ``counts`` (None: one each)."""
+        is_node, idx, x, d = particles
+        mc = self._cells_of
+        cell = mc.cells(is_node, idx, x, any_node)
+        w = None if counts is None else np.asarray(counts, dtype=np.float64)
+        est = mc.mode(cell, x, d, w)
+        est = est + self.map.pose_at(*est)
+        # Spread: the (weighted) median distance of (at most 256) particles' cells to the estimate, to half a cell.
+        s = _strided(len(cell), 256)
+        dist = np.hypot(mc.cx[cell[s]] - est[4], mc.cy[cell[s]] - est[5])
+        if w is None:
+            return Estimate(*est, spread=float(np.sort(dist)[len(dist) // 2]))
+        order = np.argsort(dist)
+        cw = np.cumsum(w[s][order])
+        return Estimate(*est, spread=float(dist[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(cw) - 1)]))
 
-    def _cells(self) -> np.ndarray:
-        if not self._any_node:
-            idx = self.idx
-            return np.minimum(self._cell_off[idx] + (self.x * self._inv_h[idx]).astype(np.int64), self._cell_last[idx])
-        nd = self.is_node
-        idx = np.where(nd, 0, self.idx)
-        c = np.minimum(self._cell_off[idx] + (self.x * self._inv_h[idx]).astype(np.int64), self._cell_last[idx])
-        return np.where(nd, self._n_link_cells + self.idx, c)
+    def snapshot(self) -> tuple:
+        """The particles after the last step (for the smoother): copies of (is_node, idx, x, d)."""
+        return self.is_node.copy(), self.idx.astype(np.int32), self.x.copy(), self.d.astype(np.int16)
 
-    def _subsample(self, n: int) -> np.ndarray:
-        if self.n_particles <= n:
-            return slice(None)
-        return np.linspace(0, self.n_particles - 1, n).astype(np.int64)
+    def smoother(self, lag: int | None = None, viterbi: bool = False):
+        from .smoothing import LineageSmoother
+
+        self.track_parents = True
+        return LineageSmoother(self, lag)
+
+    def _subsample(self, n: int):
+        return _strided(self.n_particles, n)
 
     def particles_xyt(self, n: int | None = None) -> np.ndarray:
         """Global poses (x, y, theta) of the particles, or of a strided subsample of at most n."""
         s = self._subsample(n) if n else slice(None)
         return self.map.to_global(self.is_node[s], self.idx[s], self.x[s], self.d[s])
+
+
+def _strided(m: int, n: int):
+    """All of m items, or n of them evenly strided."""
+    return slice(None) if m <= n else np.linspace(0, m - 1, n).astype(np.int64)

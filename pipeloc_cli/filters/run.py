@@ -46,3 +46,22 @@ def track(
     for item in items:
         m = measurement(item)
         yield item, {name: f.step(m) for name, f in filters.items()}
+
+
+END = object()  # the item track_smoothed gives with the smoothers' last estimates
+
+
+def track_smoothed(filters: Mapping[str, Filter], items: Iterable[T], measurement: Callable[[T], Measurement],
+                   smoothers: Mapping[str, object]):
+    """:func:`track` with a smoother riding along some filters (:mod:`.smoothing`).
+
+    Yields ``(item, {filter: estimate}, ready)`` per step, ``ready`` the smoothed
+    estimates final by then as ``(filter, kind, step index, Estimate)``; then
+    once ``(END, {}, ready)`` with the rest.
+    """
+    for t, item in enumerate(items):
+        m = measurement(item)
+        est = {name: f.step(m) for name, f in filters.items()}
+        ready = [(name, kind, i, e) for name, sm in smoothers.items() for kind, i, e in sm.record(t, m)]
+        yield item, est, ready
+    yield END, {}, [(name, kind, i, e) for name, sm in smoothers.items() for kind, i, e in sm.finish()]

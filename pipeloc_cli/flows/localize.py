@@ -12,6 +12,7 @@ filtering loop, :mod:`pipeloc_cli.filters.run`.
 from __future__ import annotations
 
 import sys
+from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -37,6 +38,8 @@ class LocalizeSpec:
     scenario_path: str | None = None
     overrides: tuple = ()
     particles_topic: int = 0  # particles per step to log (0: none)
+    smooth: bool = False  # also smoothed estimates (and the grid filter's Viterbi path)
+    lag: int | None = None  # smoothing with a fixed lag of at least this many steps
 
 
 def scenario_for(meta: dict, spec: LocalizeSpec, where: str) -> dict:
@@ -82,23 +85,43 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
     out_meta["localize"] = {**meta.get("localize", {}), **record}
     # This run's filters replace their own earlier estimates in the log; other filters' pass through.
     replaced = tuple(S.estimate_topic(f) for f in spec.filters) + tuple(f"/estimate/{f}/" for f in spec.filters)
+    smoothers = {}
+    if spec.smooth or spec.lag is not None:
+        smoothers = {fname: f.smoother(spec.lag, viterbi=spec.lag is None) for fname, f in runs.items()}
+        for fname, sm in smoothers.items():
+            record[fname]["smoothing"] = {"kinds": list(sm.kinds), "lag": spec.lag}
+    kinds = [(fname, kind) for fname, sm in smoothers.items() for kind in sm.kinds]
     total = int(meta.get("steps", 0)) or None
     n_steps = 0
+    pending: deque = deque()  # steps waiting for their smoothed estimates: [index, step, estimates, particles, smoothed]
     with LogWriter(out_stream, out_meta, reader.true_map_bytes, reader.believed_map_bytes) as w:
 
         def copy_preamble():
             w.copy_raw([r for r in reader.preamble if not r.topic.startswith(replaced)])
 
-        for step, estimates in filtering.track(runs, reader.steps(), step_measurement):
-            if n_steps == 0:  # messages at time 0 are read with the first step
-                copy_preamble()
+        def write(step, estimates, parts, smoothed):
             w.write_step(step.measurement, step.truth)
             w.copy_raw([r for r in step.raw if not r.topic.startswith(replaced)])
+            t = step.step
             for fname, est in estimates.items():
-                parts = runs[fname].particles_xyt(spec.particles_topic) if spec.particles_topic else None
-                w.write_estimate(fname, step.step, est.to_message(step.step), parts)
-            n_steps += 1
-            if progress is not None and n_steps % 100 == 0:
+                w.write_estimate(fname, t, est.to_message(t), parts.get(fname))
+            for fname, kind in kinds:
+                w.write_estimate(f"{fname}.{kind}", t, smoothed[(fname, kind)].to_message(t))
+
+        for step, estimates, ready in filtering.track_smoothed(runs, reader.steps(), step_measurement, smoothers):
+            if step is not filtering.END:
+                if n_steps == 0:  # messages at time 0 are read with the first step
+                    copy_preamble()
+                parts = {f: runs[f].particles_xyt(spec.particles_topic) for f in estimates} if spec.particles_topic else {}
+                pending.append([n_steps, step, estimates, parts, {}])
+                n_steps += 1
+            first = pending[0][0] if pending else 0
+            for fname, kind, i, e in ready:
+                pending[i - first][4][(fname, kind)] = e
+            while pending and len(pending[0][4]) == len(kinds):
+                _, st, est, parts, smoothed = pending.popleft()
+                write(st, est, parts, smoothed)
+            if progress is not None and n_steps % 100 == 0 and step is not filtering.END:
                 progress(n_steps, total)
         if n_steps == 0:
             copy_preamble()

@@ -200,7 +200,7 @@ def _steps(g: _Geometry, p: dict, rng, steps, l, x, d):
     nrm = _pool(rng.standard_normal).__next__
     unf = _pool(rng.random).__next__
 
-    std = noise.std
+    std, drift = noise.std, noise.drift_step
 
     def gyro(angle):
         """Eq. 5: a heading change measured with noise sigma_theta*|angle| (D1)."""
@@ -217,7 +217,7 @@ def _steps(g: _Geometry, p: dict, rng, steps, l, x, d):
         if gaussian:
             v = nrm() * step_std
         else:
-            bias = k_v * bias + (1.0 - k_v) * u_x * (2.0 * unf() - 1.0)
+            bias = drift(bias, k_v, u_x, unf())  # eq. 4
             v = bias
         s = dx + v
         if s < 0.0:
