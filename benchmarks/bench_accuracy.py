@@ -67,6 +67,10 @@ def _context(maps, scenario, variants, runs, inits, seed, steps, baseline):
                 baseline=baseline)
 
 
+def _fields(params) -> set:
+    return {f.name for f in dataclasses.fields(params)}
+
+
 def run_filter(f, meas) -> tuple[np.ndarray, float]:
     t0 = time.perf_counter()
     est = np.array([[e.gx, e.gy] for e in (f.step(m) for m in meas)])
@@ -93,7 +97,8 @@ def _trajectory(c, job) -> list[dict]:
         record("-", "dead-reckoning", 0, "known", np.array([dr.step(m.dx, m.bend, m.turn) for m in meas]), 0.0)
     for variant, by_filter in c["vparams"].items():
         for name, n in c["runs"]:
-            params = dataclasses.replace(by_filter[name], particles=n)
+            base = by_filter[name]
+            params = dataclasses.replace(base, particles=n) if "particles" in _fields(base) else base
             for init in c["inits"]:
                 f = filtering.make(name, believed, params, seeds.rng(seeds.localize_filter(c["seed"], name, j)))
                 filtering.start(f, init, pose)

@@ -113,6 +113,7 @@ SCHEMA = {
     "steps": Integer(1),
     "start": _Start(),
     "noise_reading": OneOf(*noise.READINGS),
+    "threshold": Number(lo=0.0, lo_open=True),
     "robot": ROBOT,
     "map": {
         "dx_M": Number(lo=0.0),

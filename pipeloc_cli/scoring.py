@@ -85,6 +85,69 @@ class DeadReckoning:
         return self.x, self.y
 
 
+# ------------------------------------------------------------------ calibration
+CONFIDENT = 0.9  # the confidence an operator trusts an estimate at, by default
+BINS = 10  # reliability table: bins of confidence of width 1 / BINS
+
+
+def auroc(score: np.ndarray, positive: np.ndarray) -> float | None:
+    """Area under the ROC curve of ``score`` as a detector of ``positive`` (Mann-Whitney, ties count half).
+
+    None when one class is empty (undefined).
+    """
+    score = np.asarray(score, dtype=np.float64)
+    positive = np.asarray(positive, dtype=bool)
+    n_pos, n_neg = int(positive.sum()), int((~positive).sum())
+    if n_pos == 0 or n_neg == 0:
+        return None
+    order = np.argsort(score, kind="mergesort")
+    s = score[order]
+    ranks = np.empty(len(s))
+    # average ranks of tied scores (1-based)
+    first = np.flatnonzero(np.concatenate([[True], s[1:] != s[:-1]]))
+    ends = np.append(first[1:], len(s))
+    avg = (first + ends + 1) / 2.0
+    ranks[order] = np.repeat(avg, ends - first)
+    u = ranks[positive].sum() - n_pos * (n_pos + 1) / 2.0
+    return float(u / (n_pos * n_neg))
+
+
+def calibration(confidence: np.ndarray, error: np.ndarray, threshold: float, level: float = CONFIDENT) -> dict | None:
+    """How well ``confidence`` (the belief's P(error <= threshold)) predicts the truth, over steps that have one.
+
+    brier: mean (confidence - [error <= threshold])^2; auroc: of 1 - confidence as a detector of error over the
+    threshold; reliability: per bin of confidence, its steps, mean confidence and observed share within;
+    confident_steps / flagged_steps: steps at or above ``level`` and below it; error_rate_confident: the error
+    rate over the confident steps only (what an operator who trusts only those sees).
+    """
+    c = np.asarray(confidence, dtype=np.float64)
+    e = np.asarray(error, dtype=np.float64)
+    have = np.isfinite(c)
+    c, e = c[have], e[have]
+    if len(c) == 0:
+        return None
+    within = e <= threshold
+    b = np.minimum((c * BINS).astype(np.int64), BINS - 1)
+    table = []
+    for k in range(BINS):
+        sel = b == k
+        n = int(sel.sum())
+        table.append({"lo": k / BINS, "hi": (k + 1) / BINS, "steps": n,
+                      "confidence_mean": float(c[sel].mean()) if n else None,
+                      "within_share": float(within[sel].mean()) if n else None})
+    confident = c >= level
+    return {
+        "steps": int(len(c)),
+        "brier": float(np.mean(np.square(c - within))),
+        "auroc": auroc(1.0 - c, ~within),
+        "reliability": table,
+        "level": float(level),
+        "confident_steps": int(confident.sum()),
+        "flagged_steps": int((~confident).sum()),
+        "error_rate_confident": float(np.mean(~within[confident])) if confident.any() else None,
+    }
+
+
 def bootstrap_ci(values: np.ndarray, level: float = 0.95, n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
     """Percentile bootstrap interval of the mean (deterministic: fixed seed)."""
     v = np.asarray(values, dtype=np.float64)
@@ -97,8 +160,12 @@ def bootstrap_ci(values: np.ndarray, level: float = 0.95, n_boot: int = 2000, se
     return float(lo), float(hi)
 
 
-def summarize(per_log: list[dict], threshold: float) -> dict:
-    """The JSON document of ``pipeloc score --json`` (documented in docs/scoring.md)."""
+def summarize(per_log: list[dict], threshold: float, level: float = CONFIDENT) -> dict:
+    """The JSON document of ``pipeloc score --json`` (documented in docs/scoring.md).
+
+    A per-log entry may carry ``series`` {filter: (confidence, error)}: each filter's calibration is then
+    computed over the steps of every log together, and per log.
+    """
     names: list[str] = []
     for r in per_log:
         for f in r["filters"]:
@@ -119,11 +186,20 @@ def summarize(per_log: list[dict], threshold: float) -> dict:
             "rmse_m_mean": float(np.mean([r["filters"][f].rmse_m for r in per_log if f in r["filters"]])),
             "median_m_mean": float(np.mean([r["filters"][f].median_m for r in per_log if f in r["filters"]])),
         }
-    return {
-        "threshold_m": float(threshold),
-        "filters": filters,
-        "per_log": [
-            {"path": r["path"], "steps": r["steps"], "filters": {f: s.to_dict() for f, s in r["filters"].items()}}
-            for r in per_log
-        ],
-    }
+        pairs = [r["series"][f] for r in per_log if f in r.get("series", {})]
+        if pairs:
+            filters[f]["calibration"] = calibration(np.concatenate([p[0] for p in pairs]),
+                                                    np.concatenate([p[1] for p in pairs]), threshold, level)
+
+    def log_entry(r):
+        out = {}
+        for f, sc in r["filters"].items():
+            out[f] = sc.to_dict()
+            ser = r.get("series", {}).get(f)
+            if ser is not None:
+                cal = calibration(ser[0], ser[1], threshold, level)
+                out[f]["calibration"] = None if cal is None else {k: v for k, v in cal.items() if k != "reliability"}
+        return {"path": r["path"], "steps": r["steps"], "filters": out}
+
+    return {"threshold_m": float(threshold), "confident_level": float(level), "filters": filters,
+            "per_log": [log_entry(r) for r in per_log]}

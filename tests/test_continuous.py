@@ -84,7 +84,7 @@ def test_noise_free_motion_tracks_exactly():
         if not z_node:  # inside a link: the direction too
             assert abs(wrap_angle(g[2] - tth)) < 1e-9
         assert e.spread == pytest.approx(0.0, abs=1e-9)
-        assert f.estimate() == e
+        assert f.estimate() == dataclasses.replace(e, log_likelihood=None)  # the same particles, no step
     assert f.n_recoveries == 0
 
 

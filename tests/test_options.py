@@ -134,3 +134,19 @@ def test_every_set_key_of_every_filter_reaches_it(spies, log, tmp_path, name, ke
     (f,) = spies
     assert getattr(f.params, key) == value
     assert dataclasses.replace(f.params, **{key: current}) == filter_params(sc, name)  # nothing else moved
+
+
+def test_particles_auto_turns_on_kld_sampling(spies, log, tmp_path):
+    localize(log, tmp_path, "--particles", "auto")
+    (f,) = spies
+    assert f.params.adaptive == "kld" and f.kld
+
+
+def test_smooth_and_lag_reach_the_smoothers(log, tmp_path):
+    from pipeloc_cli.logs.reader import open_log
+
+    for args, want in ((("--smooth",), {"grid.smoothed", "grid.viterbi"}), (("--lag", 3), {"grid.smoothed"})):
+        out = tmp_path / "s.mcap"
+        ok("localize", log, "--filter", "grid", *args, "-o", out, "--force")
+        first = next(iter(open_log(out).steps()))
+        assert set(first.estimates) == {"grid"} | want

@@ -138,9 +138,11 @@ def test_csv_rows(known):
     r = cli("score", known, "--csv")
     assert r.exit_code == 0, r.output
     rows = list(csv.reader(io.StringIO(r.stdout)))
-    assert rows[0] == ["path", "filter", "steps", "error_rate", "rmse_m", "median_m", "mean_m", "max_m", "first_over_step"]
+    assert rows[0] == ["path", "filter", "steps", "error_rate", "rmse_m", "median_m", "mean_m", "max_m", "first_over_step",
+                       "brier", "auroc", "confident_steps", "flagged_steps", "error_rate_confident"]
     assert len(rows) == 2
     row = dict(zip(rows[0], rows[1]))
+    assert row["brier"] == row["auroc"] == ""  # these estimates carry no confidence
     assert row["path"] == str(known) and row["filter"] == "hybrid" and int(row["steps"]) == 8
     assert float(row["error_rate"]) == 0.25 and float(row["max_m"]) == 50.0 and int(row["first_over_step"]) == 6
     assert float(row["median_m"]) == 18.5

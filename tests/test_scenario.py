@@ -29,6 +29,7 @@ def test_default_is_tables_I_and_II():
     assert s["format"] == "pipeloc-scenario/1"
     # D1: Table II's sigmas are in m and rad, the units of a standard deviation
     assert s["steps"] == 1000 and s["start"] == "random" and s["noise_reading"] == "std"
+    assert s["threshold"] == 25.0  # section V's error threshold, the filters' confidence radius
     # Table I
     assert s["robot"] == {
         "dx": 5.0,
@@ -59,11 +60,26 @@ def test_default_is_tables_I_and_II():
             "epsilon_alpha": 0.1,
             "mixture": True,
             "mixture_weight": 1.0,
+            # the paper's filter: resampling every step, M fixed, no recovery beyond mixture sampling
+            "resample": "always",
+            "ess_threshold": 0.5,
+            "adaptive": "off",
+            "particles_min": 50,
+            "particles_max": 2000,
+            "kld_epsilon": 0.05,
+            "kld_delta": 0.01,
+            "recovery": "off",
+            "recovery_slow": 0.01,
+            "recovery_fast": 0.3,
+            "recovery_ratio": 0.5,
+            "recovery_confidence": 0.3,
+            "recovery_max": 0.3,
             "beta_p": 0.0,
             "beta_n": 0.0,
             "noise_reading": "std",
             "robot_motion": "gaussian",
             "step_dx": 5.0,
+            "radius": 25.0,
         }
     )
     # Table II, 2D: sigma_psi = 1.2 sigma_x, sigma_omega = 1.2 sigma_theta, 0.1 rad, sigma_l = sigma_n = dx
@@ -82,6 +98,7 @@ def test_default_is_tables_I_and_II():
             "noise_reading": "std",
             "robot_motion": "gaussian",
             "step_dx": 5.0,
+            "radius": 25.0,
         }
     )
 

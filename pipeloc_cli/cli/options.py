@@ -10,6 +10,23 @@ from ..filters import NAMES as FILTER_NAMES
 from ..filters.run import INITS
 
 
+class Particles(click.ParamType):
+    """A particle count (an integer >= 1) or ``auto`` (KLD sampling between the scenario's minimum and maximum)."""
+
+    name = "N|auto"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, int) or value == "auto":
+            return value
+        try:
+            n = int(value)
+        except (TypeError, ValueError):
+            self.fail(f"{value!r} is neither a particle count nor 'auto'", param, ctx)
+        if n < 1:
+            self.fail(f"{n} is not a particle count (>= 1)", param, ctx)
+        return n
+
+
 def overrides(help_example: str = "robot.beta_n=0.1"):
     return click.option(
         "--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",

@@ -113,6 +113,8 @@ def log_summary_table(d: dict):
     if sp:
         t.add_row("start (believed map)", f"{sp.get('element')} {sp.get('link_id', sp.get('index'))} x={sp.get('x', 0.0):.2f} m d={sp.get('d')}")
     t.add_row("filters", ", ".join(d["filters"]) or "-")
+    if d.get("events"):
+        t.add_row("events", ", ".join(f"{k} {v:,}" for k, v in d["events"].items()))
     for key in ("true", "believed"):
         m = d["maps"][key]
         t.add_row(
@@ -141,6 +143,24 @@ def score_table(doc: dict):
             f"{f['rmse_m_mean']:.1f} m",
             f"{f['median_m_mean']:.1f} m",
         )
+    return t
+
+
+def calibration_table(doc: dict):
+    """How well each filter's confidence predicts its error (scoring.calibration)."""
+    level = doc.get("confident_level", 0.9)
+    t = Table(title=f"confidence: the belief's P(error <= {doc['threshold_m']:g} m); trusted at >= {level:g}",
+              title_justify="left")
+    for col in ("filter", "steps", "Brier", "AUROC", "confident", "error rate when confident", "flagged", "reliability"):
+        t.add_column(col, justify="left" if col in ("filter", "reliability") else "right")
+    for name, f in doc["filters"].items():
+        cal = f.get("calibration")
+        if not cal:
+            continue
+        rel = " ".join(f"{b['lo']:.1f}:{100 * b['within_share']:.0f}%" for b in cal["reliability"] if b["steps"])
+        erc = cal["error_rate_confident"]
+        t.add_row(name, f"{cal['steps']:,}", f"{cal['brier']:.3f}", "-" if cal["auroc"] is None else f"{cal['auroc']:.3f}",
+                  f"{cal['confident_steps']:,}", "-" if erc is None else pct(erc), f"{cal['flagged_steps']:,}", rel)
     return t
 
 

@@ -8,6 +8,7 @@ seed: 0                       # default seed; --seed overrides
 steps: 1000                   # time steps per trajectory (section V: 1000 steps, about 4.5 km)
 start: random                 # or {link: "<link id in the map>", x: 12.5, d: 1} (x metres from the link's start)
 noise_reading: std            # "std": sigma_x*dx, sigma_theta*|dtheta|, sigma_psi*dx are standard deviations (D1); "variance": variances
+threshold: 25.0               # error threshold (m): of the error rate (section V), and the radius of the filters' confidence
 
 robot:                        # Table I
   dx: 5.0                     # Δx, commanded step, odometry when not stopped at a node (m), eq. 3
@@ -38,6 +39,19 @@ filters:                      # Table II
     epsilon_alpha: 0.1        # ε_α, eq. 20-21 weight floor
     mixture: true             # section IV-B mixture distribution sampling (eq. 24-28)
     mixture_weight: 1.0       # scale of the proposals' weights against the predicted set's (1: combined as they are)
+    resample: always          # "always" (the paper), or "ess": only when the effective sample size falls below ess_threshold M
+    ess_threshold: 0.5
+    adaptive: "off"           # "off": M particles; "kld": KLD sampling (Fox 2003) between particles_min and particles_max
+    particles_min: 50
+    particles_max: 2000
+    kld_epsilon: 0.05
+    kld_delta: 0.01
+    recovery: "off"           # "off", or "inject": when lost (the likelihood's w_fast < recovery_ratio w_slow), inject particles
+    recovery_slow: 0.01       #   where the recent detections are likely (docs/algorithms.md); AMCL's alpha_slow, alpha_fast
+    recovery_fast: 0.3
+    recovery_ratio: 0.5
+    recovery_confidence: 0.3  #   lost, too, while the confidence of the estimate is below this
+    recovery_max: 0.3         #   the largest share of the particles injected at one detection
   continuous:                 # section III, "2D"
     particles: 100            # M
     motion: auto              # eq. 14 noise, as for the hybrid filter

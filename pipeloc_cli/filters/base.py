@@ -23,7 +23,8 @@ parameter objects from these declarations.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+import math
+from dataclasses import dataclass, field, fields, replace
 from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -44,11 +45,14 @@ class Measurement:
 
 @dataclass(frozen=True)
 class Estimate:
-    """One step's estimate: hybrid pose (eq. 1), global pose (eq. 2), spread (m).
+    """One step's estimate: hybrid pose (eq. 1), global pose (eq. 2), spread (m), confidence, likelihood.
 
     ``spread`` is how concentrated the belief is around the estimate: the
-    weighted median distance of the particles to it, in metres. Small when
-    the filter is confident.
+    weighted median distance of the particles (or of the grid's mass) to it,
+    in metres. ``confidence`` is the belief's probability that the robot is
+    within the error threshold (25 m) of the estimate. ``log_likelihood`` is
+    the log of the step's measurement's likelihood under the filter's
+    prediction (None where it has none: a smoothed estimate).
     """
 
     is_node: bool
@@ -59,10 +63,12 @@ class Estimate:
     gy: float
     theta: float
     spread: float
+    confidence: float | None = None
+    log_likelihood: float | None = None
 
     def to_message(self, step: int) -> dict:
         """The pipeloc.Estimate message of this estimate at ``step`` (docs/log-format.md)."""
-        return {
+        msg = {
             "step": step,
             "element": "node" if self.is_node else "link",
             "index": int(self.index),
@@ -73,6 +79,25 @@ class Estimate:
             "theta": float(self.theta),
             "spread": float(self.spread),
         }
+        if self.confidence is not None:
+            msg["confidence"] = float(self.confidence)
+        if self.log_likelihood is not None and math.isfinite(self.log_likelihood):
+            msg["log_likelihood"] = float(self.log_likelihood)
+        return msg
+
+
+def with_likelihood(e: Estimate, log_likelihood: float) -> Estimate:
+    return replace(e, log_likelihood=float(log_likelihood))
+
+
+def share_within(dist, radius: float, weights=None) -> float:
+    """The (weighted) share of distances at most ``radius``: the belief's mass near the estimate."""
+    near = np.asarray(dist) <= radius
+    if weights is None:
+        return float(near.mean()) if len(near) else 0.0
+    w = np.asarray(weights, dtype=np.float64)
+    tot = w.sum()
+    return float(w[near].sum() / tot) if tot > 0 else 0.0
 
 
 # ------------------------------------------------------------ typed parameters
@@ -110,13 +135,15 @@ class Filter(Protocol):
     ``cls.Params``. Then one of :meth:`init_known` / :meth:`init_global`, and
     :meth:`step` once per time step. Counters are plain attributes set in
     ``__init__`` and read by the filtering loop: ``n_recoveries`` (steps whose
-    weights all vanished and were reset).
+    weights all vanished and were reset) and ``events`` (what the last step
+    detected, for the log's events topic).
     """
 
     name: ClassVar[str]
     Params: ClassVar[type]
     params: object
     n_recoveries: int
+    events: list  # (kind, detail) of the last step: "lost", "recovered", "injected" (docs/log-format.md)
 
     def __init__(self, hmap: HybridMap, params, rng: np.random.Generator) -> None: ...
 

@@ -79,6 +79,7 @@ ground truth.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,7 +87,7 @@ import numpy as np
 from .. import noise
 from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
 from ..values import Integer, Number, OneOf
-from .base import Estimate, Measurement, from_scenario, param
+from .base import Estimate, Measurement, from_scenario, param, share_within, with_likelihood
 from .hybrid import MOTIONS
 from .resampling import SCHEMES
 
@@ -110,6 +111,7 @@ class ContinuousParams:
     sigma_l: float = param(Number(lo=0.0, lo_open=True), "σ_l, eq. 16 link measurement std (m), D2")
     sigma_n: float = param(Number(lo=0.0, lo_open=True), "σ_n, eq. 16 node measurement std (m), D2")
     noise_reading: str = from_scenario("noise_reading", "how sigma * magnitude is read (D1)")
+    radius: float = from_scenario("threshold", "the confidence's radius: the error threshold (m)")
     robot_motion: str = from_scenario("robot.motion_noise", "the robot's motion model (eq. 3 or 4), for motion: auto")
     step_dx: float = from_scenario("robot.dx", "the commanded step Δx, which eq. 4's drift is relative to (m)")
 
@@ -153,6 +155,7 @@ class ContinuousFilter:
         self.sigma_omega_min = float(p.sigma_omega_min)
         self.sigma_l = float(p.sigma_l)
         self.sigma_n = float(p.sigma_n)
+        self.radius = float(p.radius)
         self.std_reading = noise.is_std(p.noise_reading)
         self.drift = p.uses_drift()
         self.u_psi, self.k_psi, self.step_dx = float(p.u_psi), float(p.k_psi), float(p.step_dx)
@@ -164,6 +167,7 @@ class ContinuousFilter:
         self.theta = np.zeros(0)
         self.log_weights = np.zeros(0)  # eq. 16 log-likelihoods of the last step (before resampling)
         self.weights = np.zeros(0)  # their normalised weights, the eq. 17 resampling distribution
+        self.events: list = []  # (kind, detail) of the last step (this filter reports none)
         self.n_recoveries = 0  # steps whose weights collapsed and were replaced by uniform weights
         self.last_estimate: Estimate | None = None
         self.last_parents = None  # each particle's index before the last resampling (smoothing)
@@ -284,8 +288,18 @@ class ContinuousFilter:
         self.weigh(bool(m.z_node))
         a = self.resample()
         self.last_parents = a
-        self.last_estimate = self._estimate(a)
+        self.last_estimate = with_likelihood(self._estimate(a), self._log_likelihood(bool(m.z_node)))
         return self.last_estimate
+
+    def _log_likelihood(self, z_node: bool) -> float:
+        """log p(z_t | z_1..t-1) by the predicted particles: the mean of eq. 16's alpha, with its constant."""
+        lw = self.log_weights
+        top = float(np.max(lw))
+        if not np.isfinite(top):
+            return -math.inf
+        sigma = self.sigma_n if z_node else self.sigma_l
+        norm = -math.log(sigma * math.sqrt(2.0 * math.pi)) if sigma > 0 else 0.0
+        return top + math.log(float(np.mean(np.exp(lw - top)))) + norm
 
     # ------------------------------------------------------------ estimate
     def estimate(self) -> Estimate:
@@ -312,14 +326,15 @@ class ContinuousFilter:
         else:  # the median of an even count: the mean of the two middle distances, as numpy.median
             lo_hi = np.partition(dist, (half - 1, half))
             spread = 0.5 * float(lo_hi[half - 1] + lo_hi[half])
-        return self._pose_estimate(self.xy[k, 0], self.xy[k, 1], self.theta[k], spread)
+        return self._pose_estimate(self.xy[k, 0], self.xy[k, 1], self.theta[k], spread, share_within(dist, self.radius))
 
-    def _pose_estimate(self, px, py, theta, spread) -> Estimate:
+    def _pose_estimate(self, px, py, theta, spread, confidence) -> Estimate:
         px, py, theta = float(px), float(py), float(wrap_angle(theta))
         link, x, _, seg = self._dist.locate_point(px, py)
         # d: the median particle's heading against the link's forward heading at the nearest point.
         d = 1 if np.cos(theta - float(self.map.seg_heading[seg])) >= 0.0 else -1
-        return Estimate(is_node=False, index=link, x=x, d=d, gx=px, gy=py, theta=theta, spread=spread)
+        return Estimate(is_node=False, index=link, x=x, d=d, gx=px, gy=py, theta=theta, spread=spread,
+                        confidence=confidence)
 
     # ------------------------------------------------------------ smoothing
     def snapshot(self) -> tuple:
@@ -336,7 +351,7 @@ class ContinuousFilter:
         order = np.argsort(dist)
         cw = np.cumsum(w[order])
         spread = float(dist[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(cw) - 1)])
-        return self._pose_estimate(x[k], y[k], theta[k], spread)
+        return self._pose_estimate(x[k], y[k], theta[k], spread, share_within(dist, self.radius, w))
 
     def smoother(self, lag: int | None = None, viterbi: bool = False):
         from .smoothing import LineageSmoother

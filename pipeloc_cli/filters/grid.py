@@ -37,7 +37,7 @@ import numpy as np
 from .. import noise
 from ..network.model import HybridMap, HybridPose
 from ..values import Number
-from .base import Estimate, Measurement, from_scenario, param, same_as
+from .base import Estimate, Measurement, from_scenario, param, same_as, share_within, with_likelihood
 from .gridstep import Belief, StepOperator, Weights, cells_of
 from .mode import mode_cells
 
@@ -64,6 +64,7 @@ class GridParams:
     beta_p: float = from_scenario("robot.beta_p", "β_p, the detector's false-positive rate (eq. 20)")
     beta_n: float = from_scenario("robot.beta_n", "β_n, the detector's false-negative rate (eq. 21)")
     noise_reading: str = from_scenario("noise_reading", "how sigma * magnitude is read (D1)")
+    radius: float = from_scenario("threshold", "the confidence's radius: the error threshold (m)")
 
     @property
     def particles(self) -> int:  # the registry's common field: a grid has no particles
@@ -87,6 +88,7 @@ class GridFilter:
         self.gyro_turns = p.turn_weight == "gyro"
         self.belief = Belief.empty()
         self.n_particles = 0
+        self.events: list = []  # (kind, detail) of the last step (this filter reports none)
         self.n_recoveries = 0  # steps whose likelihood vanished (the belief was kept as it was)
         self.pruned = 0.0  # sum of the shares of mass pruned
         self.tv_bound = 0.0  # bound on the total variation distance to the unpruned posterior
@@ -178,7 +180,9 @@ class GridFilter:
             self.pruned += share
             self.belief = new
             self.last_log_likelihood = ll
-        return self.estimate()
+        if m.z_node and m.turn is not None and ll > -math.inf:  # the turn's weights read as densities of scale rho
+            ll -= math.log(self.turn_kernel_std(m.turn) * math.sqrt(2.0 * math.pi))
+        return with_likelihood(self.estimate(), ll)
 
     # ---------------------------------------------------------------- estimate
     def poses(self, belief: Belief):
@@ -204,7 +208,7 @@ class GridFilter:
         order = np.argsort(dist)
         cw = np.cumsum(w[order])
         spread = float(dist[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(cw) - 1)])
-        return Estimate(*est, spread=spread)
+        return Estimate(*est, spread=spread, confidence=share_within(dist, float(self.params.radius), w))
 
     def _positions(self, b: Belief):
         """Global positions and masses of the states (a systematic sample of EXACT_SUPPORT by mass beyond)."""

@@ -59,6 +59,7 @@ Parameters: :class:`HybridParams` (Table II; docs/decisions.md D1, D3, D4, D17, 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,10 +67,11 @@ import numpy as np
 from .. import noise
 from ..network.model import HybridMap, HybridPose, wrap_angle
 from ..values import Flag, Integer, Number, OneOf
-from .base import Estimate, Measurement, from_scenario, param
+from .base import Estimate, Measurement, from_scenario, param, share_within, with_likelihood
 from .groups import dense_unique, group_sum, ragged_arange
 from .mode import mode_cells
-from .resampling import resample
+from .recovery import LostDetector, informed_nodes
+from .resampling import ess, resample
 
 _MAX_PASSES = 10_000  # cycles of zero-length links cannot trap a particle forever
 
@@ -98,9 +100,26 @@ class HybridParams:
     epsilon_alpha: float = param(Number(lo=0.0), "ε_α, eq. 20-21 weight floor")
     mixture: bool = param(Flag(), "mixture distribution sampling, section IV-B (eq. 24-28)", expression=False)
     mixture_weight: float = param(Number(lo=0.0), "scale of the proposals' weights against the predicted set's")
+    resample: str = param(OneOf("always", "ess"), "resample every step with new weights, or only when the "
+                          "effective sample size falls below ess_threshold M", expression=False)
+    ess_threshold: float = param(Number(lo=0.0, hi=1.0), "share of M the effective sample size must stay above")
+    adaptive: str = param(OneOf("off", "kld"), "a fixed M, or KLD sampling between particles_min and particles_max",
+                          expression=False)
+    particles_min: int = param(Integer(1), "fewest particles under adaptive: kld", expression=False)
+    particles_max: int = param(Integer(1), "most particles under adaptive: kld", expression=False)
+    kld_epsilon: float = param(Number(lo=0.0, lo_open=True, hi=1.0), "KLD sampling's bound on the K-L divergence")
+    kld_delta: float = param(Number(lo=0.0, lo_open=True, hi=0.5), "KLD sampling's probability of exceeding it")
+    recovery: str = param(OneOf("off", "inject"), "when lost, inject particles where the recent measurements "
+                          "are likely (filters/recovery.py)", expression=False)
+    recovery_slow: float = param(Number(lo=0.0, lo_open=True, hi=1.0), "rate of the long-term likelihood average")
+    recovery_fast: float = param(Number(lo=0.0, lo_open=True, hi=1.0), "rate of the short-term likelihood average")
+    recovery_ratio: float = param(Number(lo=0.0, lo_open=True, hi=1.0), "lost while fast < ratio x slow")
+    recovery_confidence: float = param(Number(lo=0.0, hi=1.0), "lost, too, while the confidence is below this")
+    recovery_max: float = param(Number(lo=0.0, hi=1.0), "largest share of the particles injected at a detection")
     beta_p: float = from_scenario("robot.beta_p", "β_p, the detector's false-positive rate (eq. 20)")
     beta_n: float = from_scenario("robot.beta_n", "β_n, the detector's false-negative rate (eq. 21)")
     noise_reading: str = from_scenario("noise_reading", "how sigma * magnitude is read (D1)")
+    radius: float = from_scenario("threshold", "the confidence's radius: the error threshold (m)")
     robot_motion: str = from_scenario("robot.motion_noise", "the robot's motion model (eq. 3 or 4), for motion: auto")
     step_dx: float = from_scenario("robot.dx", "the commanded step Δx, which eq. 4's drift is relative to (m)")
 
@@ -145,6 +164,22 @@ class HybridFilter:
         self.n_recoveries = 0  # steps whose weights all vanished (reset to equal weights)
         self.last_n_proposals = 0  # eq. 24 proposals of the last node detection
         self.last_w_reg = None  # eq. 20-23 weights of the last step's predicted particles (None: all equal)
+        self.resample_ess = p.resample == "ess"
+        self.ess_threshold = float(p.ess_threshold)
+        self.recovery_max = float(p.recovery_max)
+        self.kld = p.adaptive == "kld"
+        if self.kld:
+            if not 1 <= p.particles_min <= p.particles_max:
+                raise ValueError("particles_min must be at least 1 and at most particles_max")
+            M = self.n_particles = int(p.particles_max)  # start with the most; KLD sampling trims
+        self.w = None  # particle weights carried between steps under resample: ess (None: equal)
+        self.detector = LostDetector(p.recovery_slow, p.recovery_fast, p.recovery_ratio, p.recovery_confidence)
+        self.recover = p.recovery == "inject"
+        self.events: list = []  # (kind, detail) of the last step: lost, recovered, injected
+        self._last_detection = None  # (odometry since the previous detection, steps, turn) for recovery
+        self._odometry = 0.0
+        self._since = 0
+        self._last_confidence = 1.0
         self.track_parents = False  # set by a smoother: keep each particle's parent of the last step
         self.last_parents = None  # each particle's index before the last step (smoothing.LineageSmoother)
         self._any_node = False  # some particle is at a node
@@ -164,6 +199,8 @@ class HybridFilter:
         self._row_node = np.repeat(np.arange(m.n_nodes), self._deg)
         self._row_k = np.arange(len(self._alink)) - self._ptr[self._row_node] + 1
         self._cells_of = mode_cells(m, self.cell_length)  # cells of the mode estimate (D13)
+        self._fine = mode_cells(m, 1.0)  # 1 m cells: the particles' positions for the confidence, to half a metre
+        self.radius = float(p.radius)
         self._link_p = self._L / self._L.sum() if self._L.sum() > 0 else np.full(m.n_links, 1.0 / m.n_links)
 
         self.is_node = np.zeros(M, dtype=bool)
@@ -319,66 +356,151 @@ class HybridFilter:
         geometry by construction.
         """
         dx, turn, z_node = m.dx, m.turn, m.z_node
+        self.events = []
         if self._any_node:
             self._leave_nodes()
         passed, cross_arr = self._predict(float(dx))
         M = self.n_particles
-        idx, x, d = self.idx, self.x, self.d
+        mass = np.full(M, 1.0 / M) if self.w is None else self.w  # each particle's share of the predicted belief
         if passed is None and not z_node:
-            # Equal weights (eq. 21, nobody passed a node): resampling would return every particle once.
+            # Eq. 21 with nobody past a node: every weight is 1 - beta_n; the particles stay as they are.
             self.last_w_reg = None
             self._any_node = False
             if self.track_parents:
                 self.last_parents = np.arange(M)
-            return self.estimate()
+            ll = math.log(1.0 - self.beta_n) if self.beta_n < 1 else -math.inf
+            self._watch(1.0 - self.beta_n, m)
+            return self._estimate_step(ll)
         if passed is None:
             passed = np.zeros(M, dtype=np.int64)
             cross_arr = np.full(M, -1, dtype=np.int64)
         if z_node:
-            w_reg, prop = self._node_detection(passed, cross_arr, turn)
+            w_reg, prop = self._node_detection(passed, cross_arr, turn, mass)
         else:
             # Eq. 21: a particle that passed a node the robot did not detect disagrees.
             w_reg = np.where(passed > 0, self.beta_n + self.epsilon_alpha, 1.0 - self.beta_n)
             prop = None
         self.last_w_reg = w_reg  # eq. 20-23 weights of the predicted particles, for inspection
-        w = w_reg / M  # each predicted particle carries 1/M of the predicted belief
+        w = w_reg * mass
+        mean_w = float(w.sum())  # the predicted particles' weighted mean weight: P(z_t | z_1..t-1) but for the turn's scale
+        ll = self._log_likelihood(mean_w, turn if z_node else None)
+        state = [self.is_node, self.idx, self.x, self.d, self.b]
+        parents = np.arange(M)
         if prop is not None:
             p_node, p_d, p_w, p_b, p_parent = prop
-            all_w = np.concatenate([w, p_w])
-            all_node = np.concatenate([self.is_node, np.ones(len(p_node), dtype=bool)])
-            all_idx = np.concatenate([idx, p_node])
-            all_x = np.concatenate([x, np.zeros(len(p_node))])
-            all_d = np.concatenate([d, p_d])
-            all_b = np.concatenate([self.b, p_b]) if self.drift else None
-        else:
-            all_w, all_node, all_idx, all_x, all_d, all_b = w, self.is_node, idx, x, d, self.b
-        tot = all_w.sum()
+            w = np.concatenate([w, p_w])
+            state = [np.concatenate([self.is_node, np.ones(len(p_node), dtype=bool)]), np.concatenate([self.idx, p_node]),
+                     np.concatenate([self.x, np.zeros(len(p_node))]), np.concatenate([self.d, p_d]),
+                     np.concatenate([self.b, p_b]) if self.drift else self.b]
+            if self.track_parents:
+                parents = np.concatenate([parents, p_parent])
+        tot = w.sum()
         if not np.isfinite(tot) or tot <= 0:
             # Every hypothesis was ruled out: keep them all, equally weighted.
             self.n_recoveries += 1
-            W = np.full(len(all_w), 1.0 / len(all_w))
+            W = np.full(len(w), 1.0 / len(w))
         else:
-            W = all_w / tot
-        a = resample(self.resampling, W, M, self.rng)
+            W = w / tot
+        inject = self._watch(mean_w, m)
+        if prop is None and self.resample_ess and ess(W) >= self.ess_threshold * M and inject == 0.0:
+            self.w = W  # enough effective particles: carry the weights, no resampling
+            a = np.arange(M)
+        else:
+            a = self._draw(W, state[1], state[0])
+            self.w = None
+        self._take(state, a, z_node)
         if self.track_parents:
-            self.last_parents = a if prop is None else np.concatenate([np.arange(M), p_parent])[a]
-        self.is_node = all_node[a] if (z_node or self._any_node) else np.zeros(M, dtype=bool)
-        self.idx = all_idx[a]
-        self.x = all_x[a]
-        self.d = all_d[a]
-        if self.drift:
-            self.b = all_b[a]
-        self._any_node = bool(z_node)
-        return self.estimate()
+            self.last_parents = parents[a]
+        if inject > 0.0:
+            self._inject(inject, turn)
+        return self._estimate_step(ll)
 
-    def _node_detection(self, passed, cross_arr, turn):
+    def _estimate_step(self, ll: float) -> Estimate:
+        e = with_likelihood(self.estimate(), ll)
+        self._last_confidence = e.confidence
+        return e
+
+    def _draw(self, W, idx, is_node) -> np.ndarray:
+        """Ancestors of the next population: M of them, or as many as KLD sampling needs (Fox, 2003)."""
+        if not self.kld:
+            return resample(self.resampling, W, self.n_particles, self.rng)
+        top = int(self.params.particles_max)
+        a = self.rng.permutation(resample(self.resampling, W, top, self.rng))  # random order: every prefix a sample
+        bins = np.where(is_node[a], -1 - idx[a], idx[a])  # one bin per link and per node
+        _, first = np.unique(bins, return_index=True)
+        k = np.zeros(top, dtype=np.int64)
+        np.add.at(k, first, 1)
+        k = np.cumsum(k)  # occupied bins among the first n + 1 draws
+        need = _kld_size(k, self.params.kld_epsilon, self.params.kld_delta)
+        n = np.arange(1, top + 1)
+        ok = (n >= need) & (n >= int(self.params.particles_min))
+        size = int(n[np.argmax(ok)]) if ok.any() else top
+        return a[:size]
+
+    def _take(self, state, a, z_node) -> None:
+        is_node, idx, x, d, b = state
+        self.is_node = is_node[a] if (z_node or self._any_node) else np.zeros(len(a), dtype=bool)
+        self.idx, self.x, self.d = idx[a], x[a], d[a]
+        if self.drift:
+            self.b = b[a]
+        elif len(self.b) != len(a):
+            self.b = np.zeros(len(a))
+        self.n_particles = len(a)
+        self._any_node = bool(z_node)
+
+    def _watch(self, mean_weight: float, m: Measurement) -> float:
+        """The lost detector on this step's mean weight; the share of particles to inject now (0: none)."""
+        self._odometry += float(m.dx)
+        self._since += 1
+        event = self.detector.update(math.log(mean_weight) if mean_weight > 0 else -math.inf, self._last_confidence)
+        if event is not None:
+            self.events.append((event, {"w_fast": self.detector.w_fast, "w_slow": self.detector.w_slow}))
+        share = self.detector.inject_share(self.recovery_max) if (self.recover and m.z_node and m.turn is not None) else 0.0
+        if m.z_node and m.turn is not None:
+            self._recent = (self._last_detection, self._odometry, self._since)
+            self._last_detection = m.turn
+            self._odometry, self._since = 0.0, 0
+        return share
+
+    def _inject(self, share: float, turn: float) -> None:
+        """Replace a share of the particles by node states where the recent detections are likely."""
+        prev_turn, distance, steps = self._recent
+        step_std = noise.std(self.sigma_psi, self.step_dx, self.std_reading)
+        rows, prob = informed_nodes(self.map, distance, step_std * math.sqrt(max(steps, 1)) + 1.0,
+                                    prev_turn, self.turn_kernel_std(prev_turn) if prev_turn is not None else 1.0,
+                                    turn, self.turn_kernel_std(turn))
+        n = int(round(share * self.n_particles))
+        if n == 0 or len(rows) == 0:
+            return
+        who = self.rng.choice(self.n_particles, size=n, replace=False)
+        pick = rows[np.minimum(np.searchsorted(np.cumsum(prob), self.rng.random(n) * prob.sum()), len(rows) - 1)]
+        self.is_node[who] = True
+        self.idx[who] = self._row_node[pick]
+        self.x[who] = 0.0
+        self.d[who] = self._row_k[pick]
+        if self.drift:
+            self.b[who] = float(np.mean(self.b))
+        self._any_node = True
+        self.events.append(("injected", {"particles": n}))
+
+    def _log_likelihood(self, mean: float, turn) -> float:
+        """log p(z_t | z_1..t-1) estimated by the predicted particles' weighted mean weight; a measured turn's
+        weights read as densities of scale rho (eq. 23's kernel over rho sqrt(2 pi))."""
+        if not mean > 0:
+            return -math.inf
+        ll = math.log(mean)
+        if turn is not None:
+            ll -= math.log(self.turn_kernel_std(turn) * math.sqrt(2.0 * math.pi))
+        return ll
+
+    def _node_detection(self, passed, cross_arr, turn, mass):
         """z = N: eq. 19 transitions, eq. 20 and 23 weights, and the eq. 24-28 proposals."""
         M = self.n_particles
         idx, x, d = self.idx, self.x, self.d
         L = self._L[idx]
         to_v = x > L - x  # nearest node is the link's end node
         xi = np.where(to_v, L - x, x)  # eq. 9
-        proposals = self._proposals(idx, x, L, turn) if self.mixture else None
+        proposals = self._proposals(idx, x, L, turn, mass) if self.mixture else None
         trans = self.rng.random(M) < np.exp(-0.5 * np.square(xi / self.sigma_n))  # eq. 19
         w = np.where(trans, 1.0 - self.beta_p, self.beta_p + self.epsilon_alpha)  # eq. 20
         j = np.flatnonzero(trans)
@@ -404,12 +526,17 @@ class HybridFilter:
             d[j] = new_d
         return w, proposals
 
-    def _proposals(self, idx, x, L, turn):
-        """Eq. 24-28: particles at the nodes adjacent to occupied links, in every direction."""
+    def _proposals(self, idx, x, L, turn, mass=None):
+        """Eq. 24-28: particles at the nodes adjacent to occupied links, in every direction.
+
+        ``mass``: each particle's share of the predicted belief (1/M each after resampling).
+        """
         s2 = self.sigma_n**2 + self.sigma_g**2
         c0 = self.sigma_n / np.sqrt(s2)  # eq. 28's integral of eq. 19 against the eq. 27 kernel
-        k_u = c0 * np.exp(-0.5 * np.square(x) / s2)
-        k_v = c0 * np.exp(-0.5 * np.square(L - x) / s2)
+        if mass is None:
+            mass = np.full(len(idx), 1.0 / len(idx))
+        k_u = c0 * np.exp(-0.5 * np.square(x) / s2) * (mass * len(idx))
+        k_v = c0 * np.exp(-0.5 * np.square(L - x) / s2) * (mass * len(idx))
         keys = np.concatenate([self._u[idx], self._v[idx]])
         kernel = np.concatenate([k_u, k_v])
         nodes, mass = group_sum(keys, kernel)
@@ -440,7 +567,7 @@ class HybridFilter:
     # ---------------------------------------------------------------- estimate
     def estimate(self) -> Estimate:
         """The mode of the particle distribution on the network (D13, :mod:`.mode`), and its spread."""
-        return self.estimate_of((self.is_node, self.idx, self.x, self.d), None, self._any_node)
+        return self.estimate_of((self.is_node, self.idx, self.x, self.d), self.w, self._any_node)
 
     def estimate_of(self, particles, counts=None, any_node: bool = True) -> Estimate:
         """The estimate of particles ``(is_node, idx, x, d)`` with multiplicities ``counts`` (None: one each)."""
@@ -450,14 +577,19 @@ class HybridFilter:
         w = None if counts is None else np.asarray(counts, dtype=np.float64)
         est = mc.mode(cell, x, d, w)
         est = est + self.map.pose_at(*est)
-        # Spread: the (weighted) median distance of (at most 256) particles' cells to the estimate, to half a cell.
-        s = _strided(len(cell), 256)
-        dist = np.hypot(mc.cx[cell[s]] - est[4], mc.cy[cell[s]] - est[5])
+        # Spread and confidence: the (weighted) median distance of (at most 1024) particles to the estimate and
+        # their share within the radius, each particle at the centre of its 1 m cell.
+        s = _strided(len(cell), 1024)
+        fc = self._fine
+        c1 = fc.cells(is_node[s], idx[s], x[s], any_node)
+        dist = np.hypot(fc.cx[c1] - est[4], fc.cy[c1] - est[5])
         if w is None:
-            return Estimate(*est, spread=float(np.sort(dist)[len(dist) // 2]))
+            return Estimate(*est, spread=float(np.sort(dist)[len(dist) // 2]), confidence=share_within(dist, self.radius))
+        ws = w[s]
         order = np.argsort(dist)
-        cw = np.cumsum(w[s][order])
-        return Estimate(*est, spread=float(dist[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(cw) - 1)]))
+        cw = np.cumsum(ws[order])
+        spread = float(dist[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(cw) - 1)])
+        return Estimate(*est, spread=spread, confidence=share_within(dist, self.radius, ws))
 
     def snapshot(self) -> tuple:
         """The particles after the last step (for the smoother): copies of (is_node, idx, x, d)."""
@@ -476,6 +608,18 @@ class HybridFilter:
         """Global poses (x, y, theta) of the particles, or of a strided subsample of at most n."""
         s = self._subsample(n) if n else slice(None)
         return self.map.to_global(self.is_node[s], self.idx[s], self.x[s], self.d[s])
+
+
+def _kld_size(k: np.ndarray, epsilon: float, delta: float) -> np.ndarray:
+    """Fox (2003): particles needed so that, with probability 1 - delta, the K-L divergence between the sample
+    and the true posterior over k occupied bins stays below epsilon (the Wilson-Hilferty chi-square quantile)."""
+    from scipy.special import ndtri
+
+    z = float(ndtri(1.0 - delta))
+    k1 = np.maximum(k - 1, 1).astype(np.float64)
+    a = 2.0 / (9.0 * k1)
+    n = k1 / (2.0 * epsilon) * (1.0 - a + np.sqrt(a) * z) ** 3
+    return np.where(k > 1, np.ceil(n), 1.0)
 
 
 def _strided(m: int, n: int):

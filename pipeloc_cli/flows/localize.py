@@ -84,7 +84,8 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
     out_meta = {k: v for k, v in meta.items() if k not in ("format", "format_version", "maps")}
     out_meta["localize"] = {**meta.get("localize", {}), **record}
     # This run's filters replace their own earlier estimates in the log; other filters' pass through.
-    replaced = tuple(S.estimate_topic(f) for f in spec.filters) + tuple(f"/estimate/{f}/" for f in spec.filters)
+    replaced = tuple(t for f in spec.filters for t in (S.estimate_topic(f), f"/estimate/{f}/", S.events_topic(f),
+                                                        f"/events/{f}/"))
     smoothers = {}
     if spec.smooth or spec.lag is not None:
         smoothers = {fname: f.smoother(spec.lag, viterbi=spec.lag is None) for fname, f in runs.items()}
@@ -99,12 +100,14 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
         def copy_preamble():
             w.copy_raw([r for r in reader.preamble if not r.topic.startswith(replaced)])
 
-        def write(step, estimates, parts, smoothed):
+        def write(step, estimates, parts, smoothed, events):
             w.write_step(step.measurement, step.truth)
             w.copy_raw([r for r in step.raw if not r.topic.startswith(replaced)])
             t = step.step
             for fname, est in estimates.items():
                 w.write_estimate(fname, t, est.to_message(t), parts.get(fname))
+            for fname, kind, detail in events:
+                w.write_event(fname, t, kind, detail)
             for fname, kind in kinds:
                 w.write_estimate(f"{fname}.{kind}", t, smoothed[(fname, kind)].to_message(t))
 
@@ -113,14 +116,15 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
                 if n_steps == 0:  # messages at time 0 are read with the first step
                     copy_preamble()
                 parts = {f: runs[f].particles_xyt(spec.particles_topic) for f in estimates} if spec.particles_topic else {}
-                pending.append([n_steps, step, estimates, parts, {}])
+                events = [(f, kind, detail) for f in estimates for kind, detail in runs[f].events]
+                pending.append([n_steps, step, estimates, parts, {}, events])
                 n_steps += 1
             first = pending[0][0] if pending else 0
             for fname, kind, i, e in ready:
                 pending[i - first][4][(fname, kind)] = e
             while pending and len(pending[0][4]) == len(kinds):
-                _, st, est, parts, smoothed = pending.popleft()
-                write(st, est, parts, smoothed)
+                _, st, est, parts, smoothed, events = pending.popleft()
+                write(st, est, parts, smoothed, events)
             if progress is not None and n_steps % 100 == 0 and step is not filtering.END:
                 progress(n_steps, total)
         if n_steps == 0:

@@ -44,7 +44,7 @@ def read_tracks(source, max_steps: int | None = None, baseline: bool = True, nam
                 tr = estimates.get(f)
                 if tr is None:
                     tr = estimates[f] = Track()
-                tr.add(t, float(e["gx"]), float(e["gy"]))
+                tr.add(t, float(e["gx"]), float(e["gy"]), e.get("confidence"))
             if dr is not None:
                 m = st.measurement
                 x, y = dr.step(float(m["dx"]), float(m.get("bend", 0.0)), m.get("turn"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from array import array
 from pathlib import Path
@@ -10,21 +11,23 @@ import numpy as np
 
 from ..errors import InputError
 from ..logs.reader import open_log
-from ..scoring import BASELINE, DEFAULT_THRESHOLD, DeadReckoning, score_errors, step_errors, summarize
+from ..scoring import BASELINE, CONFIDENT, DEFAULT_THRESHOLD, DeadReckoning, score_errors, step_errors, summarize
 
 
 class _Series:
-    """One filter's positions and the truth at the same steps, as packed arrays (8 bytes a number)."""
+    """One filter's positions, confidences and the truth at the same steps, as packed arrays (8 bytes a number)."""
 
     def __init__(self):
         self.step, self.x, self.y, self.tx, self.ty = array("q"), array("d"), array("d"), array("d"), array("d")
+        self.conf = array("d")
 
-    def add(self, t: int, x: float, y: float, truth: dict) -> None:
+    def add(self, t: int, x: float, y: float, truth: dict, confidence=None) -> None:
         self.step.append(t)
         self.x.append(x)
         self.y.append(y)
         self.tx.append(truth["gx"])
         self.ty.append(truth["gy"])
+        self.conf.append(math.nan if confidence is None else float(confidence))
 
     def errors(self) -> np.ndarray:
         return step_errors(np.frombuffer(self.x), np.frombuffer(self.y), np.frombuffer(self.tx), np.frombuffer(self.ty))
@@ -48,7 +51,7 @@ def score_log(source, threshold: float = DEFAULT_THRESHOLD, baseline: bool = Fal
             s = series.get(f)
             if s is None:
                 s = series[f] = _Series()
-            s.add(st.step, e["gx"], e["gy"], t)
+            s.add(st.step, e["gx"], e["gy"], t, e.get("confidence"))
         if dr is not None:
             m = st.measurement
             x, y = dr.step(float(m["dx"]), float(m.get("bend", 0.0)), m.get("turn"))
@@ -58,10 +61,12 @@ def score_log(source, threshold: float = DEFAULT_THRESHOLD, baseline: bool = Fal
         raise InputError("log has no steps", where)
     if not any(f != BASELINE for f in series):
         raise InputError("log has no estimates: run pipeloc localize on it first", where)
+    errors = {f: s.errors() for f, s in series.items()}
     return {
         "path": where,
         "steps": n,
-        "filters": {f: score_errors(s.errors(), np.frombuffer(s.step, dtype=np.int64), threshold) for f, s in series.items()},
+        "filters": {f: score_errors(errors[f], np.frombuffer(s.step, dtype=np.int64), threshold) for f, s in series.items()},
+        "series": {f: (np.frombuffer(s.conf), errors[f]) for f, s in series.items() if np.isfinite(np.frombuffer(s.conf)).any()},
     }
 
 
@@ -81,11 +86,11 @@ def expand_logs(logs) -> list[str]:
     return out
 
 
-def score_logs(logs, threshold: float = DEFAULT_THRESHOLD, baseline: bool = False) -> dict:
+def score_logs(logs, threshold: float = DEFAULT_THRESHOLD, baseline: bool = False, level: float = CONFIDENT) -> dict:
     """The score document (scoring.summarize) of LOG arguments: files, directories or -."""
     per_log = []
     for p in expand_logs(logs):
         if p != "-" and not Path(p).exists():
             raise InputError("no such file", p)
         per_log.append(score_log(sys.stdin.buffer if p == "-" else p, threshold, baseline, name=p))
-    return summarize(per_log, threshold)
+    return summarize(per_log, threshold, level)

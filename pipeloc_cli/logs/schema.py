@@ -39,6 +39,7 @@ TOPIC_TRUTH_POSE = "/truth/pose"
 TOPIC_MAP_TRUE = "/map/true"
 TOPIC_MAP_BELIEVED = "/map/believed"
 ESTIMATE_PREFIX = "/pipeloc/estimate/"
+EVENTS_PREFIX = "/pipeloc/events/"
 
 _FILTER_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 
@@ -60,6 +61,14 @@ def estimate_pose_topic(name: str) -> str:
 
 def estimate_particles_topic(name: str) -> str:
     return f"/estimate/{check_filter_name(name)}/particles"
+
+
+def events_topic(name: str) -> str:
+    return EVENTS_PREFIX + check_filter_name(name)
+
+
+def events_log_topic(name: str) -> str:
+    return f"/events/{check_filter_name(name)}/log"
 
 
 # ----------------------------------------------------------------- schemas
@@ -138,10 +147,37 @@ ESTIMATE_SCHEMA = {
         "spread": {
             "type": "number",
             "minimum": 0,
-            "description": "weighted median distance of the particles to the estimate, m",
+            "description": "weighted median distance of the particles (or the grid's mass) to the estimate, m",
+        },
+        "confidence": {
+            "type": "number",
+            "minimum": 0,
+            "maximum": 1,
+            "description": "the belief's probability that the robot is within the error threshold of the estimate",
+        },
+        "log_likelihood": {
+            "type": "number",
+            "description": "log of the step's measurement's likelihood under the filter's prediction (absent: none)",
         },
     },
     "required": ["step", "element", "index", "x", "d", "gx", "gy", "theta", "spread"],
+    "additionalProperties": False,
+}
+
+EVENT_SCHEMA = {
+    "$schema": _DRAFT,
+    "title": "pipeloc.Event",
+    "description": "What a filter detected about itself at a step (docs/log-format.md).",
+    "type": "object",
+    "properties": {
+        "step": {"type": "integer", "minimum": 1, "description": "time step t"},
+        "filter": {"type": "string", "description": "the filter"},
+        "event": {"enum": ["lost", "recovered", "injected"], "description": "lost: its measurements became much less "
+                  "likely than it is used to; recovered: no longer; injected: particles placed where the recent "
+                  "detections are likely"},
+        "detail": {"type": "object", "description": "the signal's values (w_fast, w_slow) or the particles injected"},
+    },
+    "required": ["step", "filter", "event", "detail"],
     "additionalProperties": False,
 }
 
@@ -149,6 +185,7 @@ PIPELOC_SCHEMAS = {
     "pipeloc.Measurement": MEASUREMENT_SCHEMA,
     "pipeloc.Truth": TRUTH_SCHEMA,
     "pipeloc.Estimate": ESTIMATE_SCHEMA,
+    "pipeloc.Event": EVENT_SCHEMA,
 }
 
 # Foxglove's own schemas, shipped in package data with their MIT licence.
@@ -156,6 +193,7 @@ FOXGLOVE_SCHEMA_FILES = {
     "foxglove.SceneUpdate": "SceneUpdate.json",
     "foxglove.PoseInFrame": "PoseInFrame.json",
     "foxglove.PosesInFrame": "PosesInFrame.json",
+    "foxglove.Log": "Log.json",
 }
 
 TOPIC_SCHEMAS = {
@@ -177,6 +215,10 @@ def topic_schema(topic: str) -> str:
         return "foxglove.PoseInFrame"
     if topic.startswith("/estimate/") and topic.endswith("/particles"):
         return "foxglove.PosesInFrame"
+    if topic.startswith(EVENTS_PREFIX):
+        return "pipeloc.Event"
+    if topic.startswith("/events/") and topic.endswith("/log"):
+        return "foxglove.Log"
     raise KeyError(topic)
 
 

@@ -7,6 +7,9 @@ returns a plain dict for ``pipeloc info LOG --json`` (and, through
 
 from __future__ import annotations
 
+import json
+
+from . import schema as S
 from .reader import LogReader, open_log
 
 
@@ -39,6 +42,7 @@ def summarize_log(source) -> dict:
     events = {"none": 0, "node": 0, "missed_node": 0, "false_positive": 0}
     missed = 0
     filters: set[str] = set()
+    events_seen: dict[str, int] = {}  # "filter.event" -> count
     first_step = last_step = None
     for st in reader.steps():
         n += 1
@@ -57,6 +61,14 @@ def summarize_log(source) -> dict:
             events[ev] = events.get(ev, 0) + 1
             missed += int(tr.get("missed", 1 if ev == "missed_node" else 0))
         filters.update(st.estimates)
+        for r in st.raw:
+            if r.topic.startswith(S.EVENTS_PREFIX):
+                try:
+                    ev = json.loads(r.data)
+                    key = f"{ev['filter']}.{ev['event']}"
+                except (ValueError, KeyError, TypeError):
+                    key = f"{r.topic[len(S.EVENTS_PREFIX):]}.unreadable"
+                events_seen[key] = events_seen.get(key, 0) + 1
     have_truth = with_truth > 0
     mh = meta.get("maps", {})
     true_hash = (mh.get("true") or {}).get("hash")
@@ -80,6 +92,7 @@ def summarize_log(source) -> dict:
         "truth_steps": with_truth,
         "start_pose": meta.get("start_pose"),
         "filters": sorted(filters),
+        "events": dict(sorted(events_seen.items())),
         "maps": {
             "true": _map_summary(reader.true_map, true_hash),
             "believed": _map_summary(reader.believed_map, believed_hash),

@@ -150,6 +150,18 @@ class LogWriter:
         if particles_xyt is not None:
             self._add(S.estimate_particles_topic(filter_name), ns, poses_in_frame_json(step, particles_xyt).encode())
 
+    def write_event(self, filter_name: str, step: int, kind: str, detail: dict) -> None:
+        """A filter's event (pipeloc.Event), and the same as a foxglove.Log line for Foxglove's log panel."""
+        ns = int(step) * S.NS_PER_STEP
+        self._add(S.events_topic(filter_name), ns,
+                  S.dumps({"step": int(step), "filter": filter_name, "event": kind, "detail": detail}).encode())
+        level = 3 if kind == "lost" else 2  # WARNING, INFO
+        text = f"{filter_name}: {kind}" + "".join(f" {k}={v:.3g}" if isinstance(v, float) else f" {k}={v}"
+                                                  for k, v in sorted(detail.items()))
+        log = {"timestamp": {"sec": int(step), "nsec": 0}, "level": level, "message": text, "name": "pipeloc",
+               "file": "", "line": 0}
+        self._add(S.events_log_topic(filter_name), ns, S.dumps(log).encode())
+
     def copy_raw(self, raw) -> None:
         """Pass messages of an input log through unchanged (Step.raw, LogReader.preamble)."""
         for r in raw:

@@ -41,11 +41,13 @@ class Track:
     step: array = field(default_factory=lambda: array("q"))
     x: array = field(default_factory=lambda: array("d"))
     y: array = field(default_factory=lambda: array("d"))
+    conf: array = field(default_factory=lambda: array("d"))  # the estimate's confidence, NaN where it has none
 
-    def add(self, t: int, x: float, y: float) -> None:
+    def add(self, t: int, x: float, y: float, confidence=None) -> None:
         self.step.append(t)
         self.x.append(x)
         self.y.append(y)
+        self.conf.append(math.nan if confidence is None else float(confidence))
 
     def arrays(self):
         return np.frombuffer(self.step, dtype=np.int64), np.frombuffer(self.x), np.frombuffer(self.y)
@@ -189,12 +191,19 @@ def make_figure(tr: LogTracks, threshold: float = DEFAULT_THRESHOLD):
     w, h = max(xmax - xmin, 1.0), max(ymax - ymin, 1.0)
     aspect = min(max(w / h, 0.5), 2.0)
 
+    with_conf = has_truth and any(np.isfinite(np.frombuffer(tr.estimates[f].conf)).any() for f in filters)
     map_w = min(max(5.0 * aspect, 4.0), 9.5)  # inches: the map panel about as tall as the error panel
-    fig = Figure(figsize=(map_w + 6.8, 6.6), layout="constrained")
+    fig = Figure(figsize=(map_w + 6.8, 9.4 if with_conf else 6.6), layout="constrained")
     FigureCanvasAgg(fig)
-    gs = fig.add_gridspec(1, 2, width_ratios=[map_w, 6.8])
-    ax_map = fig.add_subplot(gs[0, 0])
-    ax_err = fig.add_subplot(gs[0, 1])
+    if with_conf:  # (c) confidence over time and (d) its reliability under the error panel
+        gs = fig.add_gridspec(2, 3, width_ratios=[map_w, 3.4, 3.4], height_ratios=[1.25, 1.0])
+        ax_map = fig.add_subplot(gs[:, 0])
+        ax_err = fig.add_subplot(gs[0, 1:])
+        ax_conf, ax_rel = fig.add_subplot(gs[1, 1]), fig.add_subplot(gs[1, 2])
+    else:
+        gs = fig.add_gridspec(1, 2, width_ratios=[map_w, 6.8])
+        ax_map = fig.add_subplot(gs[0, 0])
+        ax_err = fig.add_subplot(gs[0, 1])
 
     # ---------------------------------------------------------------- (a) map
     handles = []
@@ -289,6 +298,8 @@ def make_figure(tr: LogTracks, threshold: float = DEFAULT_THRESHOLD):
         for f in filters:
             st = styles[f]
             handles.append(Line2D([], [], color=st["color"], ls=st["linestyle"], lw=1.5, label=LABEL.get(f, f) + " estimate"))
+    if with_conf:
+        _confidence_panels(ax_conf, ax_rel, tr, [f for f in filters if f != BASELINE], styles, threshold)
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 5), fontsize=8.5, frameon=False)
 
     shown = "stdin" if tr.name in ("-", "<stdin>") else Path(tr.name).name
@@ -299,3 +310,34 @@ def make_figure(tr: LogTracks, threshold: float = DEFAULT_THRESHOLD):
         title += ", no ground truth"
     fig.suptitle(title + "\n" + _subtitle(tr), fontsize=10.5)
     return fig
+
+
+def _confidence_panels(ax_conf, ax_rel, tr: LogTracks, filters, styles, threshold: float) -> None:
+    """(c) each filter's confidence over time; (d) reliability: per bin of confidence, the share of its steps
+    whose error was within the threshold (on the diagonal when the confidence is calibrated)."""
+    from ..scoring import calibration
+
+    ax_conf.set_title("(c) confidence", loc="left", fontsize=11)
+    ax_conf.set_xlabel("time step")
+    ax_conf.set_ylabel(f"P(error <= {threshold:g} m)")
+    ax_rel.set_title("(d) reliability", loc="left", fontsize=11)
+    ax_rel.set_xlabel("confidence")
+    ax_rel.set_ylabel("share within the threshold")
+    ax_rel.plot([0, 1], [0, 1], color="#999999", ls=":", lw=1.0)
+    for f in filters:
+        steps, err = track_errors(tr.truth, tr.estimates[f])
+        ts = np.frombuffer(tr.estimates[f].step, dtype=np.int64)
+        conf = np.frombuffer(tr.estimates[f].conf)[np.isin(ts, steps)]
+        if not np.isfinite(conf).any():
+            continue
+        st = styles[f]
+        ax_conf.plot(steps, conf, color=st["color"], ls=st["linestyle"], lw=0.9, alpha=0.9)
+        cal = calibration(conf, err, threshold)
+        pts = [(b["confidence_mean"], b["within_share"]) for b in cal["reliability"] if b["steps"]]
+        if pts:
+            ax_rel.plot(*zip(*pts), color=st["color"], marker="o", ms=3.5, lw=1.0)
+    for ax in (ax_conf, ax_rel):
+        ax.set_ylim(-0.03, 1.03)
+        ax.tick_params(labelsize=8)
+        ax.grid(True, color="#e6e6e6", lw=0.7)
+    ax_rel.set_xlim(-0.03, 1.03)

@@ -20,7 +20,9 @@ from ..progress import progress_bar
 def filter_overrides(filters, particles, no_mixture) -> tuple:
     """The scenario overrides the shorthand options stand for: --particles N and --no-mixture."""
     out = []
-    if particles is not None:  # every filter that has particles (the grid filter has none)
+    if particles == "auto":  # KLD sampling, where a filter has it
+        out += [f"filters.{f}.adaptive=kld" for f in filters if "adaptive" in scenario_keys(REGISTRY[f].Params)]
+    elif particles is not None:  # every filter that has particles (the grid filter has none)
         out += [f"filters.{f}.particles={particles}" for f in filters if "particles" in scenario_keys(REGISTRY[f].Params)]
     if no_mixture:
         out.append("filters.hybrid.mixture=false")
@@ -30,8 +32,9 @@ def filter_overrides(filters, particles, no_mixture) -> tuple:
 @click.command("localize")
 @click.argument("logs", nargs=-1, required=True)
 @options.filters()
-@click.option("--particles", "-n", type=click.IntRange(min=1), default=None,
-              help="Particles per filter (default: the scenario's, Table II); short for --set filters.F.particles=N.")
+@click.option("--particles", "-n", type=options.Particles(), default=None,
+              help="Particles per filter (default: the scenario's, Table II), short for --set filters.F.particles=N; "
+                   "auto: KLD sampling between filters.F.particles_min and particles_max.")
 @options.init()
 @options.seed("Seed of the filters (default: the log's seed).")
 @options.scenario("Take filter parameters from this scenario instead of the log's.")

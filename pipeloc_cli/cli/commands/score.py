@@ -9,8 +9,8 @@ import sys
 import click
 
 from ...flows.score import score_logs
-from ...scoring import BASELINE, DEFAULT_THRESHOLD
-from ..render import console, per_log_table, score_table
+from ...scoring import BASELINE, CONFIDENT, DEFAULT_THRESHOLD
+from ..render import calibration_table, console, per_log_table, score_table
 
 
 @click.command("score")
@@ -22,7 +22,9 @@ from ..render import console, per_log_table, score_table
 @click.option("--baseline", is_flag=True, help="Also score dead reckoning (odometry and turns, no map).")
 @click.option("--fail-above", type=click.FloatRange(0, 1), default=None, metavar="RATE",
               help="Exit with status 1 when a filter's mean error rate is above RATE (for CI gates).")
-def score(logs, threshold, as_json, as_csv, baseline, fail_above):
+@click.option("--confident", "level", type=click.FloatRange(0, 1), default=CONFIDENT, show_default=True, metavar="LEVEL",
+              help="Confidence at which an estimate is trusted: the calibration's confident and flagged steps.")
+def score(logs, threshold, as_json, as_csv, baseline, fail_above, level):
     """Score the estimates of each LOG against its ground truth.
 
     \b
@@ -32,21 +34,27 @@ def score(logs, threshold, as_json, as_csv, baseline, fail_above):
     """
     if as_json and as_csv:
         raise click.UsageError("--json and --csv exclude each other")
-    doc = score_logs(logs, threshold, baseline)
+    doc = score_logs(logs, threshold, baseline, level)
     if as_json:
         click.echo(json.dumps(doc, indent=2))
     elif as_csv:
         w = csv.writer(sys.stdout, lineterminator="\n")
-        w.writerow(["path", "filter", "steps", "error_rate", "rmse_m", "median_m", "mean_m", "max_m", "first_over_step"])
+        cal_cols = ("brier", "auroc", "confident_steps", "flagged_steps", "error_rate_confident")
+        w.writerow(["path", "filter", "steps", "error_rate", "rmse_m", "median_m", "mean_m", "max_m", "first_over_step",
+                    *cal_cols])
         for r in doc["per_log"]:
             for name, s in r["filters"].items():
+                cal = s.get("calibration") or {}
                 w.writerow([r["path"], name, s["steps"], s["error_rate"], s["rmse_m"], s["median_m"], s["mean_m"], s["max_m"],
-                            "" if s["first_over_step"] is None else s["first_over_step"]])
+                            "" if s["first_over_step"] is None else s["first_over_step"],
+                            *("" if cal.get(k) is None else cal[k] for k in cal_cols)])
     else:
         con = console()
         if len(doc["per_log"]) <= 10:
             con.print(per_log_table(doc))
         con.print(score_table(doc))
+        if any("calibration" in f for f in doc["filters"].values()):
+            con.print(calibration_table(doc))
     if fail_above is not None:
         bad = [n for n, f in doc["filters"].items() if n != BASELINE and f["error_rate_mean"] > fail_above]
         if bad:
