@@ -44,9 +44,9 @@ def main():
 
 
 def _register():
-    from .commands import demo, localize, maps, plot, score, simulate, sweep
+    from .commands import demo, localize, maps, plot, score, simulate, sweep, tune
 
-    for mod in (maps, simulate, localize, score, plot, sweep, demo):
+    for mod in (maps, simulate, localize, score, plot, sweep, tune, demo):
         for cmd in mod.COMMANDS:
             main.add_command(cmd)
 

@@ -208,3 +208,19 @@ def sweep_medians_table(sweep, rows):
                     vals.append("-" if e is None else pct(e["median"]))
             t.add_row(pname if i == 0 else "", c.label, *vals, end_section=i == len(conds) - 1)
     return t
+
+
+def tune_table(history: list, names, tuned: dict, filter_name: str, params: dict, seconds: float):
+    """Each round of Viterbi training (flows.tune), then what was tuned and the filter's parameters with it."""
+    t = Table(title=f"tune: Viterbi training, {len(history)} round(s), {seconds:.0f} s", title_justify="left")
+    for col in ("round", *names, "path log-lik.", "links", "turns", "passages", "ambiguous", "moved"):
+        t.add_column(col, justify="right")
+    for row in history:
+        t.add_row(str(row["round"]), *(f"{row[k]:.4g}" for k in names), f"{row['path_log_likelihood']:,.1f}",
+                  f"{row['links']:,}", f"{row['turns']:,}", f"{row['passages']:,}", f"{row['ambiguous']:,}",
+                  pct(row["moved"]))
+    t.add_row("tuned", *(f"{tuned[k]:.4g}" for k in names), "", "", "", "", "", "", style="bold")
+    shown = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in params.items())
+    t.caption = f"{filter_name} filter with it: {shown}"
+    t.caption_justify = "left"
+    return t

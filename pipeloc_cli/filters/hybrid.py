@@ -468,7 +468,7 @@ class HybridFilter:
         step_std = noise.std(self.sigma_psi, self.step_dx, self.std_reading)
         rows, prob = informed_nodes(self.map, distance, step_std * math.sqrt(max(steps, 1)) + 1.0,
                                     prev_turn, self.turn_kernel_std(prev_turn) if prev_turn is not None else 1.0,
-                                    turn, self.turn_kernel_std(turn))
+                                    turn, self.turn_kernel_std(turn), self.beta_p)
         n = int(round(share * self.n_particles))
         if n == 0 or len(rows) == 0:
             return

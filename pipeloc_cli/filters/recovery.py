@@ -74,9 +74,12 @@ def _turn_kernel(hout, arr_rows, exit_rows, turn, rho):
     return np.exp(-0.5 * np.square(delta / rho))
 
 
-def informed_nodes(hmap, distance: float, distance_std: float, turn_prev, rho_prev: float, turn: float, rho: float):
+def informed_nodes(hmap, distance: float, distance_std: float, turn_prev, rho_prev: float, turn: float, rho: float,
+                   false_rate: float = 0.0):
     """(node state rows, probabilities): where to inject (module docstring). ``turn_prev`` None: no previous
-    detection (only the turn just measured then counts, and every link's length fits)."""
+    detection (only the turn just measured then counts, and every link's length fits). ``false_rate``: the
+    detector's beta_p; the previous detection is then a false one with that probability, and its two terms
+    are mixed with a uniform term in that proportion."""
     m = hmap
     L = m.n_links
     slot = m.link_end_slot
@@ -99,7 +102,7 @@ def informed_nodes(hmap, distance: float, distance_std: float, turn_prev, rho_pr
         k[ok] = _turn_kernel(hout, arr[ok], start[owner][ok], turn_prev, rho_prev)
         best = np.zeros(2 * L)
         np.maximum.at(best, owner, k)
-        score = score * best
+        score = (1.0 - false_rate) * score * best + false_rate
     # the turn just measured: arriving by the end row, leaving by each other row of the end node
     n1 = row_node[end]
     d1 = deg[n1]

@@ -68,6 +68,7 @@ class GridSmoother:
         self.checkpoints = {0: f.belief}  # k -> A[k]
         self.window: deque = deque()  # lag mode: (t, A[t], A[t + 1], m_t)
         self._before = f.belief
+        self.path = None
 
     # ---------------------------------------------------------------- record
     def record(self, t: int, m: Measurement) -> list:
@@ -177,6 +178,7 @@ class GridSmoother:
                 w = f.operator(here, self.meas[t + 1]).adjoint(_one_hot(path[t + 1]))
                 cand = Belief(here.cells, here.p * w[0], here.rows, here.q * w[1])
                 path[t] = _argmax(cand if cand.total > 0 else here)
+        self.path = path  # the states: ("cell", global cell id) or ("row", node-state row), for pipeloc tune
         return [("viterbi", t, f.estimate(_one_hot(state))) for t, state in enumerate(path)]
 
 
