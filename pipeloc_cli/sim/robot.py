@@ -39,6 +39,7 @@ import math
 import weakref
 from bisect import bisect_right
 from collections.abc import Iterator
+from typing import NamedTuple
 
 import numpy as np
 
@@ -165,12 +166,17 @@ def draw_start(true_map: HybridMap, scenario: dict, rng: np.random.Generator) ->
 
 # ---------------------------------------------------------------------- run
 def run(
-    true_map: HybridMap, scenario: dict, rng: np.random.Generator, steps: int, start: HybridPose
+    true_map: HybridMap, scenario: dict, rng: np.random.Generator, steps: int, start: HybridPose,
+    trace: bool = False,
 ) -> Iterator[tuple[dict, dict]]:
     """Simulate ``steps`` time steps from ``start`` -> iterator of (measurement, truth), t = 1..steps.
 
     See docs/log-format.md for the two dicts. ``start`` may be in a link
     (d = +-1) or at a node leaving by incidence d = +k.
+
+    With ``trace`` each step also yields a :class:`Trace`, the path of the
+    step in detail, from which raw sensor streams are made (sim/sensors.py).
+    Tracing draws no random number: the measurements and truths are the same.
     """
     g = _geometry(true_map)
     if start.is_node:
@@ -185,10 +191,26 @@ def run(
         if not (0 <= l < true_map.n_links) or d not in (1, -1) or not (0.0 <= x <= g.length[l]):
             raise ValueError(f"start pose {start} is not in the map")
     p = dict(scenario["robot"], noise_reading=scenario["noise_reading"])
-    return _steps(g, p, rng, int(steps), l, x, d)
+    return _steps(g, p, rng, int(steps), l, x, d, bool(trace))
 
 
-def _steps(g: _Geometry, p: dict, rng, steps, l, x, d):
+class Trace(NamedTuple):
+    """One step's path in detail: what the step's measurement and truth sum up.
+
+    ``pieces``: the stretches of link driven, in order, ``(link, x_from, x_to, d)``.
+    ``headings``: every change of heading passed while moving, in order,
+    ``(s, kind, dtheta)``: ``s`` the true distance from the step's start,
+    ``kind`` ``"bend"`` (a polyline vertex; ``dtheta`` as the gyro measured
+    it, eq. 5, the terms of the step's ``bend``) or ``"missed"`` (a node
+    passed undetected; ``dtheta`` the true turn there, which the log does not
+    measure, D6). The turn at a detected node is the measurement's ``turn``.
+    """
+
+    pieces: list
+    headings: list
+
+
+def _steps(g: _Geometry, p: dict, rng, steps, l, x, d, trace=False):
     dx = float(p["dx"])
     gaussian = p["motion_noise"] == "gaussian"
     as_std = noise.is_std(p["noise_reading"])
@@ -227,11 +249,16 @@ def _steps(g: _Geometry, p: dict, rng, steps, l, x, d):
         bend = 0.0
         passed = 0  # nodes passed undetected
         stop = -1  # CSR slot the robot leaves a detected node by
+        if trace:
+            pieces, headings = [], []
         while True:
             L = length[l]
             r = L - x if d > 0 else x
             end = remaining < r
             x1 = (x + remaining if d > 0 else x - remaining) if end else (L if d > 0 else 0.0)
+            if trace:
+                pieces.append((l, x, x1, d))
+                done = s - remaining
             vx = vxs[l]
             if len(vx) > 2:  # polyline vertices passed: each bend measured (D9)
                 lo, hi = (x, x1) if d > 0 else (x1, x)
@@ -239,7 +266,10 @@ def _steps(g: _Geometry, p: dict, rng, steps, l, x, d):
                 b = min(bisect_right(vx, hi), len(vx) - 1)
                 bl = bends[l]
                 for k in range(a, b):
-                    bend += gyro(bl[k - 1] if d > 0 else -bl[k - 1])
+                    measured = gyro(bl[k - 1] if d > 0 else -bl[k - 1])
+                    bend += measured
+                    if trace:
+                        headings.append((done + abs(vx[k] - x), "bend", measured))
             if end:
                 x = x1
                 break
@@ -271,6 +301,9 @@ def _steps(g: _Geometry, p: dict, rng, steps, l, x, d):
                 stop = new
                 break
             passed += 1
+            if trace:
+                true_turn = PI if new == arrive else _wrap(heading_out[new] - h_arr)
+                headings.append((s - remaining, "missed", true_turn))
             if passed > _MAX_NODES_PER_STEP:
                 raise RuntimeError("robot passed too many nodes in one step (zero-length cycle with beta_n = 1?)")
 
@@ -305,4 +338,7 @@ def _steps(g: _Geometry, p: dict, rng, steps, l, x, d):
                 "gx": gx, "gy": gy, "theta": theta, "event": event, "distance": s,
                 "missed": passed,
             }  # fmt: skip
-        yield meas, truth
+        if trace:
+            yield meas, truth, Trace(pieces, headings)
+        else:
+            yield meas, truth
