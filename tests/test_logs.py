@@ -325,7 +325,10 @@ def test_other_mcap_and_other_version():
         open_log(io.BytesIO(plain_mcap(None, attach=False)))
     with pytest.raises(InputError, match="not a pipeloc log"):
         open_log(io.BytesIO(plain_mcap({"format": "something-else"})))
-    with pytest.raises(InputError, match="log format version 2 is not supported"):
+    with pytest.raises(InputError, match="log format version 3 is not supported"):
+        open_log(io.BytesIO(plain_mcap({"format": "pipeloc-log", "format_version": 3})))
+    # Version 2 is the recording's clock: it says so in its metadata, or it is no pipeloc log.
+    with pytest.raises(InputError, match="format version 2 with time_base None"):
         open_log(io.BytesIO(plain_mcap({"format": "pipeloc-log", "format_version": 2})))
 
 

@@ -92,7 +92,8 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
         for step, estimates in filtering.track(runs, reader.steps(), step_measurement):
             if n_steps == 0:  # messages at time 0 are read with the first step
                 copy_preamble()
-            w.write_step(step.measurement, step.truth)
+            w.copy_raw(step.leading)  # a recording's own topics, logged since the step before
+            w.write_step(step.measurement, step.truth, step.time_ns)
             w.copy_raw([r for r in step.raw if not r.topic.startswith(replaced)])
             for fname, est in estimates.items():
                 parts = runs[fname].particles_xyt(spec.particles_topic) if spec.particles_topic else None
@@ -102,6 +103,7 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
                 progress(n_steps, total)
         if n_steps == 0:
             copy_preamble()
+        w.copy_raw(reader.trailer)
     if progress is not None:
         progress(n_steps, n_steps)
     return {"steps": n_steps, "filters": {fname: {"recoveries": int(f.n_recoveries)} for fname, f in runs.items()}}

@@ -18,8 +18,12 @@ from ..network.mapfile import map_from_bytes, map_hash
 from . import schema as S
 
 
-def _stamp(step: int) -> dict:
-    return {"sec": int(step), "nsec": 0}
+def _stamp(step: int, stamp_ns: int | None = None) -> dict:
+    """A Foxglove time: step seconds on the step clock, or ``stamp_ns`` on a recording's clock."""
+    if stamp_ns is None:
+        return {"sec": int(step), "nsec": 0}
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
 
 
 def _quat_z(theta: float) -> dict:
@@ -28,16 +32,16 @@ def _quat_z(theta: float) -> dict:
     return {"x": 0.0, "y": 0.0, "z": math.sin(h), "w": math.cos(h)}
 
 
-def pose_in_frame(step: int, gx: float, gy: float, theta: float) -> dict:
-    """A foxglove.PoseInFrame in frame "map" at step ``step``."""
+def pose_in_frame(step: int, gx: float, gy: float, theta: float, stamp_ns: int | None = None) -> dict:
+    """A foxglove.PoseInFrame in frame "map" at step ``step`` (or at ``stamp_ns``, a recording's time)."""
     return {
-        "timestamp": _stamp(step),
+        "timestamp": _stamp(step, stamp_ns),
         "frame_id": S.FRAME_ID,
         "pose": {"position": {"x": float(gx), "y": float(gy), "z": 0.0}, "orientation": _quat_z(theta)},
     }
 
 
-def pose_in_frame_json(step: int, gx: float, gy: float, theta: float) -> str:
+def pose_in_frame_json(step: int, gx: float, gy: float, theta: float, stamp_ns: int | None = None) -> str:
     """pose_in_frame encoded by a template: the same bytes as dumps(), a quarter of the time.
 
     Written with every truth and estimate, it is the hottest message of a log.
@@ -45,13 +49,14 @@ def pose_in_frame_json(step: int, gx: float, gy: float, theta: float) -> str:
     x, y, h = float(gx), float(gy), 0.5 * float(theta)
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(h)):
         raise ValueError(f"non-finite pose ({gx}, {gy}, {theta})")
+    ts = _stamp(step, stamp_ns)
     return (
         f'{{"frame_id":"{S.FRAME_ID}","pose":{{"orientation":{{"w":{math.cos(h)!r},"x":0.0,"y":0.0,"z":{math.sin(h)!r}}},'
-        f'"position":{{"x":{x!r},"y":{y!r},"z":0.0}}}},"timestamp":{{"nsec":0,"sec":{int(step)}}}}}'
+        f'"position":{{"x":{x!r},"y":{y!r},"z":0.0}}}},"timestamp":{{"nsec":{ts["nsec"]},"sec":{ts["sec"]}}}}}'
     )
 
 
-def poses_in_frame_json(step: int, xyt: np.ndarray) -> str:
+def poses_in_frame_json(step: int, xyt: np.ndarray, stamp_ns: int | None = None) -> str:
     """A foxglove.PosesInFrame of particles (M, 3) [x, y, theta], encoded directly.
 
     Built by a template rather than dicts: it is the one message whose size
@@ -66,7 +71,8 @@ def poses_in_frame_json(step: int, xyt: np.ndarray) -> str:
         f'{{"orientation":{{"w":{w!r},"x":0.0,"y":0.0,"z":{z!r}}},"position":{{"x":{x!r},"y":{y!r},"z":0.0}}}}'
         for x, y, w, z in cols
     )
-    return f'{{"frame_id":"{S.FRAME_ID}","poses":[{poses}],"timestamp":{{"nsec":0,"sec":{int(step)}}}}}'
+    ts = _stamp(step, stamp_ns)
+    return f'{{"frame_id":"{S.FRAME_ID}","poses":[{poses}],"timestamp":{{"nsec":{ts["nsec"]},"sec":{ts["sec"]}}}}}'
 
 
 _MAP_COLORS = {
@@ -75,7 +81,7 @@ _MAP_COLORS = {
 }
 
 
-def scene_update(hmap, entity_id: str, map_hash_str: str = "") -> dict:
+def scene_update(hmap, entity_id: str, map_hash_str: str = "", stamp_ns: int = 0) -> dict:
     """A foxglove.SceneUpdate drawing every link polyline as one LINE_LIST primitive.
 
     Kept compact: vertices are rounded to the millimetre (the exact map is
@@ -103,7 +109,7 @@ def scene_update(hmap, entity_id: str, map_hash_str: str = "") -> dict:
         "indices": idx.tolist(),
     }
     entity = {
-        "timestamp": _stamp(0),
+        "timestamp": _stamp(0, stamp_ns),
         "frame_id": S.FRAME_ID,
         "id": entity_id,
         "lifetime": {"sec": 0, "nsec": 0},
@@ -122,6 +128,7 @@ def scene_update(hmap, entity_id: str, map_hash_str: str = "") -> dict:
 
 
 @lru_cache(maxsize=4)
-def scene_bytes(map_bytes: bytes, entity_id: str) -> bytes:
+def scene_bytes(map_bytes: bytes, entity_id: str, stamp_ns: int = 0) -> bytes:
     # Cached: every trajectory of a simulate run draws the same two maps.
-    return S.dumps(scene_update(map_from_bytes(map_bytes, entity_id + ".map"), entity_id, map_hash(map_bytes))).encode()
+    hmap = map_from_bytes(map_bytes, entity_id + ".map")
+    return S.dumps(scene_update(hmap, entity_id, map_hash(map_bytes), stamp_ns)).encode()

@@ -19,13 +19,14 @@ from typing import Iterator
 
 from mcap.exceptions import InvalidMagic
 from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader
+from mcap.stream_reader import CRCValidationError
 
 from ..errors import InputError, TruncatedLogError
 from ..io import open_input
 from ..network.mapfile import map_from_bytes, map_hash
 from ..network.model import HybridPose
 from . import schema as S
+from .records import ShortRead, StrictSource, strict_records
 
 
 def _finite(v) -> bool:
@@ -65,6 +66,9 @@ class Step:
     ``raw`` holds every message of the step that write_step does not make
     again from the measurement and truth: estimates (also decoded in
     ``estimates``), their Foxglove poses and particles, unknown topics.
+    ``time_ns`` is the step's log time; on a recording's clock, ``leading``
+    holds the other messages logged after the step before and up to this
+    step's time (a recording's own topics), to be written before the step.
     """
 
     step: int
@@ -72,33 +76,8 @@ class Step:
     truth: dict | None = None
     estimates: dict = field(default_factory=dict)
     raw: list = field(default_factory=list)
-
-
-class _ShortRead(Exception):
-    pass
-
-
-class _StrictSource:
-    """Reads exactly n bytes or raises _ShortRead: a cut-off log never parses as short records."""
-
-    def __init__(self, stream):
-        self._stream = stream
-        self.count = 0  # bytes read so far
-
-    def read(self, n: int) -> bytes:
-        data = self._stream.read(n) or b""
-        if len(data) != n:
-            parts, got = [data], len(data)
-            while got < n:
-                more = self._stream.read(n - got)
-                if not more:
-                    self.count += got
-                    raise _ShortRead()
-                parts.append(more)
-                got += len(more)
-            data = b"".join(parts)
-        self.count += n
-        return data
+    time_ns: int = 0  # the step's log_time
+    leading: list = field(default_factory=list)  # on a recording's clock: messages logged since the step before
 
 
 _K_SKIP, _K_MEAS, _K_TRUTH, _K_EST, _K_RAW = range(5)
@@ -126,11 +105,17 @@ class LogReader:
             if name is None:
                 name = "<stdin>" if source is getattr(sys.stdin, "buffer", None) else str(getattr(source, "name", "<stream>"))
         self.path = name
-        self._source = _StrictSource(stream)
-        self._records = StreamReader(self._source, validate_crcs=True, record_size_limit=2**31).records
+        self._source = StrictSource(stream)
+        self._records = strict_records(self._source)
         self._complete = 0
         self._iterated = False
-        self.preamble: list[RawMessage] = []  # messages at time 0 other than the maps
+        self.time_origin: int | None = None  # the origin of a recording's clock (format version 2); None: step clock
+        self.preamble: list[RawMessage] = []  # messages at time 0 (the time origin) other than the maps
+        self.trailer: list[RawMessage] = []  # on a recording's clock: messages logged after the last step
+        self._cur: Step | None = None
+        self._pending: list[RawMessage] = []
+        self._last_ns: int | None = None
+        self._last_step_no = 0
         self._true_map = self._believed_map = None
         try:
             self._read_head()
@@ -144,7 +129,7 @@ class LogReader:
             return next(self._records)
         except StopIteration:
             raise self._truncated() from None
-        except _ShortRead:
+        except ShortRead:
             if first and self._source.count < 8:  # not even the magic
                 what = "empty file" if self._source.count == 0 else "too short"
                 raise InputError(f"not an MCAP file ({what})", self.path) from None
@@ -194,11 +179,18 @@ class LogReader:
         if not isinstance(doc, dict) or doc.get("format") != S.LOG_FORMAT:
             raise InputError("not a pipeloc log (metadata format is not pipeloc-log)", self.path)
         v = doc.get("format_version")
-        if v != S.LOG_FORMAT_VERSION:
-            raise InputError(
-                f"log format version {v!r} is not supported (this pipeloc reads version {S.LOG_FORMAT_VERSION})",
-                self.path,
-            )
+        if isinstance(v, bool) or v not in S.LOG_FORMAT_VERSIONS:
+            versions = " and ".join(str(x) for x in S.LOG_FORMAT_VERSIONS)
+            raise InputError(f"log format version {v!r} is not supported (this pipeloc reads versions {versions})",
+                             self.path)
+        origin = doc.get("time_origin_ns")
+        recording = doc.get("time_base") == S.TIME_BASE_RECORDING
+        if (v == S.LOG_FORMAT_VERSION_RECORDING) != recording or (
+            recording and (isinstance(origin, bool) or not isinstance(origin, int) or origin < 0)
+        ):
+            raise InputError(f"not a pipeloc log (format version {v} with time_base {doc.get('time_base')!r} "
+                             f"and time_origin_ns {origin!r})", self.path)
+        self.time_origin = origin if recording else None
         return doc
 
     # ---------------------------------------------------------------- maps
@@ -249,7 +241,7 @@ class LogReader:
         self._iterated = True
         schemas: dict[int, Schema] = {}
         channels: dict[int, tuple] = {}
-        cur: Step | None = None
+        group = self._group_steps if self.time_origin is None else self._group_recording
         ended = False
         try:
             while True:
@@ -258,31 +250,9 @@ class LogReader:
                     ch = channels.get(rec.channel_id)
                     if ch is None:
                         raise InputError(f"corrupt log: message on unknown channel {rec.channel_id}", self.path)
-                    kind, topic, arg = ch
-                    t, rem = divmod(rec.log_time, S.NS_PER_STEP)
-                    if rem:
-                        raise InputError(f"{topic}: log_time {rec.log_time} ns is not a whole step", self.path)
-                    if t == 0:
-                        if cur is not None:
-                            raise InputError(f"messages out of order: {topic} at time 0 after step {cur.step}", self.path)
-                        if kind != _K_SKIP:
-                            self.preamble.append(self._raw(arg, rec))
-                        continue
-                    if cur is None or t != cur.step:
-                        if cur is not None:
-                            if t < cur.step:
-                                raise InputError(f"messages out of order: step {t} after step {cur.step}", self.path)
-                            yield self._finish_step(cur)
-                        cur = Step(t)
-                    if kind == _K_MEAS:
-                        cur.measurement = self._decode(rec, topic, t, _MEAS_FIELDS)
-                    elif kind == _K_TRUTH:
-                        cur.truth = self._decode(rec, topic, t, _POSE_FIELDS)
-                    elif kind == _K_EST:
-                        cur.estimates[arg[1]] = self._decode(rec, topic, t, _POSE_FIELDS)
-                        cur.raw.append(self._raw(arg[0], rec))
-                    elif kind == _K_RAW:
-                        cur.raw.append(self._raw(arg, rec))
+                    done = group(*ch, rec)
+                    if done is not None:
+                        yield done
                 elif isinstance(rec, Channel):
                     sch = schemas.get(rec.schema_id)
                     channels[rec.id] = self._classify(rec, sch)
@@ -290,9 +260,10 @@ class LogReader:
                     schemas[rec.id] = rec
                 elif isinstance(rec, DataEnd):
                     ended = True
-                    if cur is not None:
-                        yield self._finish_step(cur)
-                        cur = None
+                    if self._cur is not None:
+                        done, self._cur = self._cur, None
+                        yield self._finish_step(done)
+                    self.trailer, self._pending = self._pending, []
                 elif isinstance(rec, Footer):
                     if not ended:
                         raise InputError("corrupt log: footer without data end", self.path)
@@ -301,11 +272,75 @@ class LogReader:
                         next(self._records)
                     except StopIteration:
                         pass
-                    except (_ShortRead, InvalidMagic):
+                    except (ShortRead, InvalidMagic):
                         raise self._truncated() from None
                     return
         finally:
             self.close()
+
+    def _add(self, cur: Step, kind, topic, arg, rec) -> None:
+        if kind == _K_TRUTH:
+            cur.truth = self._decode(rec, topic, cur.step, _POSE_FIELDS)
+        elif kind == _K_EST:
+            cur.estimates[arg[1]] = self._decode(rec, topic, cur.step, _POSE_FIELDS)
+            cur.raw.append(self._raw(arg[0], rec))
+        elif kind == _K_RAW:
+            cur.raw.append(self._raw(arg, rec))
+
+    def _group_steps(self, kind, topic, arg, rec) -> Step | None:
+        """The step clock: a message belongs to step log_time / NS_PER_STEP. Returns a finished step."""
+        t, rem = divmod(rec.log_time, S.NS_PER_STEP)
+        if rem:
+            raise InputError(f"{topic}: log_time {rec.log_time} ns is not a whole step", self.path)
+        cur, done = self._cur, None
+        if t == 0:
+            if cur is not None:
+                raise InputError(f"messages out of order: {topic} at time 0 after step {cur.step}", self.path)
+            if kind != _K_SKIP:
+                self.preamble.append(self._raw(arg, rec))
+            return None
+        if cur is None or t != cur.step:
+            if cur is not None:
+                if t < cur.step:
+                    raise InputError(f"messages out of order: step {t} after step {cur.step}", self.path)
+                done = self._finish_step(cur)
+            cur = self._cur = Step(t, time_ns=t * S.NS_PER_STEP)
+        if kind == _K_MEAS:
+            cur.measurement = self._decode(rec, topic, t, _MEAS_FIELDS)
+        else:
+            self._add(cur, kind, topic, arg, rec)
+        return done
+
+    def _group_recording(self, kind, topic, arg, rec) -> Step | None:
+        """A recording's clock: a step begins with its measurement; the messages logged since the
+        step before lead into it (``leading``). Returns a finished step."""
+        T, cur, done = rec.log_time, self._cur, None
+        if cur is not None and T > cur.time_ns:  # nothing more can come at the step's time
+            done, cur = self._finish_step(cur), None
+            self._cur = None
+        last = self._last_ns
+        if kind == _K_MEAS:
+            if last is not None and T <= last:
+                raise InputError(f"messages out of order: a measurement at {T} ns after a step at {last} ns", self.path)
+            doc = self._decode(rec, topic, None, _MEAS_FIELDS)
+            t = doc["step"]
+            prev = self._last_step_no
+            if isinstance(t, bool) or not isinstance(t, int) or t <= prev:
+                raise InputError(f"{topic} at {T} ns: step {t!r} does not follow step {prev}", self.path)
+            self._cur = Step(t, measurement=doc, time_ns=T, leading=self._pending)
+            self._pending, self._last_ns, self._last_step_no = [], T, t
+        elif cur is not None:  # at the step's own time
+            self._add(cur, kind, topic, arg, rec)
+        elif last is None and T <= self.time_origin:
+            if kind != _K_SKIP:
+                self.preamble.append(self._raw(arg, rec))
+        elif last is not None and T <= last:
+            raise InputError(f"messages out of order: {topic} at {T} ns after the step at {last} ns", self.path)
+        elif kind in (_K_TRUTH, _K_EST):
+            raise InputError(f"{topic} at {T} ns has no measurement at its time", self.path)
+        elif kind == _K_RAW:
+            self._pending.append(self._raw(arg, rec))
+        return done
 
     def _classify(self, ch: Channel, sch: Schema | None):
         chan = (
@@ -331,11 +366,14 @@ class LogReader:
         topic, sname, senc, sdata, menc = chan
         return RawMessage(topic, sname, senc, sdata, menc, rec.log_time, rec.data)
 
-    def _decode(self, rec: Message, topic: str, t: int, fields: dict) -> dict:
+    def _decode(self, rec: Message, topic: str, t: int | None, fields: dict) -> dict:
+        """A message of step t (None: the step is the message's own ``step``), its key fields checked."""
         try:
             doc = json.loads(rec.data)
         except (json.JSONDecodeError, UnicodeDecodeError):
             raise InputError(f"step {t}: message on {topic} is not valid JSON", self.path) from None
+        if t is None and isinstance(doc, dict):
+            t = doc.get("step")
         if not isinstance(doc, dict) or doc.get("step") != t:
             raise InputError(f"step {t}: message on {topic} does not belong to step {t}", self.path)
         # The fields the filters and the scoring read: checked here, so a corrupt log is one line.

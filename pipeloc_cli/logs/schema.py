@@ -7,7 +7,10 @@ names and schemas that the writer and the reader share.
 
 Time base: a synthetic clock of one second per time step. The messages of
 step ``t`` have ``log_time = t * NS_PER_STEP``; the maps are published at
-time 0, before step 1.
+time 0, before step 1. A log made from a recording (``pipeloc import-log``)
+keeps the recording's clock instead: format version 2, metadata
+``time_base: recording`` and ``time_origin_ns``, each step at its own time
+(docs/log-format.md, "Time base").
 """
 
 from __future__ import annotations
@@ -18,7 +21,10 @@ from functools import cache
 from importlib import resources
 
 LOG_FORMAT = "pipeloc-log"
-LOG_FORMAT_VERSION = 1
+LOG_FORMAT_VERSION = 1  # the step clock: log_time = step * NS_PER_STEP
+LOG_FORMAT_VERSION_RECORDING = 2  # a recording's clock: version 1 plus time_base / time_origin_ns
+LOG_FORMAT_VERSIONS = (LOG_FORMAT_VERSION, LOG_FORMAT_VERSION_RECORDING)
+TIME_BASE_RECORDING = "recording"  # metadata time_base of a version 2 log
 
 NS_PER_STEP = 1_000_000_000
 FRAME_ID = "map"

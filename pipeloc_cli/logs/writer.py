@@ -7,6 +7,10 @@ into zstd-compressed chunks: memory stays constant however long the log.
 
 Bytes are deterministic: no wall clock (attachment times are 0), JSON with
 sorted keys and ``repr`` floats, the same chunking for the same messages.
+
+Metadata ``time_base: recording`` (with ``time_origin_ns``) writes a log on
+a recording's clock, format version 2: the maps at the origin, each step at
+the time the caller gives (docs/log-format.md, "Time base").
 """
 
 from __future__ import annotations
@@ -54,11 +58,22 @@ class _CountingSink:
         self._stream.flush()
 
 
+def recording_origin(metadata: dict) -> int | None:
+    """The origin (ns) of a log on a recording's clock, None for the step clock."""
+    if metadata.get("time_base") != S.TIME_BASE_RECORDING:
+        return None
+    origin = metadata.get("time_origin_ns")
+    if isinstance(origin, bool) or not isinstance(origin, int) or origin < 0:
+        raise ValueError(f"time_origin_ns must be a non-negative integer, got {origin!r}")
+    return origin
+
+
 def log_metadata(metadata: dict, true_map_bytes: bytes, believed_map_bytes: bytes) -> dict:
     """The metadata document of a log: the caller's keys plus format, version and map hashes."""
     doc = dict(metadata)
     doc["format"] = S.LOG_FORMAT
-    doc["format_version"] = S.LOG_FORMAT_VERSION
+    recording = recording_origin(doc) is not None
+    doc["format_version"] = S.LOG_FORMAT_VERSION_RECORDING if recording else S.LOG_FORMAT_VERSION
     doc.setdefault("pipeloc_version", __version__)
     doc["maps"] = {
         "true": {"name": S.TRUE_MAP_NAME, "hash": map_hash(true_map_bytes)},
@@ -90,17 +105,22 @@ class LogWriter:
         self._w = Writer(self._sink, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._w.start(profile="", library=f"pipeloc/{__version__}; {LIBRARY_IDENTIFIER}")
         self.metadata = log_metadata(metadata, true_map_bytes, believed_map_bytes)
+        self._origin = recording_origin(self.metadata)  # None: the step clock
+        self._stamp = self._origin is not None  # Foxglove stamps from the recording's times
+        origin = self._origin or 0
         self._w.add_metadata(S.METADATA_NAME, {S.METADATA_KEY: S.dumps(self.metadata)})
         for name, data in ((S.TRUE_MAP_NAME, true_map_bytes), (S.BELIEVED_MAP_NAME, believed_map_bytes)):
-            self._w.add_attachment(create_time=0, log_time=0, name=name, media_type=S.MAP_MEDIA_TYPE, data=bytes(data))
+            self._w.add_attachment(create_time=0, log_time=origin, name=name, media_type=S.MAP_MEDIA_TYPE,
+                                   data=bytes(data))
         self._schemas: dict[tuple, int] = {}
         self._channels: dict[tuple, int] = {}
         self._seq: dict[int, int] = {}
         self._last_time = 0
         self._last_step = 0
+        self._step_ns = 0
         self._finished = False
-        self._add(S.TOPIC_MAP_TRUE, 0, scene_bytes(bytes(true_map_bytes), "true"))
-        self._add(S.TOPIC_MAP_BELIEVED, 0, scene_bytes(bytes(believed_map_bytes), "believed"))
+        self._add(S.TOPIC_MAP_TRUE, origin, scene_bytes(bytes(true_map_bytes), "true", origin))
+        self._add(S.TOPIC_MAP_BELIEVED, origin, scene_bytes(bytes(believed_map_bytes), "believed", origin))
 
     # ------------------------------------------------------------ plumbing
     def _channel(self, topic, schema_name, schema_encoding=S.SCHEMA_ENCODING, schema_data=None, message_encoding=S.MESSAGE_ENCODING):
@@ -127,28 +147,53 @@ class LogWriter:
         self._w.add_message(channel_id=cid, log_time=log_time, data=data, publish_time=log_time, sequence=seq & 0xFFFFFFFF)
 
     # ------------------------------------------------------------- public
-    def write_step(self, measurement: dict, truth: dict | None = None) -> None:
-        """One time step: the measurement, and the ground truth (and its Foxglove pose) when known."""
+    def write_step(self, measurement: dict, truth: dict | None = None, time_ns: int | None = None) -> None:
+        """One time step: the measurement, and the ground truth (and its Foxglove pose) when known.
+
+        ``time_ns`` is the step's time on a recording's clock (required
+        there, increasing); on the step clock it is ``step * NS_PER_STEP``.
+        """
         t = int(measurement["step"])
         if t <= self._last_step:
             raise ValueError(f"step {t} written after step {self._last_step}")
-        self._last_step = t
-        ns = t * S.NS_PER_STEP
+        if self._origin is None:
+            ns = t * S.NS_PER_STEP
+            if time_ns is not None and int(time_ns) != ns:
+                raise ValueError(f"step {t} is at {ns} ns on the step clock, not {time_ns}")
+        else:
+            if time_ns is None:
+                raise ValueError("a log on a recording's clock needs each step's time_ns")
+            ns = int(time_ns)
+            if ns < self._origin or (self._last_step and ns <= self._step_ns):
+                raise ValueError(f"step {t} at {ns} ns: step times must increase from time_origin_ns")
+        self._last_step, self._step_ns = t, ns
+        stamp = ns if self._stamp else None
         self._add(S.TOPIC_MEASUREMENT, ns, S.dumps(measurement).encode())
         if truth is not None:
             if int(truth["step"]) != t:
                 raise ValueError(f"truth of step {truth['step']} written with measurement of step {t}")
             self._add(S.TOPIC_TRUTH, ns, S.dumps(truth).encode())
-            self._add(S.TOPIC_TRUTH_POSE, ns, pose_in_frame_json(t, truth["gx"], truth["gy"], truth["theta"]).encode())
+            pose = pose_in_frame_json(t, truth["gx"], truth["gy"], truth["theta"], stamp)
+            self._add(S.TOPIC_TRUTH_POSE, ns, pose.encode())
 
     def write_estimate(self, filter_name: str, step: int, estimate_msg: dict, particles_xyt: np.ndarray | None = None) -> None:
-        """A filter's estimate of step ``step`` (Estimate.to_message), its pose, and optionally its particles."""
-        ns = int(step) * S.NS_PER_STEP
+        """A filter's estimate of step ``step`` (Estimate.to_message), its pose, and optionally its particles.
+
+        On a recording's clock the step must be the one written last (its time is that step's).
+        """
+        if self._origin is None:
+            ns = int(step) * S.NS_PER_STEP
+        elif int(step) == self._last_step:
+            ns = self._step_ns
+        else:
+            raise ValueError(f"estimate of step {step} written after step {self._last_step}")
+        stamp = ns if self._stamp else None
         self._add(S.estimate_topic(filter_name), ns, S.dumps(estimate_msg).encode())
-        pose = pose_in_frame_json(step, estimate_msg["gx"], estimate_msg["gy"], estimate_msg["theta"])
+        pose = pose_in_frame_json(step, estimate_msg["gx"], estimate_msg["gy"], estimate_msg["theta"], stamp)
         self._add(S.estimate_pose_topic(filter_name), ns, pose.encode())
         if particles_xyt is not None:
-            self._add(S.estimate_particles_topic(filter_name), ns, poses_in_frame_json(step, particles_xyt).encode())
+            parts = poses_in_frame_json(step, particles_xyt, stamp)
+            self._add(S.estimate_particles_topic(filter_name), ns, parts.encode())
 
     def copy_raw(self, raw) -> None:
         """Pass messages of an input log through unchanged (Step.raw, LogReader.preamble)."""
