@@ -11,6 +11,11 @@ seeds the user gave:
 - :func:`localize_filter`: filter NAME on a log of seed S and trajectory j
   draws from ``SeedSequence([S, j, crc32(NAME)])``: independent of the robot,
   of the other filters and of the other trajectories of the seed.
+- :func:`sensor_streams`: the raw sensor streams of ``pipeloc simulate --ros2``
+  for trajectory ``j`` of seed S draw what the log does not hold (the gyro's
+  reading of a turn at a node passed undetected) from
+  ``SeedSequence([S, j, crc32("sensor streams")])``, so the robot's own
+  draws, and its log, are those of ``pipeloc simulate``.
 - :func:`sweep_trajectory` and :func:`sweep_filter`: a sweep's trajectory j of
   a condition draws from ``SeedSequence([S, crc32(world), j])``, *world* being
   the canonical text of what the simulation depends on; its filter runs from
@@ -37,6 +42,11 @@ def simulated_trajectory(seed: int, j: int) -> np.random.SeedSequence:
 def localize_filter(seed: int, name: str, trajectory: int = 0) -> np.random.SeedSequence:
     """Filter ``name`` of ``pipeloc localize`` on trajectory ``trajectory`` of seed ``seed``."""
     return np.random.SeedSequence([int(seed), int(trajectory), _crc(name)])
+
+
+def sensor_streams(seed: int, j: int) -> np.random.SeedSequence:
+    """The raw sensor streams of trajectory j of ``pipeloc simulate --ros2`` (beyond what the robot draws)."""
+    return np.random.SeedSequence([int(seed), int(j), _crc("sensor streams")])
 
 
 def sweep_trajectory(seed: int, world_crc: int, j: int) -> np.random.SeedSequence:

@@ -40,13 +40,16 @@ def main():
       pipeloc simulate --map town.map --seed 1 -o run.mcap
       pipeloc localize run.mcap --filter hybrid -o run.est.mcap
       pipeloc score run.est.mcap
+    A ROS 2 robot's bag in, ROS 2 messages out (docs/ros2.md):
+      pipeloc import-log bag.mcap --map town.map --odom /odom --detections /det -o run.mcap
+      pipeloc export run.est.mcap --ros2 -o run.ros2.mcap
     """
 
 
 def _register():
-    from .commands import demo, localize, maps, plot, score, simulate, sweep
+    from .commands import demo, export, import_log, localize, maps, plot, score, simulate, sweep
 
-    for mod in (maps, simulate, localize, score, plot, sweep, demo):
+    for mod in (maps, simulate, import_log, localize, score, plot, export, sweep, demo):
         for cmd in mod.COMMANDS:
             main.add_command(cmd)
 

@@ -46,3 +46,13 @@ def filters(default=("hybrid",)):
 def init():
     return click.option("--init", type=click.Choice(INITS), default="known", show_default=True,
                         help="known: start at the log's start pose; global: uniform over the network.")
+
+
+def checked(option: str, value, check):
+    """A number from the command line through its values.py checker; a bad one is a one-line error."""
+    from ..errors import InputError
+
+    try:
+        return check.check(value)
+    except ValueError as e:
+        raise InputError(str(e), option) from None

@@ -39,6 +39,24 @@ def pct(x: float) -> str:
     return f"{100 * x:.1f}%"
 
 
+def duration(s: float) -> str:
+    h, rest = divmod(int(round(s)), 3600)
+    return f"{h} h {rest // 60:02d} min" if h else f"{rest // 60} min {rest % 60:02d} s" if rest >= 60 else f"{s:.1f} s"
+
+
+def utc(ns: int) -> str:
+    import datetime
+
+    return datetime.datetime.fromtimestamp(ns / 1e9, datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
+
+
+def import_summary(d: dict, source: str, output: str) -> str:
+    """One line on what import-log made."""
+    truth = f", {d['truth_steps']:,} with ground truth" if d["truth_steps"] else ", no ground truth"
+    return (f"import-log: {source} -> {output}: {d['steps']:,} steps ({d['nodes']:,} at detected nodes){truth}, "
+            f"{duration(d['duration_s'])} of recording")
+
+
 def length(m: float) -> str:
     return f"{m / 1000:,.2f} km" if m >= 1000 else f"{m:,.1f} m"
 
@@ -103,6 +121,8 @@ def log_summary_table(d: dict):
     t.add_row("format", f"{d.get('format')} v{d.get('format_version')} (pipeloc {d.get('pipeloc_version')})")
     t.add_row("seed / trajectory", f"{num(d.get('seed'), '{}')} / {num(d.get('trajectory'), '{}')}")
     t.add_row("steps", num(d["steps"]))
+    if d.get("time_base") == "recording" and d.get("duration_s") is not None:
+        t.add_row("time", f"the recording's clock: {duration(d['duration_s'])} from {utc(d['start_time_ns'])}")
     t.add_row("distance (true)", num(d["distance_m"], "{:,.1f} m"))
     t.add_row("odometry", num(d["odometry_m"], "{:,.1f} m"))
     t.add_row("nodes passed", num(d["nodes_passed"]))

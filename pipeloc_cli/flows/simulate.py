@@ -5,6 +5,8 @@ so ``traj-0000.mcap`` of any run is the single trajectory of the same seed,
 byte for byte (docs/log-format.md, "Seeds"). The believed map is the eq. 29
 distortion of the true map (the same bytes when ``dx_M = 0``). The sweep
 simulates in memory with :func:`simulate_in_memory`, writing no log.
+:func:`write_bag` writes the same robot as a ROS 2 bag of raw sensor
+streams instead (``simulate --ros2``, docs/ros2.md).
 """
 
 from __future__ import annotations
@@ -19,11 +21,12 @@ from .. import seeds
 from ..errors import ScenarioError
 from ..filters.base import Measurement
 from ..io import atomic_output, check_output, make_output_dir
+from ..logs.schema import dumps
 from ..logs.writer import LogWriter
 from ..network.mapfile import map_from_bytes, map_hash, map_to_bytes, read_map
 from ..network.model import HybridMap, HybridPose
 from ..scenario import load_scenario
-from ..sim import robot
+from ..sim import robot, sensors
 from .parallel import run_parallel
 
 PROGRESS_EVERY = 250  # steps between progress callbacks
@@ -171,3 +174,75 @@ def simulate_in_memory(true_map: HybridMap, scenario: dict, rng: np.random.Gener
         meas.append(Measurement(float(m["dx"]), float(m["bend"]), None if turn is None else float(turn), m["z"] == "node"))
         xy[t] = tr["gx"], tr["gy"]
     return start, meas, xy
+
+
+# ------------------------------------------------------------- ROS 2 bags
+BAG_START_NS = 1_700_000_000 * 1_000_000_000  # the bag's clock starts at 2023-11-14T22:13:20Z
+BAG_TOPICS = {  # topic: message type (docs/ros2.md, "The simulated bag")
+    "/odom": "nav_msgs/msg/Odometry",
+    "/imu": "sensor_msgs/msg/Imu",
+    "/node_detector": "std_msgs/msg/Bool",
+    "/ground_truth/pose": "geometry_msgs/msg/PoseStamped",
+}
+
+
+def start_argument(pose: dict) -> str:
+    """The ``import-log --start LINK:X:D`` of a log's start_pose in a link."""
+    return f"{pose['link_id']}:{float(pose['x'])!r}:{int(pose['d'])}"
+
+
+def bag_streams(world: World, j: int = 0, speed: float = sensors.SPEED):
+    """Trajectory j as raw streams: (start_pose, the robot's steps [(measurement, truth, trace)], Streams)."""
+    sc = world.scenario
+    seed, steps = int(sc["seed"]), int(sc["steps"])
+    rng = seeds.rng(seeds.simulated_trajectory(seed, j))  # the robot's draws are those of its log
+    start = robot.draw_start(world.true_map, sc, rng)
+    run = list(robot.run(world.true_map, sc, rng, steps, start, trace=True))
+    streams = sensors.streams(world.true_map, run, sc, seeds.rng(seeds.sensor_streams(seed, j)), speed, BAG_START_NS)
+    return believed_start_pose(start, world.true_map, world.believed_map), run, streams
+
+
+def write_bag(stream, world: World, j: int = 0, speed: float = sensors.SPEED, progress=None) -> dict:
+    """Trajectory j of the scenario's seed as a ROS 2 bag (one MCAP file, CDR); returns what a user needs next."""
+    from ..logs import ros2
+
+    ros2.require()
+    start_pose, run, st = bag_streams(world, j, speed)
+    sc = world.scenario
+    n = {"odom": len(st.odom_t), "imu": len(st.imu_t), "det": len(st.det_t), "truth": len(st.truth_t)}
+    order = np.argsort(np.concatenate([st.odom_t, st.imu_t, st.det_t, st.truth_t]), kind="stable")
+    kinds = np.repeat(np.arange(4), list(n.values()))[order]
+    first = np.cumsum([0] + list(n.values()))[:-1]
+    w = ros2.BagWriter(stream)
+    w.add_metadata("pipeloc.simulation", {
+        "generator": "pipeloc simulate --ros2", "seed": sc["seed"], "trajectory": j, "steps": len(run),
+        "speed_m_s": speed, "start": start_argument(start_pose), "map_hash": map_hash(world.true_bytes),
+        "topics": dumps(BAG_TOPICS), "scenario": dumps(sc),
+    })  # fmt: skip
+    topics = list(BAG_TOPICS.items())
+    for done, (kind, i) in enumerate(zip(kinds.tolist(), (order - first[kinds]).tolist()), 1):
+        topic, type_name = topics[kind]
+        if kind == 0:
+            t = int(st.odom_t[i])
+            msg = ros2.odometry(t, st.odom_xy[i, 0], st.odom_xy[i, 1], st.odom_yaw[i], st.odom_speed[i], st.odom_rate[i])
+        elif kind == 1:
+            t = int(st.imu_t[i])
+            msg = ros2.imu(t, st.imu_wz[i])
+        elif kind == 2:
+            t = int(st.det_t[i])
+            msg = {"data": bool(st.det_on[i])}
+        else:
+            t = int(st.truth_t[i])
+            msg = ros2.pose_stamped(t, st.truth_xy[i, 0], st.truth_xy[i, 1], st.truth_yaw[i])
+        w.write(topic, type_name, msg, t)
+        if progress is not None and done % 10_000 == 0:
+            progress(done)
+    w.finish()
+    return {"start": start_argument(start_pose), "steps": len(run), "messages": int(len(order)),
+            "duration_s": (int(st.odom_t[-1]) - BAG_START_NS) / 1e9, "topics": dict(BAG_TOPICS)}
+
+
+def simulate_bag_to(output, world: World, speed: float = sensors.SPEED, force: bool = False, progress=None) -> dict:
+    """One trajectory (j = 0) as a ROS 2 bag into a file, atomically."""
+    with atomic_output(output, force) as f:
+        return write_bag(f, world, 0, speed, progress)

@@ -25,6 +25,8 @@ def summarize_log(source) -> dict:
     ``nodes_passed`` counts the nodes the robot reached or passed (detected
     arrivals plus the truth's ``missed`` count); ``detections`` the steps with
     z = node; ``false_positives`` the steps with z = node inside a link;
+    ``time_base`` is ``steps`` (one second per step) or ``recording`` (an
+    imported log: ``start_time_ns`` its origin, ``duration_s`` to the last step);
     ``false_negatives`` the nodes passed undetected (a step can miss several). Ground-truth counts are None for a
     log without truth. Raises TruncatedLogError (naming the complete steps)
     on a log that stops early.
@@ -40,11 +42,12 @@ def summarize_log(source) -> dict:
     missed = 0
     filters: set[str] = set()
     first_step = last_step = None
+    first_ns = last_ns = None
     for st in reader.steps():
         n += 1
         if first_step is None:
-            first_step = st.step
-        last_step = st.step
+            first_step, first_ns = st.step, st.time_ns
+        last_step, last_ns = st.step, st.time_ns
         m = st.measurement
         odometry += float(m.get("dx", 0.0))
         if m.get("z") == "node":
@@ -71,6 +74,10 @@ def summarize_log(source) -> dict:
         "steps": n,
         "first_step": first_step,
         "last_step": last_step,
+        "time_base": "recording" if reader.time_origin is not None else "steps",
+        "start_time_ns": reader.time_origin if reader.time_origin is not None else 0,
+        "end_time_ns": last_ns,
+        "duration_s": None if last_ns is None else (last_ns - (reader.time_origin or 0)) / 1e9,
         "odometry_m": odometry,
         "distance_m": distance if have_truth else None,
         "nodes_passed": events["node"] + missed if have_truth else None,

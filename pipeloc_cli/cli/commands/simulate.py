@@ -9,10 +9,13 @@ import click
 
 from ...errors import InputError
 from ...flows.parallel import sigterm_unwinds
-from ...flows.simulate import load_world, simulate_many, simulate_to, write_trajectory
+from ...flows.simulate import load_world, simulate_bag_to, simulate_many, simulate_to, write_trajectory
 from ...network.bundled import bundled_map
+from ...sim.sensors import SPEED
+from ...values import Number
 from .. import options
 from ..progress import progress_bar
+from ..render import duration, stderr_console
 
 
 @click.command("simulate")
@@ -26,8 +29,12 @@ from ..progress import progress_bar
 @options.overrides("robot.beta_n=0.1")
 @options.workers("Parallel processes for --trajectories (default: number of CPUs).")
 @click.option("-o", "--output", required=True, help="Output .mcap file, - for stdout, or a directory with --trajectories.")
+@click.option("--ros2", is_flag=True, help="Write a ROS 2 bag of raw sensor streams (odometry 20 Hz, IMU 100 Hz, "
+              "node detector, true pose) instead of a log; see docs/ros2.md.")
+@click.option("--speed", default=str(SPEED), show_default=True, metavar="M/S",
+              help="With --ros2: the robot's speed along the pipe.")
 @options.force()
-def simulate(map_path, scenario_path, seed, steps, trajectories, overrides, workers, output, force):
+def simulate(map_path, scenario_path, seed, steps, trajectories, overrides, workers, output, ros2, speed, force):
     """Drive the robot on the map and write its log (MCAP).
 
     \b
@@ -40,11 +47,22 @@ def simulate(map_path, scenario_path, seed, steps, trajectories, overrides, work
       pipeloc simulate --map town.map --seed 1 -o run.mcap
       pipeloc simulate --map town.map --set robot.beta_n=0.1 -o - | pipeloc localize - -o run.est.mcap
       pipeloc simulate --map town.map --trajectories 100 -o runs/
+      pipeloc simulate --map town.map --ros2 --steps 200 -o bag.mcap
     """
     if trajectories is not None and output == "-":
         raise click.UsageError("--trajectories writes files into a directory; -o - is for one trajectory")
+    if ros2 and (trajectories is not None or output == "-"):
+        raise click.UsageError("--ros2 writes one bag into a file")
+    speed = options.checked("--speed", speed, Number(lo=0.0, lo_open=True))
     world = load_world(bundled_map() if map_path is None else map_path, scenario_path, overrides, seed, steps)
     n_steps = int(world.scenario["steps"])
+    if ros2:
+        with sigterm_unwinds(), progress_bar(None, "simulate --ros2") as cb:
+            d = simulate_bag_to(output, world, speed, force, progress=cb)
+        stderr_console().print(
+            f"simulate --ros2: {output}: {d['messages']:,} messages, {duration(d['duration_s'])} of recording; "
+            f"the robot starts at --start {d['start']}", highlight=False, soft_wrap=True)
+        return
     with sigterm_unwinds():
         if trajectories is not None:
             with progress_bar(trajectories, "simulate") as cb:
