@@ -186,4 +186,5 @@ def test_invariants(legs, dx, debounce):
         head_t, head_psi = streams[2], streams[3]
         at_end = float(np.interp((steps[-1].time_ns - T0) / NS, (head_t - T0) / NS, head_psi))
         heading = sum(s.bend for s in steps) + sum(s.turn for s in steps if s.z_node)
-        assert heading == pytest.approx(at_end - head_psi[0], abs=1e-9)
+        rate = max(abs(b - a) / (u - t) for a, b, t, u in zip(m.h, m.h[1:], m.t, m.t[1:]))
+        assert heading == pytest.approx(at_end - head_psi[0], abs=1e-9 + rate * 1e-9)  # step times are whole ns
