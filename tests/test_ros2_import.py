@@ -353,3 +353,9 @@ def test_the_ros2_extra_named_when_missing(rec, tmp_path, monkeypatch):
                  ("simulate", "--ros2", "--steps", 3, "-o", tmp_path / "y.mcap")):
         assert "pip install 'pipeloc[ros2]'" in one_line_error(cli(*args))
     assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "y.mcap").exists()
+
+
+def test_a_bag_given_where_a_log_is_expected(rec):
+    for cmd in ("info", "score"):
+        line = one_line_error(cli(cmd, rec["bag"]))
+        assert "it is a ROS 2 bag: pipeloc import-log makes a log of it" in line

@@ -151,6 +151,7 @@ class LogReader:
         if not isinstance(rec, Header):
             raise InputError("not an MCAP file (no header)", self.path)
         meta, maps = None, {}
+        hint = "; it is a ROS 2 bag: pipeloc import-log makes a log of it" if rec.profile == "ros2" else ""
         while meta is None or len(maps) < 2:
             rec = self._next()
             if isinstance(rec, Metadata):
@@ -161,7 +162,7 @@ class LogReader:
                     maps.setdefault(rec.name, rec.data)
             elif isinstance(rec, (Schema, Channel, Message, DataEnd, Footer)):
                 what = "pipeloc metadata" if meta is None else "map attachments"
-                raise InputError(f"not a pipeloc log (no {what} before the first message)", self.path)
+                raise InputError(f"not a pipeloc log (no {what} before the first message){hint}", self.path)
         self.metadata = meta
         self.true_map_bytes = maps[S.TRUE_MAP_NAME]
         self.believed_map_bytes = maps[S.BELIEVED_MAP_NAME]
