@@ -359,3 +359,20 @@ def test_a_bag_given_where_a_log_is_expected(rec):
     for cmd in ("info", "score"):
         line = one_line_error(cli(cmd, rec["bag"]))
         assert "it is a ROS 2 bag: pipeloc import-log makes a log of it" in line
+
+
+def test_same_input_same_bytes(rec, tmp_path):
+    """simulate --ros2, import-log and export --ros2 are deterministic: the same bytes every time."""
+    def twice(make):
+        a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+        make(a)
+        make(b)
+        return a.read_bytes() == b.read_bytes()
+
+    assert twice(lambda p: ok("simulate", "--ros2", "--steps", 4, "--seed", 5, "--speed", 10, "-o", p, "--force"))
+    assert twice(lambda p: run_import(rec, p, "--imu", "/imu", "--truth", "/truth", "--keep-topics"))
+    log = tmp_path / "log.mcap"
+    run_import(rec, log, "--truth", "/truth", "--start", "a:70:1")
+    est = tmp_path / "est.mcap"
+    ok("localize", log, "-o", est)
+    assert twice(lambda p: ok("export", est, "--ros2", "-o", p, "--force"))
