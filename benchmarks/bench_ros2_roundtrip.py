@@ -75,18 +75,18 @@ def one(ctx, j: int) -> dict:
     world = load_world(ctx["map"], None, ctx["overrides"], seed, ctx["steps"])
     native, bag = io.BytesIO(), io.BytesIO()
     write_trajectory(native, world, 0)
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds of this worker: what the machine's other load does not change
     info = write_bag(bag, world, 0, ctx["speed"])
-    t_write = time.perf_counter() - t0
+    t_write = time.process_time() - t0
     start = start_argument(open_log(io.BytesIO(native.getvalue())).metadata["start_pose"])
     tmp = Path(ctx["tmp"]) / f"bag-{seed}.mcap"
     tmp.write_bytes(bag.getvalue())
     spec = ImportSpec(map_path=ctx["map"], odom="/odom", imu="/imu", detections="/node_detector",
                       truth="/ground_truth/pose", start=start, dx=5.0)
     imported = io.BytesIO()
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     import_log(str(tmp), imported, spec)
-    t_read = time.perf_counter() - t0
+    t_read = time.process_time() - t0
     tmp.unlink()
     rates = {}
     for name, log, fseed in (("native", native, FILTER_SEED), ("bag", imported, FILTER_SEED),
@@ -98,7 +98,7 @@ def one(ctx, j: int) -> dict:
     _, run, streams = bag_streams(world, 0, ctx["speed"])
     steps = compare_steps(run, streams.step_t, list(open_log(io.BytesIO(imported.getvalue())).steps()))
     return {"seed": seed, "rates": rates, "steps": steps, "messages": info["messages"],
-            "write_s": t_write, "import_s": t_read}
+            "write_s": t_write, "import_s": t_read}  # CPU seconds
 
 
 def summarize(rows) -> dict:
@@ -117,8 +117,8 @@ def summarize(rows) -> dict:
         }  # fmt: skip
     steps = {k: sum(r["steps"][k] for r in rows) for k in rows[0]["steps"]}
     msgs = sum(r["messages"] for r in rows)
-    speed = {"messages": msgs, "write_messages_per_s": msgs / sum(r["write_s"] for r in rows),
-             "import_messages_per_s": msgs / sum(r["import_s"] for r in rows)}
+    speed = {"messages": msgs, "write_messages_per_cpu_s": msgs / sum(r["write_s"] for r in rows),
+             "import_messages_per_cpu_s": msgs / sum(r["import_s"] for r in rows)}
     return {"filters": out, "steps": steps, "throughput": speed}
 
 

@@ -376,3 +376,8 @@ def test_same_input_same_bytes(rec, tmp_path):
     est = tmp_path / "est.mcap"
     ok("localize", log, "-o", est)
     assert twice(lambda p: ok("export", est, "--ros2", "-o", p, "--force"))
+
+
+def test_speed_is_for_bags(tmp_path):
+    r = cli("simulate", "--steps", 3, "--speed", 2, "-o", tmp_path / "x.mcap")
+    assert r.exit_code == 2 and "--speed is the speed of the robot of a --ros2 bag" in r.output

@@ -31,7 +31,7 @@ from ..render import duration, stderr_console
 @click.option("-o", "--output", required=True, help="Output .mcap file, - for stdout, or a directory with --trajectories.")
 @click.option("--ros2", is_flag=True, help="Write a ROS 2 bag of raw sensor streams (odometry 20 Hz, IMU 100 Hz, "
               "node detector, true pose) instead of a log; see docs/ros2.md.")
-@click.option("--speed", default=str(SPEED), show_default=True, metavar="M/S",
+@click.option("--speed", default=None, show_default=str(SPEED), metavar="M/S",
               help="With --ros2: the robot's speed along the pipe.")
 @options.force()
 def simulate(map_path, scenario_path, seed, steps, trajectories, overrides, workers, output, ros2, speed, force):
@@ -53,7 +53,9 @@ def simulate(map_path, scenario_path, seed, steps, trajectories, overrides, work
         raise click.UsageError("--trajectories writes files into a directory; -o - is for one trajectory")
     if ros2 and (trajectories is not None or output == "-"):
         raise click.UsageError("--ros2 writes one bag into a file")
-    speed = options.checked("--speed", speed, Number(lo=0.0, lo_open=True))
+    if speed is not None and not ros2:
+        raise click.UsageError("--speed is the speed of the robot of a --ros2 bag")
+    speed = options.checked("--speed", SPEED if speed is None else speed, Number(lo=0.0, lo_open=True))
     world = load_world(bundled_map() if map_path is None else map_path, scenario_path, overrides, seed, steps)
     n_steps = int(world.scenario["steps"])
     if ros2:
