@@ -49,10 +49,12 @@ FILTER_SEED, OTHER_SEED = 7, 8
 
 
 def compare_steps(run, step_t, imported) -> dict:
-    """Counts of the robot's steps: rebuilt as they are, split at dx (odometry beyond dx before the node),
-    merged (a node step without odometry), or otherwise different (docs/ros2.md)."""
+    """Counts of the robot's steps: rebuilt as they are (and of those, with the same bend), split at dx
+    (odometry beyond dx before the node), merged (a node step without odometry), or otherwise different
+    (docs/ros2.md)."""
     times = np.array([s.time_ns for s in imported])
-    out = {"robot": len(run), "rebuilt": len(imported), "same": 0, "split": 0, "merged": 0, "other": 0}
+    out = {"robot": len(run), "rebuilt": len(imported), "same": 0, "split": 0, "merged": 0, "other": 0,
+           "same_bend": 0}
     for k, (m, _, _) in enumerate(run):
         j = int(np.argmin(np.abs(times - step_t[k])))
         got = imported[j].measurement
@@ -61,6 +63,7 @@ def compare_steps(run, step_t, imported) -> dict:
             m["turn"] is None or abs(got["turn"] - m["turn"]) <= 1e-3)
         if same_time and abs(got["dx"] - m["dx"]) <= 1e-3 and got["z"] == m["z"] and turn_ok:
             out["same"] += 1
+            out["same_bend"] += abs(got["bend"] - m["bend"]) <= 1e-3
         elif m["z"] == "node" and m["dx"] > 5.0 and abs(got["dx"] - (m["dx"] - 5.0)) <= 1e-3:
             out["split"] += 1
         elif m["z"] == "node" and m["dx"] == 0.0:

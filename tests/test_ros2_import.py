@@ -235,7 +235,7 @@ def test_csv_run_gives_the_same_steps(rec, tmp_path):
 
 
 def test_simulate_speed_reaches_the_bag(tmp_path):
-    """A step of odometry o takes max(o / speed, RAMP) seconds; stops at nodes and the lead do not depend on it."""
+    """A step of odometry o takes max(o, RAMP) / speed seconds; stops at nodes and the lead do not depend on it."""
     from mcap.reader import make_reader
 
     from pipeloc_cli.sim.sensors import RAMP
@@ -249,7 +249,7 @@ def test_simulate_speed_reaches_the_bag(tmp_path):
 
     ok("simulate", "--steps", 5, "--seed", 3, "-o", tmp_path / "native.mcap")
     odo = [s.measurement["dx"] for s in open_log(tmp_path / "native.mcap").steps()]
-    moving = sum(max(o / 2.0, RAMP) - max(o / 8.0, RAMP) for o in odo)
+    moving = sum(max(o, RAMP) / 2.0 - max(o, RAMP) / 8.0 for o in odo)
     assert seconds(2.0) - seconds(8.0) == pytest.approx(moving, abs=0.02)  # the last samples' grids: 10 ms
     line = one_line_error(cli("simulate", "--ros2", "--steps", 5, "--speed", "0", "-o", tmp_path / "x.mcap"))
     assert "--speed" in line and "> 0" in line

@@ -3,8 +3,8 @@
 The bag holds the robot of ``pipeloc simulate`` as raw streams (sim/sensors.py):
 the same trajectory, the same measurements. Rebuilt from the streams, the steps
 must be the robot's own: same end time (within one odometry period), dx within
-1 mm (distances are interpolated exactly), turn within 1 mrad (the gyro
-integrates to the measured turn), same z. docs/ros2.md names the steps that
+1 mm (distances are interpolated exactly), turn and bend within 1 mrad (the
+gyro integrates to the measured headings), same z. docs/ros2.md names the steps that
 differ by design, and how: a node step whose odometry overshoots dx is cut at
 dx first (split), a node step without odometry joins the step before
 (merged), and a polyline vertex within the turn window moves its bend into
@@ -65,7 +65,8 @@ def classify(run, step_t, imported):
         same_time = abs(int(times[j]) - int(step_t[k])) <= ODOM_PERIOD_NS
         turn_ok = (got["turn"] is None) == (m["turn"] is None) and (m["turn"] is None or abs(got["turn"] - m["turn"]) <= 1e-3)
         if same_time and abs(got["dx"] - m["dx"]) <= 1e-3 and got["z"] == m["z"]:
-            kinds.append("same" if turn_ok else "turn window")
+            bend_ok = abs(got["bend"] - m["bend"]) <= 1e-3
+            kinds.append(("same" if bend_ok else "bend") if turn_ok else "turn window")
         elif m["z"] == "node" and m["dx"] > 5.0 and abs(got["dx"] - (m["dx"] - 5.0)) <= 1e-3 and same_time:
             kinds.append("split")
         elif (m["z"] == "node" and m["dx"] == 0.0) or (
@@ -82,6 +83,7 @@ def test_rebuilt_steps_are_the_robots_own(trips):
         imported = list(open_log(t["imported"]).steps())
         kinds = classify(t["run"], t["streams"].step_t, imported)
         assert "different" not in kinds, (seed, [(k, x) for k, x in enumerate(kinds) if x == "different"])
+        # "bend": a vertex within 0.1 m (the simulated gyro's ramp) of a step's end shares its bend with the next.
         assert kinds.count("same") >= 0.95 * len(kinds), (seed, {x: kinds.count(x) for x in set(kinds)})
         # A split adds a step, a merge of two removes one.
         assert len(imported) == len(kinds) + kinds.count("split") - kinds.count("merged") // 2

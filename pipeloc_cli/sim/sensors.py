@@ -12,7 +12,8 @@ streams are the robot's own (docs/ros2.md, "The simulated bag"):
   node, II-C), it stops: a pause, the turn in place at ``TURN_RATE``, a pause.
   The detector reads true while it stands there.
 - A bend of the pipe (D9) and a node passed undetected (D6) change the
-  heading while the robot moves, spread over ``RAMP`` seconds.
+  heading while the robot moves, spread over ``RAMP`` metres of its travel
+  (a vertex is a point: the shorter, the fewer bends straddle two steps).
 - The gyro integrates to the headings the robot measured: each bend and the
   turn at a node as eq. 5 measured it (the values of the step's ``bend`` and
   ``turn``), so the gyro carries the scenario's noise and nothing else. A
@@ -42,7 +43,7 @@ DETECTOR_HZ = 10.0
 TURN_RATE = 0.5  # rad/s, turning in place at a node
 PAUSE = 0.5  # s, standing still before and after the turn at a node
 DETECT_DELAY = 0.1  # s, the detector reads true this long after the robot stopped, until this long before it leaves
-RAMP = 0.2  # s, a bend or an undetected node's turn is spread over this long
+RAMP = 0.1  # m of travel, a bend or an undetected node's turn is spread over this much
 LEAD = 1.0  # s, standing still before the first step and after the last
 NS = 1_000_000_000
 
@@ -120,15 +121,16 @@ def streams(true_map: HybridMap, run: list, scenario: dict, rng: np.random.Gener
     t_knot, o_knot, u_knot = [0.0, LEAD], [0.0, 0.0], [0.0, 0.0]
     stops, step_end, pieces = [], [], []
     tau, odo, true = LEAD, 0.0, 0.0
+    ramp = RAMP / speed  # s
     for meas, truth, trace in run:
         o, s = float(meas["dx"]), float(truth["distance"])
-        T = max(o / speed, RAMP)
+        T = max(o / speed, ramp)
         for s_e, kind, dtheta in trace.headings:
             if kind == "missed":  # a real gyro sees the turn the log does not measure (D6): eq. 5 noise
                 dtheta = dtheta + rng.standard_normal() * noise.std(sigma_theta, abs(dtheta), as_std)
             c = tau + (T * s_e / s if s > 0 else 0.0)
-            c = min(max(c, tau + RAMP / 2), tau + T - RAMP / 2)
-            heading.add(c - RAMP / 2, c + RAMP / 2, float(dtheta))
+            c = min(max(c, tau + ramp / 2), tau + T - ramp / 2)
+            heading.add(c - ramp / 2, c + ramp / 2, float(dtheta))
         pieces.extend(trace.pieces)
         tau, odo, true = tau + T, odo + o, true + s
         t_knot.append(tau), o_knot.append(odo), u_knot.append(true)
