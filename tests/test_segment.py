@@ -177,11 +177,11 @@ def test_invariants(legs, dx, debounce):
     for s in steps:
         assert s.dx <= dx + EPS
         if s.z_node:
-            assert s.time_ns in rises and s.turn is not None and abs(s.turn) <= math.pi
+            assert s.time_ns in rises and s.turn is not None
         else:
             assert s.dx == pytest.approx(dx, abs=1e-6) and s.turn is None
     assert sum(s.dx for s in steps) <= m.s[-1] + 1e-6
-    if steps and not steps[-1].z_node and all(abs(s.turn) < math.pi - 1e-6 for s in steps if s.z_node):
+    if steps and not steps[-1].z_node:
         # Telescoping: the bends and turns add up to the heading change from the start to the last step's end.
         head_t, head_psi = streams[2], streams[3]
         at_end = float(np.interp((steps[-1].time_ns - T0) / NS, (head_t - T0) / NS, head_psi))

@@ -20,7 +20,8 @@ detector's true/false samples. The rules:
    each side of the detection: from where the robot was that far before the
    node to where it is that far past it. A turn in place, a turn while
    rolling through the junction, and a detector that fires a little early or
-   late all fall inside it.
+   late all fall inside it. The change is the one the gyro integrated, not
+   wrapped: a dead end's U-turn is about +pi or -pi as the robot turned.
 4. **The bend** (D9): the step's other heading change, from the end of the
    previous step (past its node window) to the start of this step's node
    window, or to its end.
@@ -94,10 +95,6 @@ def heading_from_rates(t_ns, wz) -> np.ndarray:
 def heading_from_yaw(yaw) -> np.ndarray:
     """A heading stream in (-pi, pi] made continuous."""
     return np.unwrap(np.asarray(yaw, dtype=np.float64))
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class _Odometry:
@@ -201,7 +198,7 @@ def segment(odo_t, odo_s, head_t, head_psi, det_t, det_on, dx: float, debounce: 
     out, s_prev, start, last_ns = [], float(odo.s[0]), float(odo.t[0]), None
     for (t, s, det), (t_in, t_out) in zip(ends, spans):
         bend = psi(t_in) - psi(start)
-        turn = _wrap(psi(t_out) - psi(t_in)) if det is not None else None
+        turn = psi(t_out) - psi(t_in) if det is not None else None
         ns = det if det is not None else origin + int(round(t * NS))
         if last_ns is not None and ns <= last_ns:
             ns = last_ns + 1  # two ends at one instant (an odometry jump): keep the order
