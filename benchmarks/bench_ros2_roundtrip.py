@@ -66,8 +66,10 @@ def compare_steps(run, step_t, imported) -> dict:
             out["same_bend"] += abs(got["bend"] - m["bend"]) <= 1e-3
         elif m["z"] == "node" and m["dx"] > 5.0 and abs(got["dx"] - (m["dx"] - 5.0)) <= 1e-3:
             out["split"] += 1
-        elif m["z"] == "node" and m["dx"] == 0.0:
-            out["merged"] += 1
+        elif (m["z"] == "node" and m["dx"] == 0.0) or (
+            k + 1 < len(run) and run[k + 1][0]["z"] == "node" and run[k + 1][0]["dx"] == 0.0
+        ):
+            out["merged"] += 1  # a node step without odometry and the step before it, rebuilt as one
         else:
             out["other"] += 1
     return out
