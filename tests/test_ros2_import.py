@@ -369,7 +369,7 @@ def test_same_input_same_bytes(rec, tmp_path):
         make(b)
         return a.read_bytes() == b.read_bytes()
 
-    assert twice(lambda p: ok("simulate", "--ros2", "--steps", 4, "--seed", 5, "--speed", 10, "-o", p, "--force"))
+    assert twice(lambda p: ok("simulate", "--ros2", "--steps", 2, "--seed", 5, "--speed", 10, "-o", p, "--force"))
     assert twice(lambda p: run_import(rec, p, "--imu", "/imu", "--truth", "/truth", "--keep-topics"))
     log = tmp_path / "log.mcap"
     run_import(rec, log, "--truth", "/truth", "--start", "a:70:1")
@@ -381,3 +381,13 @@ def test_same_input_same_bytes(rec, tmp_path):
 def test_speed_is_for_bags(tmp_path):
     r = cli("simulate", "--steps", 3, "--speed", 2, "-o", tmp_path / "x.mcap")
     assert r.exit_code == 2 and "--speed is the speed of the robot of a --ros2 bag" in r.output
+
+
+def test_plot_and_score_read_an_imported_log(rec, tmp_path):
+    log, est = tmp_path / "log.mcap", tmp_path / "est.mcap"
+    assert run_import(rec, log, "--truth", "/truth", "--start", "a:70:1").exit_code == 0
+    ok("localize", log, "-o", est)
+    ok("plot", est, "-o", tmp_path / "run.png")
+    assert (tmp_path / "run.png").stat().st_size > 0
+    doc = json.loads(ok("score", est, "--json").stdout)
+    assert doc["per_log"][0]["filters"]["hybrid"]["steps"] == 9

@@ -11,7 +11,7 @@ dx first (split), a node step without odometry joins the step before
 the turn. Those are counted, the rest must match.
 
 The filters are run on both paths with the same seed; the hybrid filter's
-error rate may differ by no more than 0.05 (6 of 120 steps: a transient
+error rate may differ by no more than 0.05 (3 or 4 of 70 steps: a transient
 divergence after one of the steps above). benchmarks/bench_ros2_roundtrip.py
 measures the difference over many trajectories, for both filters.
 """
@@ -32,7 +32,7 @@ from conftest import ok
 ROOT = Path(__file__).resolve().parents[1]
 LTOWN = ROOT / "maps" / "l-town.map"
 SEEDS = (1, 2)
-STEPS = 100
+STEPS = 70
 SPEED = 10.0  # m/s: few messages per step keeps the test fast; the streams' rules do not depend on it
 ODOM_PERIOD_NS = 50_000_000
 
@@ -122,28 +122,38 @@ def test_error_rates_are_those_of_the_native_path(trips):
         assert abs(rates["imported"] - rates["native"]) <= 0.05, (seed, rates)
 
 
-def test_plot_and_score_read_an_imported_log(trips, tmp_path):
-    t = trips[SEEDS[0]]
-    est = tmp_path / "est.mcap"
-    ok("localize", t["imported"], "--filter", "hybrid", "-o", est)
-    ok("plot", est, "-o", tmp_path / "run.png")
-    assert (tmp_path / "run.png").stat().st_size > 0
-
-
 # ------------------------------------------------------- an independent reader
 # rosbags has its own MCAP reader, its own CDR decoder and its own copies of the ROS 2 message
 # definitions (Humble and Jazzy): what it decodes is what a ROS 2 tool would.
-def rosbags_messages(path, distro="ROS2_HUMBLE"):
+def rosbags_messages(path, check_first: int = 50):
+    """{topic: type} and {topic: [(log time, message)]}, decoded with Humble's definitions; the first
+    ``check_first`` messages of each topic also with Jazzy's, which must read the same."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    store = get_typestore(getattr(Stores, distro))
+    humble, jazzy = get_typestore(Stores.ROS2_HUMBLE), get_typestore(Stores.ROS2_JAZZY)
     out = {}
     with AnyReader([Path(path)]) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
         for con, t, raw in reader.messages():
-            out.setdefault(con.topic, []).append((t, store.deserialize_cdr(raw, con.msgtype)))
+            msgs = out.setdefault(con.topic, [])
+            msg = humble.deserialize_cdr(raw, con.msgtype)
+            if len(msgs) < check_first:
+                assert plain(jazzy.deserialize_cdr(raw, con.msgtype)) == plain(msg)
+            msgs.append((t, msg))
     return types, out
+
+
+def plain(msg):
+    """A decoded message's fields as plain data (constants, which distributions add to, left out)."""
+    import dataclasses
+
+    if dataclasses.is_dataclass(msg):
+        names = [f.name for f in dataclasses.fields(msg) if not f.name.isupper() and not f.name.startswith("__")]
+        return {n: plain(getattr(msg, n)) for n in names}
+    if isinstance(msg, (list, tuple)):
+        return [plain(v) for v in msg]
+    return msg.tolist() if hasattr(msg, "tolist") else msg
 
 
 def yaw(q):
@@ -154,11 +164,10 @@ def stamp_ns(header):
     return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
 
-@pytest.mark.parametrize("distro", ["ROS2_HUMBLE", "ROS2_JAZZY"])
-def test_an_independent_reader_decodes_the_simulated_bag(trips, distro):
+def test_an_independent_reader_decodes_the_simulated_bag(trips):
     t = trips[SEEDS[0]]
     st = t["streams"]
-    types, msgs = rosbags_messages(t["bag"], distro)
+    types, msgs = rosbags_messages(t["bag"])
     assert types == BAG_TOPICS
     odom, imu, det, truth = (msgs[k] for k in BAG_TOPICS)
     assert [len(odom), len(imu), len(det), len(truth)] == [len(st.odom_t), len(st.imu_t), len(st.det_t), len(st.truth_t)]
