@@ -101,7 +101,8 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
             w.copy_raw([r for r in reader.preamble if not r.topic.startswith(replaced)])
 
         def write(step, estimates, parts, smoothed, events):
-            w.write_step(step.measurement, step.truth)
+            w.copy_raw(step.leading)  # a recording's own topics, logged since the step before
+            w.write_step(step.measurement, step.truth, step.time_ns)
             w.copy_raw([r for r in step.raw if not r.topic.startswith(replaced)])
             t = step.step
             for fname, est in estimates.items():
@@ -129,6 +130,7 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
                 progress(n_steps, total)
         if n_steps == 0:
             copy_preamble()
+        w.copy_raw(reader.trailer)
     if progress is not None:
         progress(n_steps, n_steps)
     return {"steps": n_steps, "filters": {fname: {"recoveries": int(f.n_recoveries)} for fname, f in runs.items()}}
