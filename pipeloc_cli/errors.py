@@ -1,14 +1,20 @@
-"""User-facing errors.
+"""User-facing errors and the exit statuses (docs/errors.md).
 
 Every mistake a user can make (a missing file, a bad row, an unknown scenario
-key) raises a :class:`PipelocError`. The CLI prints its one-line message as
-``error: ...`` and exits with status 2, without a traceback. Internal bugs
-raise ordinary exceptions.
+key, an output that cannot be written) raises a :class:`PipelocError`. The
+CLI prints its one-line message as ``error: ...`` and exits with status 2,
+without a traceback. Internal bugs raise ordinary exceptions.
 """
 
 from __future__ import annotations
 
 import os
+
+#: Exit statuses of every command (docs/errors.md).
+EXIT_OK = 0
+EXIT_GATE = 1  # score --fail-above: a filter is above the rate
+EXIT_ERROR = 2  # a PipelocError, a wrong option: one line on stderr
+EXIT_PIPE = 141  # 128 + SIGPIPE: the reader of stdout went away (head, a closed pipe)
 
 
 class PipelocError(Exception):
@@ -48,3 +54,12 @@ class TruncatedLogError(InputError):
     def __init__(self, what: str, where=None, complete_steps: int = 0):
         self.complete_steps = complete_steps
         super().__init__(what, where)
+
+
+class OutputError(PipelocError):
+    """An output that cannot be written: an unwritable folder, a full disk, a closed stdout."""
+
+
+def os_error_text(e: OSError) -> str:
+    """An OSError in words, without the path (the caller names it): ``No space left on device``."""
+    return e.strerror or str(e) or type(e).__name__

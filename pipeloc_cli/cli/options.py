@@ -1,13 +1,64 @@
-"""Options shared by several commands, defined once (each a decorator)."""
+"""Options shared by several commands, defined once (each a decorator), and the option types.
+
+Every number a command line gives goes through :mod:`pipeloc_cli.values`,
+the checkers the scenario uses: :class:`Real` refuses NaN and infinity and
+checks a range, and ``--particles`` refuses up front a count whose filter
+cannot fit in memory. A refusal is one line naming the option (exit 2).
+"""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import click
 
 from ..filters import NAMES as FILTER_NAMES
+from ..filters import REGISTRY
 from ..filters.run import INITS
+from ..values import MAX_STEPS, Number, check_memory, fmt_g
+
+MAX_WORKERS = 1024  # processes: more would exhaust the machine before doing any work
+MAX_TRAJECTORIES = 10**6  # files or sweep rows a command can list and check up front
+
+
+class Real(click.ParamType):
+    """A finite number in a range: ``--threshold nan`` or ``inf`` is refused, not silently accepted."""
+
+    name = "number"
+
+    def __init__(self, lo=None, hi=None, lo_open=False, hi_open=False):
+        self.rule = Number(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            v = float(value)
+        else:
+            try:
+                v = float(str(value).strip())
+            except ValueError:
+                self.fail(f"must be a number, got {value!r}", param, ctx)
+        if not math.isfinite(v):
+            self.fail(f"must be a finite number, got {fmt_g(v)}", param, ctx)
+        if not self.rule.in_range(v):
+            self.fail(f"{self.rule.range_text()}, got {value}", param, ctx)
+        return v
+
+
+def _particles_fit(ctx, param, value):
+    if value is not None:
+        # The leanest filter's cost: what no filter could fit; the scenario checks each chosen filter's own.
+        least = min(int(getattr(cls, "bytes_per_particle", 1000)) for cls in REGISTRY.values())
+        try:
+            check_memory(value * least, f"{value} particles")
+        except ValueError as e:
+            raise click.BadParameter(str(e), ctx, param) from None
+    return value
+
+
+def particles(help_text: str = "Particles per filter (default: the scenario's, Table II); short for --set filters.F.particles=N."):
+    return click.option("--particles", "-n", type=click.IntRange(min=1), default=None, callback=_particles_fit,
+                        help=help_text)
 
 
 def overrides(help_example: str = "robot.beta_n=0.1"):
@@ -27,11 +78,11 @@ def seed(help_text: str = "Seed (default: the scenario's)."):
 
 
 def steps(help_text: str = "Time steps per trajectory (default: the scenario's)."):
-    return click.option("--steps", type=click.IntRange(min=1), default=None, help=help_text)
+    return click.option("--steps", type=click.IntRange(1, MAX_STEPS), default=None, help=help_text)
 
 
 def workers(help_text: str = "Parallel processes (default: number of CPUs)."):
-    return click.option("--workers", "-j", type=click.IntRange(min=1), default=None, help=help_text)
+    return click.option("--workers", "-j", type=click.IntRange(1, MAX_WORKERS), default=None, help=help_text)
 
 
 def force(help_text: str = "Replace existing output files."):

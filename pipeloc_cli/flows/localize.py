@@ -11,7 +11,6 @@ filtering loop, :mod:`pipeloc_cli.filters.run`.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -19,7 +18,7 @@ from .. import seeds
 from ..errors import InputError
 from ..filters import run as filtering
 from ..filters.base import Measurement
-from ..io import atomic_output, check_output
+from ..io import atomic_output, binary_stdout, check_output, make_output_dir
 from ..logs import schema as S
 from ..logs.reader import Step, open_log
 from ..logs.writer import LogWriter
@@ -110,9 +109,7 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
 def localize_to(source, output, spec: LocalizeSpec, force: bool = False, name: str | None = None, progress=None) -> dict:
     """One log into one output: a file (atomically) or ``-`` for stdout."""
     if output == "-":
-        out = sys.stdout.buffer
-        if out.isatty():
-            raise InputError("refusing to write a binary log to a terminal; redirect stdout or give a file", "-o -")
+        out = binary_stdout()
         summary = localize_log(source, out, spec, name=name, progress=progress)
         out.flush()
         return summary
@@ -144,7 +141,7 @@ def localize_many(logs, out_dir: Path, spec: LocalizeSpec, force: bool = False, 
             raise InputError("no such file", p)
     if not out_dir.parent.is_dir():
         raise InputError("folder does not exist", out_dir.parent)
-    out_dir.mkdir(exist_ok=True)
+    make_output_dir(out_dir)
     dsts = [out_dir / n for n in names]
     for dst in dsts:  # refuse before any work is done
         check_output(dst, force)

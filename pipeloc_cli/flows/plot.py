@@ -54,6 +54,9 @@ def read_tracks(source, max_steps: int | None = None, baseline: bool = True, nam
         steps.close()  # a generator left early still closes the file
     if n == 0:
         raise InputError("log has no steps: nothing to plot", reader.path)
+    if not truth.step:
+        raise InputError("log has no ground truth (/pipeloc/truth): the figure compares estimates with the truth, "
+                         "so there is nothing to plot", reader.path)
     return LogTracks(reader.path, meta, reader.true_map, believed, n, truth, estimates, start_xy, cut)
 
 

@@ -22,8 +22,8 @@ from ..render import console, map_info_table, per_log_table, score_table
 
 @click.command("demo")
 @click.option("--quick", is_flag=True, help="A smaller run for CI: 2 trajectories of 200 steps.")
-@click.option("--trajectories", "-k", type=click.IntRange(min=1), default=None, help="Trajectories (default 6; 2 with --quick).")
-@click.option("--steps", type=click.IntRange(min=1), default=None, help="Steps per trajectory (default 1000; 200 with --quick).")
+@click.option("--trajectories", "-k", type=click.IntRange(1, 1000), default=None, help="Trajectories (default 6; 2 with --quick).")
+@click.option("--steps", type=click.IntRange(1, 10**6), default=None, help="Steps per trajectory (default 1000; 200 with --quick).")
 @click.option("--seed", type=click.IntRange(min=0), default=1, show_default=True)
 @click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("pipeloc-demo"),
               show_default=True, help="Folder for the demo's logs and figures (its files are replaced on every run).")

@@ -28,8 +28,7 @@ def filter_overrides(filters, particles, no_mixture) -> tuple:
 @click.command("localize")
 @click.argument("logs", nargs=-1, required=True)
 @options.filters()
-@click.option("--particles", "-n", type=click.IntRange(min=1), default=None,
-              help="Particles per filter (default: the scenario's, Table II); short for --set filters.F.particles=N.")
+@options.particles()
 @options.init()
 @options.seed("Seed of the filters (default: the log's seed).")
 @options.scenario("Take filter parameters from this scenario instead of the log's.")

@@ -26,7 +26,7 @@ from .. import options
               help="Figure file: .png or .svg (or .pdf), by its suffix.")
 @click.option("--max-steps", type=click.IntRange(min=1), default=None, metavar="N",
               help="Draw only the first N steps of a long log.")
-@click.option("--threshold", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_THRESHOLD, show_default=True,
+@click.option("--threshold", type=options.Real(lo=0.0, lo_open=True), default=DEFAULT_THRESHOLD, show_default=True,
               help="Error threshold in metres (the line in the error panel).")
 @click.option("--no-baseline", is_flag=True, help="Leave dead reckoning out of the figure.")
 @options.force("Replace an existing figure.")

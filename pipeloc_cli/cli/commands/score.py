@@ -10,17 +10,18 @@ import click
 
 from ...flows.score import score_logs
 from ...scoring import BASELINE, DEFAULT_THRESHOLD
+from .. import options
 from ..render import console, per_log_table, score_table
 
 
 @click.command("score")
 @click.argument("logs", nargs=-1, required=True)
-@click.option("--threshold", type=click.FloatRange(min=0), default=DEFAULT_THRESHOLD, show_default=True,
+@click.option("--threshold", type=options.Real(lo=0.0), default=DEFAULT_THRESHOLD, show_default=True,
               help="Error threshold in metres.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON document (docs/scoring.md).")
 @click.option("--csv", "as_csv", is_flag=True, help="Print one CSV row per log and filter.")
 @click.option("--baseline", is_flag=True, help="Also score dead reckoning (odometry and turns, no map).")
-@click.option("--fail-above", type=click.FloatRange(0, 1), default=None, metavar="RATE",
+@click.option("--fail-above", type=options.Real(0.0, 1.0), default=None, metavar="RATE",
               help="Exit with status 1 when a filter's mean error rate is above RATE (for CI gates).")
 def score(logs, threshold, as_json, as_csv, baseline, fail_above):
     """Score the estimates of each LOG against its ground truth.

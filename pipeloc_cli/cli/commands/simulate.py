@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import click
 
-from ...errors import InputError
 from ...flows.parallel import sigterm_unwinds
 from ...flows.simulate import load_world, simulate_many, simulate_to, write_trajectory
+from ...io import binary_stdout
 from ...network.bundled import bundled_map
 from .. import options
 from ..progress import progress_bar
@@ -21,7 +20,7 @@ from ..progress import progress_bar
 @options.scenario()
 @options.seed()
 @options.steps()
-@click.option("--trajectories", "-k", type=click.IntRange(min=1), default=None,
+@click.option("--trajectories", "-k", type=click.IntRange(1, options.MAX_TRAJECTORIES), default=None,
               help="Write K trajectories into the directory OUT, one file each.")
 @options.overrides("robot.beta_n=0.1")
 @options.workers("Parallel processes for --trajectories (default: number of CPUs).")
@@ -50,9 +49,7 @@ def simulate(map_path, scenario_path, seed, steps, trajectories, overrides, work
             with progress_bar(trajectories, "simulate") as cb:
                 simulate_many(Path(output), trajectories, world, workers, force, progress=cb)
         elif output == "-":
-            out = sys.stdout.buffer
-            if out.isatty():
-                raise InputError("refusing to write a binary log to a terminal; redirect stdout or give a file", "-o -")
+            out = binary_stdout()
             with progress_bar(n_steps, "simulate") as cb:
                 write_trajectory(out, world, 0, progress=cb)
             out.flush()

@@ -20,7 +20,7 @@ from ..render import sweep_medians_table, wide_console
 @options.workers("Local worker processes, also those of --dask local (default: number of CPUs).")
 @click.option("--dask", "dask_address", metavar="ADDRESS", default=None,
               help="Run on a Dask distributed scheduler (tcp://host:8786, or 'local'); needs pipeloc[dask].")
-@click.option("--trajectories", "-k", type=click.IntRange(min=1), default=None,
+@click.option("--trajectories", "-k", type=click.IntRange(1, options.MAX_TRAJECTORIES), default=None,
               help="Trajectories per condition (default: the sweep file's).")
 @options.steps("Time steps per trajectory (default: the sweep file's).")
 @click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
