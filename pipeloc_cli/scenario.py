@@ -1,6 +1,7 @@
 """The scenario: robot (Table I), filters (Table II), steps, start pose, seed.
 
-A scenario is a YAML file read with ``yaml.safe_load`` and validated against
+A scenario is a YAML file read with the strict safe loader of :mod:`pipeloc_cli.io`
+(no duplicate keys, bounded nesting) and validated against
 the schema below into a plain nested dict. Keys a file leaves out take the
 bundled default (``scenarios/default.yaml``, Tables I and II of the paper),
 so a scenario only needs to say what differs. ``--set section.key=value``
@@ -30,20 +31,22 @@ import os
 from dataclasses import fields
 from importlib import resources
 
-import yaml
-
 from . import noise
-from .errors import ScenarioError
+from .errors import PipelocError, ScenarioError
 from .filters import REGISTRY, filter_class
 from .filters.base import scenario_keys
+from .io import load_yaml_text, read_yaml
 from .values import (
     Check,
     Exactly,
     Expression,
+    MAX_STEPS,
     Integer,
     Number,
     OneOf,
     as_number,
+    bounded,
+    check_memory,
     did_you_mean,
     fmt_g,
     get_dotted,
@@ -79,16 +82,13 @@ class _Start(Check):
         return {"link": str(link), "x": x, "d": int(d)}
 
 
-_VAR = dict(lo=0.0)  # a variance or rate per metre: >= 0
-_STD = dict(lo=0.0, lo_open=True)  # a standard deviation used as a divisor: > 0
-
 ROBOT = {
-    "dx": Number(lo=0.0, lo_open=True),
+    "dx": bounded("step_m"),
     "motion_noise": OneOf("gaussian", "uniform"),
-    "sigma_x": Number(**_VAR),
-    "u_x": Number(lo=0.0),
+    "sigma_x": bounded("robot_sigma"),
+    "u_x": bounded("noise_m"),
     "k_v": Number(lo=0.0, hi=1.0, hi_open=True),
-    "sigma_theta": Number(**_VAR),
+    "sigma_theta": bounded("robot_sigma"),
     "beta_p": Number(lo=0.0, hi=1.0),
     "beta_n": Number(lo=0.0, hi=1.0),
 }
@@ -108,23 +108,23 @@ def _filter_section(params_cls) -> dict:
 SCHEMA = {
     "format": Exactly(FORMAT, "scenario format"),
     "seed": Integer(0),
-    "steps": Integer(1),
+    "steps": Integer(1, MAX_STEPS),
     "start": _Start(),
     "noise_reading": OneOf(*noise.READINGS),
     "robot": ROBOT,
     "map": {
-        "dx_M": Number(lo=0.0),
-        "k_M": Number(lo=0.0),
+        "dx_M": bounded("distortion_m"),
+        "k_M": bounded("frequency"),
     },
     "filters": {
         **{name: _filter_section(cls.Params) for name, cls in REGISTRY.items()},
         # Section V: replaces these keys, in whichever filter has them, when map.dx_M > 0.
         "map_error": {
-            "sigma_psi": Expression(SYMBOLS, **_VAR),
-            "sigma_omega": Expression(SYMBOLS, **_VAR),
-            "sigma_l": Expression(SYMBOLS, **_STD),
-            "sigma_n": Expression(SYMBOLS, **_STD),
-            "sigma_rho": Expression(SYMBOLS, **_STD),
+            "sigma_psi": Expression.over(bounded("filter_sigma"), SYMBOLS),
+            "sigma_omega": Expression.over(bounded("filter_sigma"), SYMBOLS),
+            "sigma_l": Expression.over(bounded("std_m"), SYMBOLS),
+            "sigma_n": Expression.over(bounded("std_m"), SYMBOLS),
+            "sigma_rho": Expression.over(bounded("std_rad"), SYMBOLS),
         },
     },
 }
@@ -218,7 +218,20 @@ def validate(data, where="scenario", base=None):
         base = default_scenario()
     scenario = _merge(base, checked)
     _check_resolved(scenario, where)
+    _check_memory(scenario, where)
     return scenario
+
+
+def _check_memory(scenario, where):
+    """A particle count whose filter cannot fit in this machine's memory is refused now, not mid-run."""
+    for fname, section in scenario["filters"].items():
+        n = section.get("particles")
+        if isinstance(n, int) and fname in REGISTRY:
+            cost = n * int(getattr(REGISTRY[fname], "bytes_per_particle", 1000))
+            try:
+                check_memory(cost, f"{n} particles")
+            except ValueError as e:
+                raise ScenarioError(f"filters.{fname}.particles: {e}", where) from None
 
 
 def apply_overrides(scenario, overrides):
@@ -231,9 +244,10 @@ def apply_overrides(scenario, overrides):
         path, text = item.split("=", 1)
         path = path.strip()
         try:
-            value = yaml.safe_load(text) if text.strip() else None
-        except yaml.YAMLError:
-            raise ScenarioError(f"{path}: cannot read the value {text!r} as YAML", where) from None
+            value = load_yaml_text(text, where) if text.strip() else None
+        except PipelocError as e:
+            why = e.what.removeprefix("invalid YAML: ")
+            raise ScenarioError(f"{path}: cannot read the value {text!r} as YAML ({why})", where) from None
         keys = path.split(".")
         spec = SCHEMA
         node = out
@@ -274,7 +288,7 @@ _MISSING = object()
 def default_scenario():
     """Tables I and II as a validated dict (a fresh copy)."""
     if "d" not in _DEFAULT_CACHE:
-        data = yaml.safe_load(default_path().read_text(encoding="utf-8"))
+        data = load_yaml_text(default_path().read_text(encoding="utf-8"), "default.yaml")
         checked = _check_mapping(data, SCHEMA, "", "default.yaml")
         missing = [k for k in ALL_KEYS if get_dotted(checked, k, _MISSING) is _MISSING]
         if missing:
@@ -288,8 +302,6 @@ def load_scenario(path=None, overrides=()):
     if path is None:
         scenario = default_scenario()
     else:
-        from .io import read_yaml
-
         where = os.fspath(path)
         scenario = validate(read_yaml(path, "scenario", ScenarioError), where=where)
     if overrides:

@@ -11,12 +11,19 @@ A filter parameter may be a number, ``"SYMBOL"`` or ``"FACTOR * SYMBOL"``
 (Table II writes ``1.2 sigma_x``, ``10 sigma_theta``, ``dx``), SYMBOL a key of
 the scenario's robot section; :func:`parse_expression` reads it with a
 regular expression, never as Python.
+
+Numbers are also bounded (:data:`BOUNDS`, docs/scenarios.md "Bounds"):
+beyond the bounds the simulator or the filters overflow, underflow or
+stall, so a scenario there is refused with the key and the bound. Resources
+are checked up front: :func:`check_memory` refuses what cannot fit in this
+machine's memory, saying how much it would need.
 """
 
 from __future__ import annotations
 
 import difflib
 import math
+import os
 import re
 
 # ------------------------------------------------------------------ showing
@@ -100,6 +107,68 @@ def parse_expression(text: str, symbols) -> tuple[float, str]:
     raise ValueError(f"must be a number, 'SYMBOL' or 'FACTOR * SYMBOL' (e.g. '1.2 * sigma_x'), got {text!r}")
 
 
+# ------------------------------------------------------------------- bounds
+#: The sane range of each kind of scenario number (docs/scenarios.md, "Bounds"). Outside them the
+#: simulator or the filters break: squares of 1e-300 underflow to 0 and divide, 1e308 overflows to
+#: infinity, a noise of kilometres per step walks particles through thousands of links.
+BOUNDS = {
+    "step_m": (1e-3, 1e3),  # a commanded step (m): a millimetre to a kilometre
+    "noise_m": (0.0, 1e3),  # the robot's uniform motion noise u_x (m)
+    "robot_sigma": (0.0, 10.0),  # the robot's sigma per metre or per radian (sigma_x, sigma_theta)
+    "filter_sigma": (0.0, 100.0),  # the filters' noise per metre or per radian (sigma_psi, sigma_omega, ...)
+    "std_m": (1e-3, 1e5),  # a filter's standard deviation in metres (sigma_n, sigma_l, sigma_g)
+    "std_rad": (1e-3, 100.0),  # a filter's angular standard deviation (sigma_rho)
+    "distortion_m": (0.0, 1e3),  # eq. 29 magnitude dx_M (m)
+    "frequency": (0.0, 10.0),  # eq. 29 spatial frequency k_M (1/m)
+    "scale": (0.0, 1e6),  # a factor on weights (mixture_weight)
+}
+MAX_STEPS = 10**9  # time steps of one trajectory
+
+
+def bounded(kind: str, lo_open: bool = False) -> "Number":
+    """The checker of one kind of number of :data:`BOUNDS` (``lo_open``: the low end excluded)."""
+    lo, hi = BOUNDS[kind]
+    return Number(lo=lo, hi=hi, lo_open=lo_open)
+
+
+# ------------------------------------------------------------------ resources
+def fmt_bytes(n: float) -> str:
+    """A size for people: 512 B, 3.2 MB, 7.5 GB."""
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if n < 1000 or unit == "PB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.3g} {unit}"
+        n /= 1000
+    return f"{n:.3g} EB"  # pragma: no cover
+
+
+def available_memory() -> int | None:
+    """Bytes of memory this process could still get: MemAvailable on Linux, else physical memory; None if unknown."""
+    try:
+        with open("/proc/meminfo", "rb") as f:
+            for line in f:
+                if line.startswith(b"MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+#: Below this a check does not even look at the machine's memory.
+_SMALL = 256 * 2**20
+
+
+def check_memory(n_bytes: int, what: str) -> None:
+    """ValueError ``WHAT needs about 12 GB of memory, more than the 8 GB available`` when it cannot fit."""
+    if n_bytes <= _SMALL:
+        return
+    avail = available_memory()
+    if avail is not None and n_bytes > avail:
+        raise ValueError(f"{what} need about {fmt_bytes(n_bytes)} of memory, more than the {fmt_bytes(avail)} available")
+
+
 # ----------------------------------------------------------------- checkers
 class Check:
     """One value's rule: ``check(value)`` -> normalised value, or ValueError(what is wrong)."""
@@ -137,19 +206,22 @@ class Number(Check):
         if not math.isfinite(v):
             raise ValueError(f"must be a finite number, got {show_value(value)}")
         if not self.in_range(v):
-            raise ValueError(f"{self.range_text()}, got {show_value(value)}")
+            shown = value.strip() if isinstance(value, str) else show_value(value)  # 1e308 read as text by YAML 1.1
+            raise ValueError(f"{self.range_text()}, got {shown}")
         return v
 
 
 class Integer(Check):
-    def __init__(self, lo: int):
-        self.lo = lo
+    def __init__(self, lo: int, hi: int | None = None):
+        self.lo, self.hi = lo, hi
 
     def check(self, value):
         if isinstance(value, bool) or not isinstance(value, int):
             raise ValueError(f"must be an integer, got {show_value(value)}")
         if value < self.lo:
             raise ValueError(f"must be >= {self.lo}, got {value}")
+        if self.hi is not None and value > self.hi:
+            raise ValueError(f"must be <= {self.hi:_}".replace("_", " ") + f", got {value}")
         return int(value)
 
 

@@ -107,7 +107,7 @@ def test_bad_expression_is_an_error_naming_the_key(expr):
 
 
 def test_expression_resolving_out_of_range_names_the_filter_key():
-    with pytest.raises(ScenarioError, match=r"^--set: filters\.hybrid\.sigma_rho: .*must be > 0"):
+    with pytest.raises(ScenarioError, match=r"^--set: filters\.hybrid\.sigma_rho: .*must be in \[0\.001, 100\]; give filters\.hybrid\.sigma_rho a number"):
         load_scenario(overrides=["robot.sigma_theta=0"])
     # with a number instead, a noise-free gyro is fine
     s = load_scenario(overrides=["robot.sigma_theta=0", "filters.hybrid.sigma_rho=0.5"])
@@ -118,9 +118,22 @@ BAD = [
     ("robot:\n  sigam_x: 0.3\n", "robot.sigam_x", "unknown key (did you mean 'robot.sigma_x'?)"),
     ("sigma_x: 0.3\n", "sigma_x", "did you mean 'robot.sigma_x'"),
     ("robot:\n  dx: five\n", "robot.dx", "must be a number"),
-    ("robot:\n  dx: 0\n", "robot.dx", "must be > 0"),
-    ("robot:\n  sigma_x: -0.1\n", "robot.sigma_x", "must be >= 0"),
-    ("robot:\n  sigma_theta: -1\n", "robot.sigma_theta", "must be >= 0"),
+    ("robot:\n  dx: 0\n", "robot.dx", "must be in [0.001, 1000], got 0"),
+    ("robot:\n  sigma_x: -0.1\n", "robot.sigma_x", "must be in [0, 10], got -0.1"),
+    ("robot:\n  sigma_theta: -1\n", "robot.sigma_theta", "must be in [0, 10], got -1"),
+    # the extremes that broke the simulator or the filters (overflow, underflow, division by zero)
+    ("robot:\n  dx: 1.0e+308\n", "robot.dx", "must be in [0.001, 1000], got 1e+308"),
+    ("robot:\n  dx: 1.0e-300\n", "robot.dx", "must be in [0.001, 1000], got 1e-300"),
+    ("robot:\n  sigma_x: 1.0e+308\n", "robot.sigma_x", "must be in [0, 10], got 1e+308"),
+    ("robot:\n  u_x: 1.0e+308\n", "robot.u_x", "must be in [0, 1000], got 1e+308"),
+    ("map:\n  dx_M: 1000000\n", "map.dx_M", "must be in [0, 1000], got 1000000"),
+    ("map:\n  k_M: 1.0e+308\n", "map.k_M", "must be in [0, 10], got 1e+308"),
+    ("filters:\n  continuous:\n    sigma_l: 1.0e-300\n", "filters.continuous.sigma_l", "must be in [0.001, 100000], got 1e-300"),
+    ("filters:\n  hybrid:\n    sigma_g: 1.0e+308\n", "filters.hybrid.sigma_g", "must be in [0.001, 100000], got 1e+308"),
+    ("filters:\n  hybrid:\n    sigma_psi: 1.0e+308\n", "filters.hybrid.sigma_psi", "must be in [0, 100], got 1e+308"),
+    ("filters:\n  continuous:\n    sigma_omega: 1.0e+308\n", "filters.continuous.sigma_omega", "must be in [0, 100], got 1e+308"),
+    ("filters:\n  hybrid:\n    particles: 1000000000000\n", "filters.hybrid.particles", "particles need about"),
+    ("steps: 100000000000\n", "steps", "must be <= 1 000 000 000"),
     ("robot:\n  beta_p: 1.5\n", "robot.beta_p", "must be in [0, 1], got 1.5"),
     ("robot:\n  beta_n: -0.01\n", "robot.beta_n", "must be in [0, 1]"),
     ("robot:\n  k_v: 1.0\n", "robot.k_v", "must be in [0, 1)"),
@@ -133,10 +146,10 @@ BAD = [
     ("format: pipeloc-scenario/9\n", "format", "unsupported scenario format"),
     ("filters:\n  hybrid:\n    particles: 0\n", "filters.hybrid.particles", "must be >= 1"),
     ("filters:\n  hybrid:\n    mixture: 1\n", "filters.hybrid.mixture", "must be true or false"),
-    ("filters:\n  continuous:\n    sigma_l: -5\n", "filters.continuous.sigma_l", "must be > 0"),
-    ("filters:\n  map_error:\n    sigma_rho: -1 * sigma_theta\n", "filters.map_error.sigma_rho", "must be > 0"),
+    ("filters:\n  continuous:\n    sigma_l: -5\n", "filters.continuous.sigma_l", "must be in [0.001, 100000]"),
+    ("filters:\n  map_error:\n    sigma_rho: -1 * sigma_theta\n", "filters.map_error.sigma_rho", "must be in [0.001, 100]"),
     ("filters:\n  hybird: {}\n", "filters.hybird", "did you mean 'filters.hybrid'"),
-    ("map:\n  dx_M: -1\n", "map.dx_M", "must be >= 0"),
+    ("map:\n  dx_M: -1\n", "map.dx_M", "must be in [0, 1000], got -1"),
     ("robot: 5\n", "robot", "must be a section"),
     ("start: {link: P1, d: 2}\n", "start", "d must be 1 or -1"),
     ("start: {link: P1, x: -1}\n", "start", "x must be a distance >= 0"),

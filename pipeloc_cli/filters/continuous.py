@@ -80,7 +80,7 @@ import numpy as np
 
 from .. import noise
 from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
-from ..values import Integer, Number
+from ..values import Integer, bounded
 from .base import Estimate, Measurement, from_scenario, param
 from .resampling import SCHEMES
 
@@ -93,11 +93,11 @@ class ContinuousParams:
     """The continuous filter's parameters (Table II, "2D"); defaults in the bundled default.yaml."""
 
     particles: int = param(Integer(1), "M, the number of particles", expression=False)
-    sigma_psi: float = param(Number(lo=0.0), "σ_ψ, eq. 14 motion model noise: sigma_psi*dx read as D1 says")
-    sigma_omega: float = param(Number(lo=0.0), "σ_ω, eq. 14 angular motion noise per radian turned")
-    sigma_omega_min: float = param(Number(lo=0.0), "σ_ω,min, eq. 14 angular noise floor of every step")
-    sigma_l: float = param(Number(lo=0.0, lo_open=True), "σ_l, eq. 16 link measurement std (m), D2")
-    sigma_n: float = param(Number(lo=0.0, lo_open=True), "σ_n, eq. 16 node measurement std (m), D2")
+    sigma_psi: float = param(bounded("filter_sigma"), "σ_ψ, eq. 14 motion model noise: sigma_psi*dx read as D1 says")
+    sigma_omega: float = param(bounded("filter_sigma"), "σ_ω, eq. 14 angular motion noise per radian turned")
+    sigma_omega_min: float = param(bounded("filter_sigma"), "σ_ω,min, eq. 14 angular noise floor of every step")
+    sigma_l: float = param(bounded("std_m"), "σ_l, eq. 16 link measurement std (m), D2")
+    sigma_n: float = param(bounded("std_m"), "σ_n, eq. 16 node measurement std (m), D2")
     noise_reading: str = from_scenario("noise_reading", "how sigma * magnitude is read (D1)")
 
 
@@ -113,6 +113,7 @@ class ContinuousFilter:
 
     name = "continuous"
     Params = ContinuousParams
+    bytes_per_particle = 1000  # peak memory per particle, measured (docs/scenarios.md, "Bounds")
     resampling = "multinomial"  # sequential importance resampling, eq. 17
 
     def __init__(self, hmap: HybridMap, params: ContinuousParams, rng: np.random.Generator):

@@ -55,7 +55,7 @@ import numpy as np
 
 from .. import noise
 from ..network.model import HybridMap, HybridPose, wrap_angle
-from ..values import Flag, Integer, Number
+from ..values import Flag, Integer, Number, bounded
 from .base import Estimate, Measurement, from_scenario, param
 from .groups import dense_unique, group_sum, ragged_arange
 from .resampling import resample
@@ -68,13 +68,13 @@ class HybridParams:
     """The hybrid filter's parameters (Table II, "1D"); defaults in the bundled default.yaml."""
 
     particles: int = param(Integer(1), "M, the number of particles", expression=False)
-    sigma_psi: float = param(Number(lo=0.0), "σ_ψ, eq. 18 motion model noise: sigma_psi*dx read as D1 says")
-    sigma_n: float = param(Number(lo=0.0, lo_open=True), "σ_n, eq. 19 node transition std (m)")
-    sigma_rho: float = param(Number(lo=0.0, lo_open=True), "σ_ρ, eq. 23 angular weight std (rad), D3")
-    sigma_g: float = param(Number(lo=0.0, lo_open=True), "σ_g, eq. 27 kernel std (m), D4")
-    epsilon_alpha: float = param(Number(lo=0.0), "ε_α, eq. 20-21 weight floor")
+    sigma_psi: float = param(bounded("filter_sigma"), "σ_ψ, eq. 18 motion model noise: sigma_psi*dx read as D1 says")
+    sigma_n: float = param(bounded("std_m"), "σ_n, eq. 19 node transition std (m)")
+    sigma_rho: float = param(bounded("std_rad"), "σ_ρ, eq. 23 angular weight std (rad), D3")
+    sigma_g: float = param(bounded("std_m"), "σ_g, eq. 27 kernel std (m), D4")
+    epsilon_alpha: float = param(Number(lo=0.0, hi=1.0), "ε_α, eq. 20-21 weight floor")
     mixture: bool = param(Flag(), "mixture distribution sampling, section IV-B (eq. 24-28)", expression=False)
-    mixture_weight: float = param(Number(lo=0.0), "scale of the proposals' weights against the predicted set's")
+    mixture_weight: float = param(bounded("scale"), "scale of the proposals' weights against the predicted set's")
     beta_p: float = from_scenario("robot.beta_p", "β_p, the detector's false-positive rate (eq. 20)")
     beta_n: float = from_scenario("robot.beta_n", "β_n, the detector's false-negative rate (eq. 21)")
     noise_reading: str = from_scenario("noise_reading", "how sigma * magnitude is read (D1)")
@@ -85,6 +85,7 @@ class HybridFilter:
 
     name = "hybrid"
     Params = HybridParams
+    bytes_per_particle = 200  # peak memory per particle, measured (docs/scenarios.md, "Bounds")
     resampling = "stratified_systematic"  # paper IV-A-2
     cell_length = 10.0  # m, cells of the mode estimate
 

@@ -26,12 +26,14 @@ from typing import NamedTuple
 
 from ...errors import InputError, ScenarioError
 from ...filters import NAMES as FILTERS
+from ...filters import REGISTRY
 from ...filters.run import INITS
 from ...io import read_yaml
 from ...network.bundled import bundled_map
 from ...network.mapfile import map_hash, read_map
 from ...scenario import load_scenario, validate
 from ...scoring import DEFAULT_THRESHOLD
+from ...values import MAX_STEPS, check_memory
 from ...values import show_value as _show
 
 FORMAT = "pipeloc-sweep/1"
@@ -51,6 +53,7 @@ TOP_KEYS = {
     "panels": "list of panels",
 }
 PANEL_KEYS = ("name", "set", "conditions")
+MAX_TRAJECTORIES = 10**6  # per condition
 #: Scenario keys a condition may not set: the sweep owns them.
 SWEEP_OWNED = ("format", "seed", "steps")
 
@@ -147,10 +150,12 @@ def world_of(scenario: dict) -> dict:
     return {k: scenario[k] for k in ("robot", "map", "start", "noise_reading")}
 
 
-def _int(data, key, where, lo, default):
+def _int(data, key, where, lo, default, hi=None):
     v = data.get(key, default)
     if isinstance(v, bool) or not isinstance(v, int) or v < lo:
         raise InputError(f"{key}: must be an integer >= {lo}, got {_show(v)}", where)
+    if hi is not None and v > hi:
+        raise InputError(f"{key}: must be an integer <= {hi}, got {v}", where)
     return int(v)
 
 
@@ -246,8 +251,8 @@ def load_sweep(path, trajectories: int | None = None, steps: int | None = None, 
     if not isinstance(name, str) or not name:
         raise InputError(f"name: must be a text, got {_show(name)}", where)
     seed = _int(data, "seed", where, 0, 0)
-    n_traj = _int(data, "trajectories", where, 1, 100) if trajectories is None else int(trajectories)
-    n_steps = _int(data, "steps", where, 1, 1000) if steps is None else int(steps)
+    n_traj = _int(data, "trajectories", where, 1, 100, MAX_TRAJECTORIES) if trajectories is None else int(trajectories)
+    n_steps = _int(data, "steps", where, 1, 1000, MAX_STEPS) if steps is None else int(steps)
     if n_traj < 1 or n_steps < 1:
         raise InputError("--trajectories and --steps must be >= 1")
 
@@ -265,6 +270,11 @@ def load_sweep(path, trajectories: int | None = None, steps: int | None = None, 
     for m in particles:
         if isinstance(m, bool) or not isinstance(m, int) or m < 1:
             raise InputError(f"particles: a particle count must be an integer >= 1, got {_show(m)}", where)
+        for f in filters:
+            try:
+                check_memory(m * int(getattr(REGISTRY[f], "bytes_per_particle", 1000)), f"{m} particles of the {f} filter")
+            except ValueError as e:
+                raise InputError(f"particles: {e}", where) from None
     if len(set(particles)) != len(particles):
         raise InputError("particles: a particle count is named twice", where)
     init = data.get("init", "known")
