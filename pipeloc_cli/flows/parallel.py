@@ -6,6 +6,13 @@ so the outcome never depends on scheduling. ``context`` (the map's bytes, the
 scenario, ...) is sent to each worker once, not with every job. A failing job
 stops the others at once: queued jobs are dropped, running ones get SIGTERM,
 which unwinds like Ctrl-C so their atomic outputs remove their temporary files.
+
+Workers die with their parent, whatever kills it (SIGKILL included): on Linux
+the kernel sends them SIGTERM when it goes (``PR_SET_PDEATHSIG``), and a
+watchdog thread in each worker checks that the parent is still there
+(elsewhere, and for a parent that died before the worker was set up). So a
+killed sweep or localize leaves no idle worker behind, and its lock is free
+for the resume at once (the lock file is the parent's alone: io.exclusive_lock).
 """
 
 from __future__ import annotations
@@ -13,7 +20,12 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import threading
+import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+WATCH_EVERY_S = 0.5  # the watchdog's period
+GRACE_S = 5.0  # after SIGTERM, time for a worker to remove its temporary files before it is cut short
 
 
 def on_sigterm(signum, frame):
@@ -35,9 +47,44 @@ def sigterm_unwinds():
 _CONTEXT = {}  # per worker process: the context of the pool it belongs to
 
 
-def _init_worker(context):
+def _die_with_parent(parent: int) -> None:
+    """SIGTERM this worker when its parent ends; then exit even if the worker is stuck."""
+    ppid = os.getppid()  # the pool's process (or the fork server that made this worker)
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG: Linux only
+    except (OSError, AttributeError, TypeError):
+        pass
+
+    def gone() -> bool:
+        if os.getppid() != ppid:
+            return True  # reparented: the parent is gone
+        try:
+            os.kill(parent, 0)
+        except ProcessLookupError:
+            return True
+        except OSError:
+            pass
+        return False
+
+    def watch():
+        while not gone():
+            time.sleep(WATCH_EVERY_S)
+        os.kill(os.getpid(), signal.SIGTERM)  # unwind: atomic outputs remove their temporary files
+        time.sleep(GRACE_S)
+        os._exit(128 + signal.SIGTERM)
+
+    if gone():  # the parent died before prctl could take effect
+        os._exit(128 + signal.SIGTERM)
+    threading.Thread(target=watch, name="pipeloc-parent-watchdog", daemon=True).start()
+
+
+def _init_worker(context, parent: int):
     signal.signal(signal.SIGTERM, on_sigterm)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
+    _die_with_parent(parent)
     _CONTEXT["ctx"] = context
 
 
@@ -80,7 +127,7 @@ def run_parallel(fn, items, workers: int | None = None, context=None, progress=N
             if progress is not None:
                 progress(i + 1)
         return results
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(context,))
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(context, os.getpid()))
     ok = False
     try:
         todo = iter(enumerate(items))

@@ -5,7 +5,14 @@ row. A rerun into the same directory skips the runs already there, so an
 interrupted sweep loses nothing it finished; a half-written last line is cut
 off. ``sweep.yaml`` holds the resolved sweep: a rerun with a different sweep
 is refused (only the number of trajectories may change, to extend or shorten
-a sweep). One sweep at a time writes to a directory (a file lock).
+a sweep).
+
+One sweep at a time writes to a directory: :func:`sweep_lock` holds the lock
+file ``.pipeloc-sweep.lock`` for the whole run, and nothing is deleted or
+written before it is held (``--force`` included). The lock belongs to the
+sweep's own process: its workers never hold it, and it is free again the
+moment that process ends, however it ends. ``results.csv`` is opened only to
+append a job's rows, so no worker inherits it either.
 """
 
 from __future__ import annotations
@@ -14,16 +21,19 @@ import contextlib
 import copy
 import csv
 import io
+import math
+import os
 from pathlib import Path
 
 import yaml
 
 from ...errors import InputError
-from ...io import atomic_write_bytes, make_output_dir
+from ...io import atomic_write_bytes, exclusive_lock, load_yaml_text
 from .spec import Sweep, _canonical
 
 RESULTS = "results.csv"
 SWEEP_COPY = "sweep.yaml"
+LOCK = ".pipeloc-sweep.lock"
 
 #: The columns of results.csv around the axis columns (one per scenario key the sweep varies).
 HEAD_COLUMNS = ("panel", "condition")
@@ -72,6 +82,9 @@ def read_results(sweep_dir, columns: tuple | None = None) -> list[dict]:
     """The rows of DIR/results.csv, typed, sorted by (panel, condition, filter, particles, trajectory).
 
     A half-written last line is ignored. Duplicate runs keep their first row.
+    A file that is not a pipeloc results table (not UTF-8 text, not CSV, other
+    columns, text or non-finite numbers where numbers belong) is an InputError
+    naming the line.
     """
     path = Path(sweep_dir) / RESULTS
     try:
@@ -80,29 +93,47 @@ def read_results(sweep_dir, columns: tuple | None = None) -> list[dict]:
         raise InputError(f"cannot read the sweep results: {e.strerror or e}", path) from None
     if raw and not raw.endswith(b"\n"):
         raw = raw[: raw.rfind(b"\n") + 1]
-    reader = csv.reader(io.StringIO(raw.decode("utf-8"), newline=""))
-    header = next(reader, None)
-    if header is None:
-        return []
-    if columns is not None and tuple(header) != tuple(columns):
-        raise InputError(f"columns {header} are not this sweep's {list(columns)}", path, row=1)
-    missing = [c for c in HEAD_COLUMNS + RUN_COLUMNS if c not in header]
-    if missing:
-        raise InputError(f"not a sweep results table: no column {missing[0]!r}", path, row=1)
-    rows, seen = [], set()
-    for n, rec in enumerate(reader, start=2):
-        if len(rec) != len(header):
-            raise InputError(f"{len(rec)} fields, expected {len(header)}", path, row=n)
-        try:
-            row = {c: _parse(c, v) for c, v in zip(header, rec)}
-        except ValueError:
-            raise InputError("a number column holds text", path, row=n) from None
-        k = run_key(row)
-        if k not in seen:
-            seen.add(k)
-            rows.append(row)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw.count(b"\n", 0, e.start) + 1
+        raise InputError("not a pipeloc results table: not UTF-8 text", path, row=line) from None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header = next(reader, None)
+        if header is None:
+            return []
+        if columns is not None and tuple(header) != tuple(columns):
+            raise InputError(f"columns {_short(header)} are not this sweep's {list(columns)}", path, row=1)
+        missing = [c for c in HEAD_COLUMNS + RUN_COLUMNS if c not in header]
+        if missing:
+            raise InputError(f"not a sweep results table: no column {missing[0]!r}", path, row=1)
+        if len(set(header)) != len(header):
+            raise InputError("not a sweep results table: a column is named twice", path, row=1)
+        rows, seen = [], set()
+        for rec in reader:
+            n = reader.line_num
+            if len(rec) != len(header):
+                raise InputError(f"{len(rec)} fields, expected {len(header)}", path, row=n)
+            try:
+                row = {c: _parse(c, v) for c, v in zip(header, rec)}
+            except ValueError:
+                raise InputError("a number column holds text", path, row=n) from None
+            if not all(math.isfinite(row[c]) for c in FLOAT_COLUMNS):
+                raise InputError("a number column holds a non-finite number", path, row=n)
+            k = run_key(row)
+            if k not in seen:
+                seen.add(k)
+                rows.append(row)
+    except csv.Error as e:
+        raise InputError(f"not a readable CSV table ({e})", path, row=reader.line_num) from None
     rows.sort(key=lambda r: (r["panel"], r["condition"], r["filter"], r["particles"], r["trajectory"]))
     return rows
+
+
+def _short(header: list, limit: int = 200) -> str:
+    text = str(header)
+    return text if len(text) <= limit else text[:limit] + "...]"
 
 
 def run_key(row: dict) -> tuple:
@@ -135,26 +166,45 @@ def _comparable(resolved: dict) -> dict:
     return out
 
 
-def prepare_dir(sweep: Sweep, out_dir, force: bool = False) -> Path:
-    """Create DIR, check or write DIR/sweep.yaml, repair results.csv -> DIR.
+def sweep_lock(out: Path):
+    """One sweep at a time per directory (two writers would duplicate runs): hold it for the whole run."""
+    return exclusive_lock(out / LOCK, "another pipeloc sweep is writing to this directory", where=out)
 
-    Refuses a directory that holds a different sweep unless ``force``
-    (which discards its results).
+
+def read_sweep_copy(path: Path, hint: str = "") -> dict:
+    """DIR/sweep.yaml as a mapping; anything else is an InputError naming it."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        raise InputError(f"cannot read this directory's sweep copy{hint}", path) from None
+    try:
+        old = load_yaml_text(text, path)
+    except InputError:
+        raise InputError(f"cannot read this directory's sweep copy{hint}", path) from None
+    if not isinstance(old, dict):
+        raise InputError(f"is not a sweep copy{hint}", path)
+    return old
+
+
+def prepare_dir(sweep: Sweep, out: Path, force: bool = False, made: list | None = None) -> list[Path]:
+    """With the lock held: check or write DIR/sweep.yaml, check and repair results.csv -> the files made now.
+
+    ``made`` (if given) is filled as files are created, so a caller can remove
+    them even when this fails half way.
+
+    Refuses a directory that holds a different sweep, or a results.csv that
+    is not one of ours, unless ``force`` (which discards them). Nothing is
+    changed before every check has passed.
     """
-    out = make_output_dir(out_dir)
     copy_path, results = out / SWEEP_COPY, out / RESULTS
     resolved = sweep.resolved()
     if force:
         for p in (results, copy_path):
             with contextlib.suppress(FileNotFoundError):
                 p.unlink()
+    start_over = "; use --force to start over"
     if copy_path.exists():
-        try:
-            old = yaml.safe_load(copy_path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, yaml.YAMLError):
-            raise InputError("cannot read this directory's sweep copy; use --force to start over", copy_path) from None
-        if not isinstance(old, dict):
-            raise InputError("is not a sweep copy; use --force to start over", copy_path)
+        old = read_sweep_copy(copy_path, start_over)
         key = _diff(_comparable(old), _comparable(resolved))
         if key is not None:
             raise InputError(
@@ -162,20 +212,24 @@ def prepare_dir(sweep: Sweep, out_dir, force: bool = False) -> Path:
                 copy_path,
             )
     elif results.exists():
-        raise InputError(f"has no {SWEEP_COPY} beside it: not a pipeloc sweep directory; use --force to start over", results)
-    atomic_write_bytes(copy_path, yaml.safe_dump(resolved, sort_keys=False, allow_unicode=True).encode("utf-8"), force=True)
+        raise InputError(f"has no {SWEEP_COPY} beside it: not a pipeloc sweep directory{start_over}", results)
     if results.exists():
+        read_results(out, sweep.columns)  # ours, with this sweep's columns: before anything is changed
+    made = [] if made is None else made
+    made += [p for p in (copy_path, results) if not p.exists()]
+    atomic_write_bytes(copy_path, yaml.safe_dump(resolved, sort_keys=False, allow_unicode=True).encode("utf-8"), force=True)
+    if results.exists() and results.stat().st_size > 0:
         _repair_tail(results)
-    return out
+    else:
+        append_rows(results, [list(sweep.columns)])
+    return made
 
 
-def _lock(f, path):
-    """One sweep at a time per directory: two writers would duplicate runs."""
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: no lock
-        return
-    try:
-        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        raise InputError("another pipeloc sweep is writing to this directory", path) from None
+def append_rows(path: Path, rows: list[list]) -> None:
+    """Append rows to results.csv and make them durable; the file is open only meanwhile."""
+    with open(path, "a", newline="", encoding="utf-8") as f:
+        w = csv.writer(f, lineterminator="\n")
+        for r in rows:
+            w.writerow(r)
+        f.flush()
+        os.fsync(f.fileno())
