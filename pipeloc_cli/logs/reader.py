@@ -1,10 +1,12 @@
 """Reading a pipeloc log (docs/log-format.md), in file order, on a file or a stream.
 
 The reader walks the records in file order (never seeks), so it works the
-same on a file and on a non-seekable stream such as stdin. It groups the
-messages of one step (same log_time) and hands over each step when the next
-one begins. A log that stops early raises :class:`TruncatedLogError` naming
-the number of complete steps.
+same on a file and on a non-seekable stream such as stdin; sizes are checked
+before anything is allocated (:mod:`.records`). It groups the messages of
+one step (same log_time) and hands over each step when the next one begins;
+steps must be 1, 2, 3, ... with none missing. A log that stops early raises
+:class:`TruncatedLogError` naming the number of complete steps; bytes after
+its end (two logs concatenated) are refused.
 """
 
 from __future__ import annotations
@@ -17,15 +19,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
-from mcap.exceptions import InvalidMagic
-from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader
+from mcap.exceptions import InvalidMagic, RecordLengthLimitExceeded
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import CRCValidationError
 
 from ..errors import InputError, TruncatedLogError
 from ..io import open_input
 from ..network.mapfile import map_from_bytes, map_hash
 from ..network.model import HybridPose
 from . import schema as S
+from .records import RECORD_LIMIT, Corrupt, ShortRead, StrictSource, TrailingData, records
+
+MAX_CHANNELS = 10_000  # channels (topics) of one log
+MAX_MESSAGES_PER_STEP = 100_000  # messages of one step: a handful per filter in a pipeloc log
 
 
 def _finite(v) -> bool:
@@ -74,33 +80,6 @@ class Step:
     raw: list = field(default_factory=list)
 
 
-class _ShortRead(Exception):
-    pass
-
-
-class _StrictSource:
-    """Reads exactly n bytes or raises _ShortRead: a cut-off log never parses as short records."""
-
-    def __init__(self, stream):
-        self._stream = stream
-        self.count = 0  # bytes read so far
-
-    def read(self, n: int) -> bytes:
-        data = self._stream.read(n) or b""
-        if len(data) != n:
-            parts, got = [data], len(data)
-            while got < n:
-                more = self._stream.read(n - got)
-                if not more:
-                    self.count += got
-                    raise _ShortRead()
-                parts.append(more)
-                got += len(more)
-            data = b"".join(parts)
-        self.count += n
-        return data
-
-
 _K_SKIP, _K_MEAS, _K_TRUTH, _K_EST, _K_RAW = range(5)
 
 
@@ -126,8 +105,8 @@ class LogReader:
             if name is None:
                 name = "<stdin>" if source is getattr(sys.stdin, "buffer", None) else str(getattr(source, "name", "<stream>"))
         self.path = name
-        self._source = _StrictSource(stream)
-        self._records = StreamReader(self._source, validate_crcs=True, record_size_limit=2**31).records
+        self._source = StrictSource(stream)
+        self._records = records(self._source)
         self._complete = 0
         self._iterated = False
         self.preamble: list[RawMessage] = []  # messages at time 0 other than the maps
@@ -144,7 +123,7 @@ class LogReader:
             return next(self._records)
         except StopIteration:
             raise self._truncated() from None
-        except _ShortRead:
+        except ShortRead:
             if first and self._source.count < 8:  # not even the magic
                 what = "empty file" if self._source.count == 0 else "too short"
                 raise InputError(f"not an MCAP file ({what})", self.path) from None
@@ -155,6 +134,16 @@ class LogReader:
             raise self._truncated() from None
         except CRCValidationError:
             raise InputError(f"corrupt log: checksum mismatch after {self._complete} complete steps", self.path) from None
+        except TrailingData:
+            raise InputError(
+                "data after the end of the log (two logs concatenated?): give each log as a file of its own", self.path
+            ) from None
+        except Corrupt as e:
+            raise InputError(f"corrupt log after {self._complete} complete steps: {e}", self.path) from None
+        except RecordLengthLimitExceeded:
+            raise InputError(
+                f"corrupt log after {self._complete} complete steps: a record declares more than "
+                f"{RECORD_LIMIT >> 20} MiB", self.path) from None
         except Exception as e:  # McapError, zstandard.ZstdError, struct.error, UnicodeDecodeError, ...
             raise InputError(f"corrupt log after {self._complete} complete steps ({type(e).__name__})", self.path) from None
 
@@ -174,7 +163,7 @@ class LogReader:
             elif isinstance(rec, Attachment):
                 if rec.name in (S.TRUE_MAP_NAME, S.BELIEVED_MAP_NAME):
                     maps.setdefault(rec.name, rec.data)
-            elif isinstance(rec, (Schema, Channel, Message, DataEnd, Footer)):
+            elif isinstance(rec, (Schema, Channel, Message, Chunk, DataEnd, Footer)):
                 what = "pipeloc metadata" if meta is None else "map attachments"
                 raise InputError(f"not a pipeloc log (no {what} before the first message)", self.path)
         self.metadata = meta
@@ -189,7 +178,7 @@ class LogReader:
     def _parse_metadata(self, rec) -> dict:
         try:
             doc = json.loads(rec.metadata[S.METADATA_KEY])
-        except (KeyError, json.JSONDecodeError, TypeError):
+        except (KeyError, TypeError, ValueError, RecursionError):
             raise InputError("not a pipeloc log (unreadable pipeloc metadata)", self.path) from None
         if not isinstance(doc, dict) or doc.get("format") != S.LOG_FORMAT:
             raise InputError("not a pipeloc log (metadata format is not pipeloc-log)", self.path)
@@ -250,6 +239,7 @@ class LogReader:
         schemas: dict[int, Schema] = {}
         channels: dict[int, tuple] = {}
         cur: Step | None = None
+        last = 0  # the last step begun
         ended = False
         try:
             while True:
@@ -269,11 +259,16 @@ class LogReader:
                             self.preamble.append(self._raw(arg, rec))
                         continue
                     if cur is None or t != cur.step:
+                        if cur is not None and t < cur.step:
+                            raise InputError(f"messages out of order: step {t} after step {cur.step}", self.path)
+                        if t != last + 1:
+                            follows = f"step {t} follows step {last}" if last else f"the first step is {t}"
+                            raise InputError(f"step {last + 1} is missing ({follows})", self.path)
                         if cur is not None:
-                            if t < cur.step:
-                                raise InputError(f"messages out of order: step {t} after step {cur.step}", self.path)
                             yield self._finish_step(cur)
-                        cur = Step(t)
+                        cur, last = Step(t), t
+                    elif len(cur.raw) >= MAX_MESSAGES_PER_STEP:
+                        raise InputError(f"corrupt log: step {t} has more than {MAX_MESSAGES_PER_STEP} messages", self.path)
                     if kind == _K_MEAS:
                         cur.measurement = self._decode(rec, topic, t, _MEAS_FIELDS)
                     elif kind == _K_TRUTH:
@@ -286,8 +281,12 @@ class LogReader:
                 elif isinstance(rec, Channel):
                     sch = schemas.get(rec.schema_id)
                     channels[rec.id] = self._classify(rec, sch)
+                    if len(channels) > MAX_CHANNELS:
+                        raise InputError(f"corrupt log: more than {MAX_CHANNELS} channels", self.path)
                 elif isinstance(rec, Schema):
                     schemas[rec.id] = rec
+                    if len(schemas) > MAX_CHANNELS:
+                        raise InputError(f"corrupt log: more than {MAX_CHANNELS} schemas", self.path)
                 elif isinstance(rec, DataEnd):
                     ended = True
                     if cur is not None:
@@ -296,14 +295,19 @@ class LogReader:
                 elif isinstance(rec, Footer):
                     if not ended:
                         raise InputError("corrupt log: footer without data end", self.path)
-                    # The magic after the footer must be there too.
+                    # The magic after the footer must be there too, and nothing after it.
                     try:
                         next(self._records)
                     except StopIteration:
-                        pass
-                    except (_ShortRead, InvalidMagic):
+                        return
+                    except (ShortRead, InvalidMagic):
                         raise self._truncated() from None
-                    return
+                    except TrailingData:
+                        raise InputError(
+                            "data after the end of the log (two logs concatenated?): give each log as a file of its own",
+                            self.path,
+                        ) from None
+                    raise InputError("corrupt log: records after the footer", self.path)
         finally:
             self.close()
 
@@ -334,7 +338,7 @@ class LogReader:
     def _decode(self, rec: Message, topic: str, t: int, fields: dict) -> dict:
         try:
             doc = json.loads(rec.data)
-        except (json.JSONDecodeError, UnicodeDecodeError):
+        except (ValueError, RecursionError):  # JSONDecodeError and UnicodeDecodeError are ValueErrors
             raise InputError(f"step {t}: message on {topic} is not valid JSON", self.path) from None
         if not isinstance(doc, dict) or doc.get("step") != t:
             raise InputError(f"step {t}: message on {topic} does not belong to step {t}", self.path)
