@@ -14,20 +14,39 @@ from ..scoring import BASELINE, DEFAULT_THRESHOLD, DeadReckoning, score_errors, 
 
 
 class _Series:
-    """One filter's positions and the truth at the same steps, as packed arrays (8 bytes a number)."""
+    """One filter's offsets from the truth, step by step: 16 bytes a step (docs/scoring.md, "Memory").
+
+    The exact median and the mean, RMSE and maximum as numpy computes them
+    over the whole series need every error, so the series is kept, packed:
+    the x and y offsets (estimate - truth, the same subtraction step_errors
+    does) and, only if the filter skips a step, the step numbers.
+    """
 
     def __init__(self):
-        self.step, self.x, self.y, self.tx, self.ty = array("q"), array("d"), array("d"), array("d"), array("d")
+        self.dx, self.dy = array("d"), array("d")
+        self.first = None  # the first step; the others follow it one by one unless ``step`` is kept
+        self.step: array | None = None
 
     def add(self, t: int, x: float, y: float, truth: dict) -> None:
-        self.step.append(t)
-        self.x.append(x)
-        self.y.append(y)
-        self.tx.append(truth["gx"])
-        self.ty.append(truth["gy"])
+        n = len(self.dx)
+        if self.first is None:
+            self.first = t
+        elif self.step is None and t != self.first + n:
+            self.step = array("q", range(self.first, self.first + n))
+        if self.step is not None:
+            self.step.append(t)
+        self.dx.append(float(x) - float(truth["gx"]))
+        self.dy.append(float(y) - float(truth["gy"]))
 
-    def errors(self) -> np.ndarray:
-        return step_errors(np.frombuffer(self.x), np.frombuffer(self.y), np.frombuffer(self.tx), np.frombuffer(self.ty))
+    def score(self, threshold: float):
+        """The LogScore of the series; the series' memory is released as it goes."""
+        dx, dy = np.frombuffer(self.dx), np.frombuffer(self.dy)
+        errors = step_errors(dx, dy, 0.0, 0.0)  # hypot(est - truth): what step_errors computes from positions
+        del dx, dy
+        self.dx = self.dy = None
+        n = len(errors)
+        steps = np.frombuffer(self.step, dtype=np.int64) if self.step is not None else np.arange(self.first, self.first + n)
+        return score_errors(errors, steps, threshold)
 
 
 def score_log(source, threshold: float = DEFAULT_THRESHOLD, baseline: bool = False, name: str | None = None) -> dict:
@@ -61,7 +80,7 @@ def score_log(source, threshold: float = DEFAULT_THRESHOLD, baseline: bool = Fal
     return {
         "path": where,
         "steps": n,
-        "filters": {f: score_errors(s.errors(), np.frombuffer(s.step, dtype=np.int64), threshold) for f, s in series.items()},
+        "filters": {f: s.score(threshold) for f, s in series.items()},
     }
 
 
