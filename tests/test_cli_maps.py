@@ -104,13 +104,12 @@ def test_link_table_alone(tmp_path):
 
 
 def test_bad_epanet_file(tmp_path):
-    pytest.importorskip("wntr")
     p = tmp_path / "net.inp"
     p.write_text("[JUNCTIONS]\n a 0 0\n b 0 0\n[PIPES]\n p a b 10 100 100 0 Open\n[COORDINATES]\n a 0 0\n[OPTIONS]\n Units LPS\n[END]\n")
     out = tmp_path / "out.map"
     assert_user_error(invoke("import-map", p, "-o", out), str(p), "node 'b' has no [COORDINATES]", out)
     p.write_text("[JUNCTIONS]\n a 0 0\n[PIPES]\n p a zz 10 100 100 0 Open\n[END]\n")
-    assert_user_error(invoke("import-map", p, "-o", out), str(p), "not a readable EPANET file", out)
+    assert_user_error(invoke("import-map", p, "-o", out), f"{p}:4", "end node 'zz' of link 'p' is not a node of the file", out)
 
 
 def _good_map(tmp_path) -> Path:

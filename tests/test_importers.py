@@ -267,11 +267,13 @@ def test_epanet_us_flow_units_mean_feet_and_lengths_come_in_metres():
     np.testing.assert_allclose(metres.node_xy * FOOT, raw.node_xy)
 
 
-def test_epanet_without_wntr_names_the_extra(tmp_path, monkeypatch):
+def test_epanet_needs_no_wntr(tmp_path, monkeypatch):
+    """The geometry sections are read directly: EPANET import works without the hydraulic library."""
     inp = write(tmp_path / "tiny.inp", tiny_inp())
+    with_wntr = read_network([inp])
     monkeypatch.setitem(sys.modules, "wntr", None)  # import wntr -> ImportError
-    with pytest.raises(InputError, match=r"needs the epanet extra: pip install 'pipeloc\[epanet\]'"):
-        read_network([inp])
+    raw = read_network([inp])
+    assert raw.node_id == with_wntr.node_id and np.array_equal(raw.geom_xy, with_wntr.geom_xy)
 
 
 # -------------------------------------------------- property: forms agree

@@ -13,6 +13,8 @@ from pathlib import Path
 
 from rich.table import Table
 
+from ..network.lengths import agreement_text
+
 
 def console():
     """stdout for tables: the terminal's width, or 120 columns in a pipe or a CI log."""
@@ -62,6 +64,11 @@ def report_table(rep):
     t.add_row(f"joints merged (turn < {rep.corner_angle_deg:g}°)", "", f"{rep.joints_merged:,}")
     t.add_row("corners kept (degree 2)", "", f"{rep.corners_kept:,}")
     t.add_row("nodes without links dropped", "", f"{rep.isolated_nodes_dropped:,}")
+    agree = getattr(rep, "length_agreement", None)
+    if agree:
+        src = "column" if rep.lengths == "column" else "geometry (column ignored)"
+        t.add_row(f"lengths from the {src}: off their polyline by > {agree['tolerance']:.0%}", "",
+                  f"{agree['disagree']:,} of {agree['links']:,}")
     dropped = rep.components_dropped
     if dropped:
         sizes = ", ".join(f"{c['nodes']}n/{c['links']}l" for c in dropped[:5]) + (" ..." if len(dropped) > 5 else "")
@@ -86,6 +93,8 @@ def map_info_table(d: dict, name: str):
     sizes = d["component_sizes"]
     t.add_row("components", f"{d['components']}" + (f" (nodes: {', '.join(map(str, sizes[:10]))}{' ...' if len(sizes) > 10 else ''})" if d["components"] > 1 else ""))
     t.add_row("self-loops", str(d["self_loops"]))
+    if "length_agreement" in d:
+        t.add_row("lengths vs polylines", agreement_text(d["length_agreement"]))
     if "hash" in d:
         t.add_row("hash", d["hash"])
     return t

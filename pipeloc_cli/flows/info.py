@@ -14,6 +14,7 @@ import numpy as np
 from ..errors import InputError
 from ..io import open_input
 from ..logs.summary import summarize_log
+from ..network.lengths import length_agreement
 from ..network.mapfile import map_from_bytes, map_hash
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -34,6 +35,7 @@ def map_summary(hmap) -> dict:
         "degree_histogram": {str(d): int(c) for d, c in enumerate(deg) if c},
         "extent": {"xmin": xmin, "ymin": ymin, "xmax": xmax, "ymax": ymax, "width_m": xmax - xmin, "height_m": ymax - ymin},
         "self_loops": int(np.sum(hmap.link_u == hmap.link_v)),
+        "length_agreement": length_agreement(hmap.link_length, hmap.poly_length),
     }
 
 

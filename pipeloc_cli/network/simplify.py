@@ -39,10 +39,12 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import InputError
+from .lengths import length_agreement
 from .model import HybridMap, wrap_angle
 
 DEFAULT_SNAP = 0.5  # metres
 DEFAULT_CORNER_ANGLE = 20.0  # degrees
+LENGTH_SOURCES = ("column", "geometry")  # --lengths
 
 
 @dataclass
@@ -68,10 +70,17 @@ class ImportReport:
     links_after: int = 0
     total_length_m: float = 0.0
     notes: list[str] = field(default_factory=list)
+    lengths: str = "column"  # where link lengths come from: "column" (the source's, where given) or "geometry"
+    length_agreement: dict = field(default_factory=dict)  # the source's lengths against its polylines (network/lengths.py)
 
     def to_dict(self) -> dict:
+        """The provenance record. The length report is the map's own (``pipeloc info`` recomputes it), and the
+        default ``lengths: column`` is left out, so a map imported as before keeps its bytes."""
         d = asdict(self)
         d["sources"] = [os.path.basename(s) for s in self.sources]
+        del d["length_agreement"]
+        if d["lengths"] == "column":
+            del d["lengths"]
         return d
 
 
@@ -158,9 +167,16 @@ def simplify(
     corner_angle_deg: float = DEFAULT_CORNER_ANGLE,
     keep_all_components: bool = False,
     progress=None,
+    lengths: str = "column",
 ) -> tuple[HybridMap, ImportReport]:
-    """Simplify a :class:`~pipeloc_cli.network.importers.RawNetwork` into a HybridMap (paper II-A)."""
+    """Simplify a :class:`~pipeloc_cli.network.importers.RawNetwork` into a HybridMap (paper II-A).
+
+    ``lengths``: ``column`` keeps the source's length column where it has one;
+    ``geometry`` uses every link's polyline length instead (docs/maps.md).
+    """
     say = progress or (lambda msg: None)
+    if lengths not in LENGTH_SOURCES:
+        raise InputError(f"--lengths must be one of {', '.join(LENGTH_SOURCES)}, got {lengths!r}")
     if snap < 0:
         raise InputError(f"--snap must be >= 0, got {snap}")
     if not 0 <= corner_angle_deg <= 180:
@@ -175,6 +191,7 @@ def simplify(
         nodes_before=raw.n_nodes,
         links_before=raw.n_links,
         notes=list(raw.notes),
+        lengths=lengths,
     )
     xy = raw.node_xy.copy()
     node_id = list(raw.node_id) if raw.node_id is not None else None
@@ -206,6 +223,9 @@ def simplify(
     say("collapsing zero-length links")
     ptr, gxy = _dedupe(ptr, gxy)
     poly = _poly_length(ptr, gxy)
+    rep.length_agreement = length_agreement(length, poly)
+    if lengths == "geometry":
+        length = np.full(len(length), np.nan)
     eff = np.where(np.isnan(length), poly, length)
     zero = eff <= 0.0
     if raw.needs_snapping:

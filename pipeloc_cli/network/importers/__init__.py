@@ -124,12 +124,15 @@ def import_network(
     corner_angle_deg: float = DEFAULT_CORNER_ANGLE,
     keep_all_components: bool = False,
     progress=None,
+    lengths: str = "column",
 ):
     """Read any input form and simplify it (paper II-A): what ``pipeloc import-map`` does before writing.
 
-    Returns ``(HybridMap, ImportReport)``.
+    ``lengths``: ``column`` (the source's length column where it has one) or
+    ``geometry`` (every link's polyline length). Returns ``(HybridMap, ImportReport)``.
     """
     if progress:
         progress("reading " + ", ".join(str(s) for s in sources))
     raw = read_network(sources, units=units, snap=snap)
-    return simplify(raw, snap=snap, corner_angle_deg=corner_angle_deg, keep_all_components=keep_all_components, progress=progress)
+    return simplify(raw, snap=snap, corner_angle_deg=corner_angle_deg, keep_all_components=keep_all_components,
+                    progress=progress, lengths=lengths)

@@ -1,83 +1,161 @@
-"""The EPANET input form (``.inp``), read through wntr (the ``epanet`` extra)."""
+"""The EPANET input form (``.inp``): the geometry sections read directly.
+
+pipeloc needs a network's geometry only, so it reads the sections that hold
+it and nothing else: ``[JUNCTIONS]``, ``[RESERVOIRS]`` and ``[TANKS]`` (nodes),
+``[PIPES]``, ``[PUMPS]`` and ``[VALVES]`` (links), ``[COORDINATES]``,
+``[VERTICES]`` and the flow units of ``[OPTIONS]``. Every other section
+(``[RULES]``, ``[CONTROLS]``, ``[PATTERNS]``, ``[CURVES]``, ...) is skipped
+unread, so a rule such as ``IF SYSTEM CLOCKTIME >= 6 AM``, which hydraulic
+readers such as wntr cannot parse, does not stop an import. A file without
+``[OPTIONS]`` has EPANET's default flow units, GPM. The result is what wntr
+gives for the same file (a test checks it): nodes in the order junctions,
+reservoirs, tanks; links in the order pipes, pumps, valves; pipe lengths in
+metres. Every mistake names the file and the line.
+"""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 from ...errors import InputError
-from .raw import UNIT_SCALE, US_FLOW_UNITS, RawNetwork, _flatten_geometries
+from .raw import FOOT, UNIT_SCALE, US_FLOW_UNITS, RawNetwork, _flatten_geometries
+
+SI_FLOW_UNITS = ("LPS", "LPM", "MLD", "CMH", "CMD", "CMS")
+DEFAULT_FLOW_UNITS = "GPM"  # EPANET's, when [OPTIONS] does not say
+NODE_SECTIONS = ("[JUNCTIONS]", "[RESERVOIRS]", "[TANKS]")
+LINK_SECTIONS = ("[PIPES]", "[PUMPS]", "[VALVES]")
+READ = NODE_SECTIONS + LINK_SECTIONS + ("[COORDINATES]", "[VERTICES]", "[OPTIONS]")
+
+
+def _sections(path: Path) -> dict:
+    """{section: [(line number, fields)]} of the sections pipeloc reads; comments and blank lines dropped."""
+    data = path.read_bytes()
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = data.decode("latin-1")
+    out = {s: [] for s in READ}
+    current = None
+    for n, line in enumerate(text.splitlines(), start=1):
+        s = line.split(";", 1)[0].strip()
+        if not s:
+            continue
+        if s.startswith("["):
+            name = s.split()[0].upper()
+            current = out.get(name)
+            continue
+        if current is not None:
+            current.append((n, s.split()))
+    return out
+
+
+def _number(text: str, what: str, path: Path, line: int) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise InputError(f"{what} {text!r} is not a number", path, line) from None
+    if not math.isfinite(v):
+        raise InputError(f"{what} is {text!r}: it must be a finite number", path, line)
+    return v
+
+
+def _flow_units(options: list, path: Path) -> tuple[str, int | None]:
+    for n, f in options:
+        if f[0].upper() == "UNITS":
+            if len(f) < 2:
+                raise InputError("UNITS without a value", path, n)
+            return f[1].upper(), n
+    return DEFAULT_FLOW_UNITS, None
 
 
 def read_epanet(path, units: str | None = None) -> RawNetwork:
-    """Form 3: an EPANET .inp file through wntr.
+    """Form 3: an EPANET .inp file.
 
     Junctions, tanks and reservoirs are nodes; pipes, pumps and valves are
-    links, their polylines from [VERTICES]. wntr gives pipe lengths in metres
-    whatever the file's units; coordinates stay in the file's units, so
-    ``units`` ("m" or "ft") scales them. Without ``units``, feet are inferred
-    when the flow units are US customary (CFS, GPM, MGD, IMGD, AFD).
-    Pumps and valves have no length: their polyline length is used.
+    links, their polylines from [VERTICES]. Pipe lengths are converted to
+    metres from the file's units (feet for US customary flow units);
+    coordinates stay in the file's units, so ``units`` ("m" or "ft") scales
+    them. Without ``units``, feet are inferred when the flow units are US
+    customary (CFS, GPM, MGD, IMGD, AFD). Pumps and valves have no length:
+    their polyline length is used.
     """
     path = Path(path)
-    try:
-        import wntr
-    except ImportError:
-        raise InputError("reading EPANET files needs the epanet extra: pip install 'pipeloc[epanet]'", path) from None
-    import logging
-    import warnings
-
-    logger = logging.getLogger("wntr")
-    level = logger.level
-    logger.setLevel(logging.CRITICAL)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            wn = wntr.network.WaterNetworkModel(str(path))
-    except Exception as e:  # wntr reports a bad file with many exception types
-        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise InputError(f"not a readable EPANET file ({msg})", path) from None
-    finally:
-        logger.setLevel(level)
-
+    sec = _sections(path)
     notes = []
-    flow_units = str(getattr(wn.options.hydraulic, "inpfile_units", "") or "").upper()
+    flow_units, units_line = _flow_units(sec["[OPTIONS]"], path)
+    if flow_units not in US_FLOW_UNITS + SI_FLOW_UNITS:
+        raise InputError(f"unknown flow units {flow_units!r} (EPANET has {', '.join(US_FLOW_UNITS + SI_FLOW_UNITS)})",
+                         path, units_line)
     if units is None:
         units = "ft" if flow_units in US_FLOW_UNITS else "m"
+        if units_line is None:
+            notes.append(f"no UNITS in [OPTIONS]: EPANET's default flow units {DEFAULT_FLOW_UNITS}")
         if units == "ft":
             notes.append(f"flow units {flow_units} are US customary: coordinates read as feet (--units m to override)")
     scale = UNIT_SCALE[units]
+    length_scale = FOOT if flow_units in US_FLOW_UNITS else 1.0  # pipe lengths are in the flow units' system
 
-    node_names = list(wn.node_name_list)
+    node_names, index = [], {}
+    for s in NODE_SECTIONS:
+        for n, f in sec[s]:
+            if f[0] in index:
+                raise InputError(f"node {f[0]!r} is defined twice", path, n)
+            index[f[0]] = len(node_names)
+            node_names.append(f[0])
     if not node_names:
-        raise InputError("no nodes in [JUNCTIONS], [TANKS] or [RESERVOIRS]", path)
-    index = {s: i for i, s in enumerate(node_names)}
-    # wntr puts a node without coordinates at (0, 0): find them in the file itself.
-    located = _coordinate_ids(path)
-    missing = [s for s in node_names if s not in located]
-    if missing:
-        raise InputError(f"node {missing[0]!r} has no [COORDINATES] entry ({len(missing)} nodes without)", path)
-    xy = np.array([tuple(wn.get_node(s).coordinates) for s in node_names], dtype=np.float64).reshape(-1, 2)
-    if not np.all(np.isfinite(xy)):
-        bad = node_names[int(np.flatnonzero(~np.all(np.isfinite(xy), axis=1))[0])]
-        raise InputError(f"node {bad!r} has a non-finite coordinate", path)
-    xy *= scale
-
-    link_names = list(wn.link_name_list)
+        raise InputError("no nodes in [JUNCTIONS], [RESERVOIRS] or [TANKS]", path)
+    xy = np.full((len(node_names), 2), np.nan)
+    for n, f in sec["[COORDINATES]"]:
+        if len(f) < 3:
+            raise InputError("a [COORDINATES] line needs a node and its x and y", path, n)
+        k = index.get(f[0])
+        if k is None:
+            raise InputError(f"[COORDINATES] of node {f[0]!r}, which no node section defines", path, n)
+        xy[k] = _number(f[1], "x", path, n), _number(f[2], "y", path, n)
+    link_names, links, lengths = [], {}, []
+    ends = []
+    for s in LINK_SECTIONS:
+        for n, f in sec[s]:
+            if len(f) < 3:
+                raise InputError(f"a {s} line needs an id and its two nodes", path, n)
+            if f[0] in links:
+                raise InputError(f"link {f[0]!r} is defined twice", path, n)
+            for node, what in ((f[1], "start"), (f[2], "end")):
+                if node not in index:
+                    raise InputError(f"{what} node {node!r} of link {f[0]!r} is not a node of the file", path, n)
+            length = math.nan
+            if s == "[PIPES]":
+                if len(f) < 4:
+                    raise InputError(f"pipe {f[0]!r} has no length", path, n)
+                length = _number(f[3], "length", path, n)
+                if length < 0:
+                    raise InputError(f"length {f[3]!r} is negative", path, n)
+                length *= length_scale
+            links[f[0]] = len(link_names)
+            link_names.append(f[0])
+            ends.append((index[f[1]], index[f[2]]))
+            lengths.append(length)
     if not link_names:
         raise InputError("no links: a network needs at least one pipe", path)
-    u = np.empty(len(link_names), dtype=np.int64)
-    v = np.empty(len(link_names), dtype=np.int64)
-    length = np.full(len(link_names), np.nan)
-    geoms = []
-    for l, s in enumerate(link_names):
-        link = wn.get_link(s)
-        u[l], v[l] = index[link.start_node_name], index[link.end_node_name]
-        if link.link_type == "Pipe":
-            length[l] = float(link.length)  # metres: wntr converts
-        verts = list(getattr(link, "vertices", None) or [])
-        geoms.append(np.vstack([xy[u[l]], np.asarray(verts, float).reshape(-1, 2) * scale, xy[v[l]]]) if verts else None)
+    missing = np.flatnonzero(np.isnan(xy[:, 0]))
+    if len(missing):
+        raise InputError(f"node {node_names[missing[0]]!r} has no [COORDINATES] entry ({len(missing)} nodes without)", path)
+    xy *= scale
+    verts: list[list] = [[] for _ in link_names]
+    for n, f in sec["[VERTICES]"]:
+        if len(f) < 3:
+            raise InputError("a [VERTICES] line needs a link and an x and y", path, n)
+        k = links.get(f[0])
+        if k is None:
+            raise InputError(f"[VERTICES] of link {f[0]!r}, which no link section defines", path, n)
+        verts[k].append((_number(f[1], "x", path, n), _number(f[2], "y", path, n)))
+    uv = np.asarray(ends, dtype=np.int64)
+    u, v = uv[:, 0].copy(), uv[:, 1].copy()
+    geoms = [np.vstack([xy[u[l]], np.asarray(vs, float).reshape(-1, 2) * scale, xy[v[l]]]) if vs else None
+             for l, vs in enumerate(verts)]
     ptr, gxy = _flatten_geometries(xy, u, v, geoms)
     return RawNetwork(
         form="epanet",
@@ -87,25 +165,9 @@ def read_epanet(path, units: str | None = None) -> RawNetwork:
         link_u=u,
         link_v=v,
         link_id=link_names,
-        link_length=length,
+        link_length=np.asarray(lengths, dtype=np.float64),
         geom_ptr=ptr,
         geom_xy=gxy,
         units=units,
         notes=notes,
     )
-
-
-def _coordinate_ids(path: Path) -> set[str]:
-    """Node ids listed in the [COORDINATES] section of an .inp file."""
-    ids, inside = set(), False
-    with open(path, encoding="latin-1") as f:
-        for line in f:
-            s = line.split(";", 1)[0].strip()
-            if not s:
-                continue
-            if s.startswith("["):
-                inside = s.upper().startswith("[COORDINATES]")
-                continue
-            if inside:
-                ids.add(s.split()[0])
-    return ids
