@@ -1,0 +1,135 @@
+"""SIGKILL a sweep or a many-log localize at random moments: no process of theirs is left, the resume
+succeeds at once, and the final results equal an uninterrupted run's (issue 16, docs/errors.md).
+
+The moments are drawn from a seeded generator, so a failure can be replayed.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pipeloc_cli.flows.sweep import load_sweep, run_sweep
+from pipeloc_cli.flows.sweep.results import TIMING_COLUMNS, read_results
+
+from conftest import ok
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+
+REPO = Path(__file__).resolve().parents[1]
+PIPELOC = [sys.executable, "-c", "from pipeloc_cli.cli import main; main()"]
+MOMENTS = np.random.default_rng(16).uniform(0.1, 1.5, size=2).round(2).tolist()
+
+
+def session_processes(sid: int) -> list[int]:
+    """Live (not zombie) processes of session ``sid``."""
+    out = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{d}/stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2 :].split()
+        state, session = fields[0], int(fields[3])
+        if session == sid and state not in ("Z", "X"):
+            out.append(int(d))
+    return out
+
+
+def start_and_kill(args, moment: float, workers: int = 2) -> int:
+    """Start ``pipeloc ARGS`` in a session of its own, SIGKILL it ``moment`` s after its workers are up."""
+    proc = subprocess.Popen(PIPELOC + args, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 90
+        while len(session_processes(proc.pid)) < 1 + workers and proc.poll() is None:
+            assert time.monotonic() < deadline, "the workers never started"
+            time.sleep(0.02)
+        time.sleep(moment)
+        assert proc.poll() is None, "the run finished before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(30)
+    return proc.pid
+
+
+def assert_all_gone(sid: int, within: float = 15.0) -> None:
+    deadline = time.monotonic() + within
+    while session_processes(sid):
+        assert time.monotonic() < deadline, f"processes of the killed run are left: {session_processes(sid)}"
+        time.sleep(0.05)
+
+
+def stable(rows):
+    return [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]
+
+
+SWEEP = {
+    "format": "pipeloc-sweep/1",
+    "name": "kill",
+    "map": str(REPO / "maps" / "tiny.map"),
+    "seed": 5,
+    "trajectories": 8,
+    "steps": 300,
+    "filters": ["hybrid"],
+    "particles": [30, 60],
+    "panels": [{"name": "(a)", "conditions": [{"robot.sigma_x": 0.2}, {"robot.sigma_x": 0.6}]}],
+}
+
+
+@pytest.fixture(scope="module")
+def sweep_reference(tmp_path_factory):
+    d = tmp_path_factory.mktemp("kill-sweep")
+    path = d / "kill.yaml"
+    path.write_text(yaml.safe_dump(SWEEP, sort_keys=False))
+    return path, run_sweep(load_sweep(path), d / "reference", workers=1).rows
+
+
+@pytest.mark.parametrize("moment", MOMENTS)
+def test_a_killed_sweep_leaves_nothing_running_and_resumes_at_once(sweep_reference, tmp_path, moment):
+    path, reference = sweep_reference
+    out = tmp_path / "out"
+    sid = start_and_kill(["sweep", str(path), "-o", str(out), "-j", "2"], moment)
+    assert_all_gone(sid)
+    t0 = time.monotonic()
+    r = ok("sweep", path, "-o", out, "-j", "2")
+    assert "another pipeloc sweep" not in r.stderr
+    assert time.monotonic() - t0 < 120
+    assert stable(read_results(out)) == stable(reference)
+    lines = (out / "results.csv").read_text().splitlines()
+    assert len(lines) - 1 == len(reference)  # nothing lost, nothing twice
+
+
+@pytest.fixture(scope="module")
+def many_logs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("kill-logs")
+    ok("simulate", "--seed", 8, "--steps", 500, "--trajectories", 6, "-j", 2, "-o", d / "logs")
+    logs = sorted((d / "logs").glob("*.mcap"))
+    ok("localize", *logs, "-n", 60, "-j", 1, "-o", f"{d / 'reference'}/")
+    return logs, d / "reference"
+
+
+@pytest.mark.parametrize("moment", MOMENTS)
+def test_a_killed_localize_of_many_logs_leaves_nothing_running_nor_half_written(many_logs, tmp_path, moment):
+    logs, reference = many_logs
+    out = tmp_path / "est"
+    sid = start_and_kill(["localize", *map(str, logs), "-n", "60", "-j", "2", "-o", f"{out}/"], moment)
+    assert_all_gone(sid)
+    written = sorted(p.name for p in out.iterdir()) if out.exists() else []
+    time.sleep(1.0)
+    assert (sorted(p.name for p in out.iterdir()) if out.exists() else []) == written  # nobody writes any more
+    assert not [n for n in written if n.endswith(".part")], written  # the workers removed their temporary files
+    for name in written:  # what is there is complete
+        assert (out / name).read_bytes() == (reference / name).read_bytes()
+    ok("localize", *logs, "-n", 60, "-j", 2, "--force", "-o", f"{out}/")
+    for log in logs:
+        assert (out / log.name).read_bytes() == (reference / log.name).read_bytes()
