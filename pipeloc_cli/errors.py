@@ -17,6 +17,13 @@ EXIT_ERROR = 2  # a PipelocError, a wrong option: one line on stderr
 EXIT_PIPE = 141  # 128 + SIGPIPE: the reader of stdout went away (head, a closed pipe)
 
 
+def one_line(text: str) -> str:
+    """``text`` with control and line-separating characters escaped (``\\n``), so it prints as one line."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text)
+
+
 class PipelocError(Exception):
     """An error in the user's input, reported as one line.
 
@@ -34,10 +41,11 @@ class PipelocError(Exception):
 
     @property
     def message(self) -> str:
+        """``WHERE:ROW: WHAT`` on one line: a newline or other control character the user wrote is shown escaped."""
         if self.where is None:
-            return self.what
+            return one_line(self.what)
         loc = self.where if self.row is None else f"{self.where}:{self.row}"
-        return f"{loc}: {self.what}"
+        return one_line(f"{loc}: {self.what}")
 
 
 class InputError(PipelocError):

@@ -74,8 +74,8 @@ def map_from_dict(doc, where: str = "map") -> HybridMap:
             node_id=nodes["id"],
             link_id=links["id"],
         )
-    except (KeyError, TypeError, ValueError) as e:
-        raise InputError(f"map file is corrupt ({e})", where) from None
+    except (KeyError, TypeError, ValueError, IndexError, OverflowError) as e:
+        raise InputError(f"map file is corrupt ({type(e).__name__}: {str(e)[:200]})", where) from None
 
 
 def map_from_bytes(data: bytes, where: str = "map") -> HybridMap:
@@ -85,7 +85,7 @@ def map_from_bytes(data: bytes, where: str = "map") -> HybridMap:
         raise InputError("is an MCAP log, not a map file", where)
     try:
         doc = json.loads(data)
-    except (json.JSONDecodeError, UnicodeDecodeError):
+    except (ValueError, RecursionError):  # JSONDecodeError, UnicodeDecodeError; nesting too deep
         raise InputError("map file is truncated or corrupt (not valid JSON)", where) from None
     return map_from_dict(doc, where)
 

@@ -75,7 +75,7 @@ def read_network(sources, units: str | None = None, snap: float = 0.5) -> RawNet
     kinds = [_classify(t) for t in tables]
     if all(k == "pipes" for k in kinds):
         return read_wkt_tables(tables, units, snap)
-    if len(tables) == 2 and sorted(kinds) == ["links", "nodes"]:
+    if len(tables) == 2 and set(kinds) == {"links", "nodes"}:
         nodes, links = (tables[0], tables[1]) if kinds[0] == "nodes" else (tables[1], tables[0])
         return read_node_link_tables(nodes, links, units, snap)
     for t, k in zip(tables, kinds):

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import InputError
-from .raw import COLUMN_ALIASES, DELIMITERS, GEOGRAPHIC
+from .raw import COLUMN_ALIASES, DELIMITERS, GEOGRAPHIC, MAX_ABS
 
 
 @dataclass
@@ -138,6 +138,8 @@ def _number(s: str, what: str, t: _Table, line: int, allow_empty: bool = False) 
             raise InputError(f"{what} {s!r} is not a number", t.path, line) from None
     if not math.isfinite(value):
         raise InputError(f"{what} is {s!r}: it must be a finite number", t.path, line)
+    if abs(value) > MAX_ABS:
+        raise InputError(f"{what} {s!r} is out of range: at most {MAX_ABS:g} in size", t.path, line)
     return value
 
 
@@ -161,7 +163,7 @@ def _numbers(t: _Table, col: int, label: str, allow_empty: bool = False) -> np.n
     texts = [f[col] for f in t.rows]
     try:
         out = np.array(texts, dtype=np.float64)
-        if np.all(np.isfinite(out)):
+        if np.all(np.isfinite(out)) and np.all(np.abs(out) <= MAX_ABS):
             return out
     except ValueError:
         pass

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import InputError
-from .raw import FOOT, UNIT_SCALE, US_FLOW_UNITS, RawNetwork, _flatten_geometries
+from .raw import FOOT, MAX_ABS, UNIT_SCALE, US_FLOW_UNITS, RawNetwork, _flatten_geometries
 
 SI_FLOW_UNITS = ("LPS", "LPM", "MLD", "CMH", "CMD", "CMS")
 DEFAULT_FLOW_UNITS = "GPM"  # EPANET's, when [OPTIONS] does not say
@@ -59,6 +59,8 @@ def _number(text: str, what: str, path: Path, line: int) -> float:
         raise InputError(f"{what} {text!r} is not a number", path, line) from None
     if not math.isfinite(v):
         raise InputError(f"{what} is {text!r}: it must be a finite number", path, line)
+    if abs(v) > MAX_ABS:
+        raise InputError(f"{what} {text!r} is out of range: at most {MAX_ABS:g} in size", path, line)
     return v
 
 

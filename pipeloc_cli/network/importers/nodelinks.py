@@ -6,7 +6,7 @@ import numpy as np
 
 from ...errors import InputError
 from .csvtable import _ids, _lengths, _numbers, _require, _Table
-from .raw import GEOGRAPHIC, UNIT_SCALE, RawNetwork
+from .raw import GEOGRAPHIC, MAX_ABS, UNIT_SCALE, RawNetwork
 from .wkt import _parse_wkt, _polylines
 
 
@@ -25,6 +25,8 @@ def _node_positions(t: _Table) -> np.ndarray:
             xy[i] = (g.x, g.y)
             if not np.all(np.isfinite(xy[i])):
                 raise InputError("node geometry has a non-finite coordinate", t.path, line)
+            if np.any(np.abs(xy[i]) > MAX_ABS):
+                raise InputError(f"node geometry has a coordinate out of range (at most {MAX_ABS:g} in size)", t.path, line)
         return xy
     cx, cy = _require(t, "x", "x coordinate"), _require(t, "y", "y coordinate")
     return np.column_stack([_numbers(t, cx, "x"), _numbers(t, cy, "y")])

@@ -31,6 +31,9 @@ COLUMN_ALIASES = {
     "wkt": ("wkt", "geometry", "geom", "the_geom", "wkt_geom"),
 }
 GEOGRAPHIC = ("lon", "lng", "long", "longitude", "lat", "latitude")
+#: The largest coordinate or length a source may hold (m, or ft): a million km, beyond any projected
+#: coordinate system; larger values overflow the spatial index and the sums of lengths.
+MAX_ABS = 1e9
 DELIMITERS = (",", ";", "\t")
 
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from ...errors import InputError
 from .csvtable import _ids, _lengths, _require, _Table
-from .raw import UNIT_SCALE, RawNetwork
+from .raw import MAX_ABS, UNIT_SCALE, RawNetwork
 
 
 def _parse_wkt(t: _Table, col: int, required: bool):
@@ -33,7 +33,7 @@ def _parse_wkt(t: _Table, col: int, required: bool):
     empty = present & ~missing & ~wrong & shapely.is_empty(geoms)
     coords, idx = shapely.get_coordinates(geoms, return_index=True)
     nonfinite = np.zeros(len(texts), dtype=bool)
-    nonfinite[idx[~np.all(np.isfinite(coords), axis=1)]] = True
+    nonfinite[idx[~np.all(np.isfinite(coords) & (np.abs(coords) <= MAX_ABS), axis=1)]] = True
     bad = missing | wrong | empty | nonfinite | (~present if required else False)
     if np.any(bad):
         i = int(np.flatnonzero(bad)[0])
@@ -47,7 +47,7 @@ def _parse_wkt(t: _Table, col: int, required: bool):
             raise InputError(f"geometry is a {geoms[i].geom_type}, not a LINESTRING or MULTILINESTRING", t.path, line)
         if empty[i]:
             raise InputError("geometry is empty", t.path, line)
-        raise InputError("geometry has a non-finite coordinate", t.path, line)
+        raise InputError(f"geometry has a coordinate that is not a finite number of at most {MAX_ABS:g}", t.path, line)
     return geoms, present
 
 
