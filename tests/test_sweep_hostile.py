@@ -102,7 +102,7 @@ def test_a_run_that_fails_before_its_first_row_removes_what_it_made(tmp_path, mo
     existing.mkdir()
     (existing / "notes.txt").write_text("mine")
     one_line_error(cli("sweep", path, "-o", existing, "-j", "1"))
-    assert sorted(p.name for p in existing.iterdir()) == [".pipeloc-sweep.lock", "notes.txt"]
+    assert sorted(p.name for p in existing.iterdir()) == ["notes.txt"]
 
 
 def test_a_failure_after_rows_keeps_them_for_the_resume(done, tmp_path, monkeypatch):
@@ -153,7 +153,7 @@ def test_a_foreign_results_csv_is_refused_by_sweep_and_plot(done, tmp_path, cont
     (bare / RESULTS).write_bytes(content)
     one_line_error(cli("sweep", path, "-o", bare, "-j", "1"))
     one_line_error(cli("plot", bare, "-o", tmp_path / "f.png"))
-    assert sorted(p.name for p in bare.iterdir()) in ([RESULTS], [".pipeloc-sweep.lock", RESULTS])
+    assert sorted(p.name for p in bare.iterdir()) == [RESULTS]
     assert (bare / RESULTS).read_bytes() == content
 
 

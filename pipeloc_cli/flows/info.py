@@ -13,6 +13,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..io import open_input
+from ..logs.reader import open_log
 from ..logs.summary import summarize_log
 from ..network.lengths import length_agreement
 from ..network.mapfile import map_from_bytes, map_hash
@@ -68,7 +69,7 @@ def describe(file) -> tuple[str, dict]:
         if not head:
             raise InputError("is empty: neither a map file nor a log", name)
         if head == MCAP_MAGIC:
-            return "log", summarize_log(_Prefixed(head, stream) if name == "-" else file)
+            return "log", summarize_log(open_log(_Prefixed(head, stream), "-") if name == "-" else file)
         data = head + stream.read()
     d = map_summary(map_from_bytes(data, name))
     d["hash"] = map_hash(data)

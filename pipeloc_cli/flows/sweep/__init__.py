@@ -73,7 +73,7 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, dask=None, forc
         client = dask_client(dask, workers) if isinstance(dask, str) else dask
     try:
         out, new_dir = new_output_dir(out_dir)
-        made: list[Path] = []
+        made: list[Path] = [] if (out / LOCK).exists() else [out / LOCK]
         run = SweepRun(out_dir=out, jobs_total=0, jobs_skipped=0)
         try:
             with sweep_lock(out):
@@ -142,13 +142,11 @@ def _run(sweep: Sweep, out: Path, map_bytes: bytes, run: SweepRun, workers, clie
 
 
 def _undo(made: list[Path], out: Path, new_dir: bool) -> None:
-    """Remove what a run that wrote no row created: its files, and the directory if it made it."""
+    """Remove what a run that wrote no row created (its files, its lock file), and the directory if it made it."""
     for p in made:
         with contextlib.suppress(OSError):
             p.unlink()
     if new_dir:
-        with contextlib.suppress(OSError):
-            (out / LOCK).unlink()
         with contextlib.suppress(OSError):
             out.rmdir()
 
