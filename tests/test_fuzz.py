@@ -26,7 +26,7 @@ import tempfile
 from pathlib import Path
 
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from pipeloc_cli.errors import PipelocError
@@ -127,6 +127,8 @@ def node_link_tables(draw):
 
 @FUZZ
 @given(tables=node_link_tables(), raw=st.one_of(st.none(), st.binary(max_size=300)))
+@example(tables=("id,id\n", "id,id\n"), raw=None)  # found by fuzzing: tables of no kind compared None with None
+@example(tables=("id\n", "id\n"), raw=b'"')  # found by fuzzing: a lone quote, no header line
 def test_node_and_link_tables(tables, raw):
     from pipeloc_cli.network.importers import import_network
 
@@ -138,6 +140,7 @@ def test_node_and_link_tables(tables, raw):
 @FUZZ
 @given(rows=st.lists(st.tuples(wkt(), numbers), max_size=8), header=st.sampled_from(["id,wkt,length", "wkt,length", "wkt", "geometry,len"]),
        snap=st.sampled_from([0.0, 0.5, 100.0]))
+@example(rows=[('"LINESTRING (0 0, 0 1e308)"', "0")], header="id,wkt,length", snap=0.0)  # found: KD-tree overflow
 def test_wkt_pipe_tables(rows, header, snap):
     from pipeloc_cli.network.importers import import_network
 

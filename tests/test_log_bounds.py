@@ -95,8 +95,9 @@ def test_a_real_decompression_bomb_costs_neither_time_nor_memory(logs, tmp_path)
 
 def test_a_chunk_that_holds_more_or_less_than_it_declares_is_refused(logs, tmp_path):
     log = (logs / "run.mcap").read_bytes()
-    schema = bytes([0x03]) + struct.pack("<Q", 14) + struct.pack("<HIII", 1, 0, 0, 0)  # an empty schema, id 1
-    k = 400_000  # 9 MB of records: a chunk large enough to be streamed
+    blob = bytes(2**20)
+    schema = bytes([0x03]) + struct.pack("<Q", 14 + len(blob)) + struct.pack("<HIII", 1, 0, 0, len(blob)) + blob
+    k = 9  # 9 schemas of 1 MiB: a chunk large enough to be streamed
     for declared, content, what in [(k * len(schema), schema * (k + 1), "more than it declares"),
                                     ((k + 1) * len(schema), schema * k, "less than it declares")]:
         p = tmp_path / "c.mcap"

@@ -73,6 +73,8 @@ def _read_table(path: Path) -> _Table:
             lines.append(reader.line_num)
     except csv.Error as e:
         raise InputError(f"not a readable CSV file ({e})", path, reader.line_num) from None
+    if header is None:
+        raise InputError("no header line: every line is blank or holds empty fields only", path)
     columns = {}
     for i, h in enumerate(header):
         columns.setdefault(_norm(h), i)

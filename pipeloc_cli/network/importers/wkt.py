@@ -47,7 +47,7 @@ def _parse_wkt(t: _Table, col: int, required: bool):
             raise InputError(f"geometry is a {geoms[i].geom_type}, not a LINESTRING or MULTILINESTRING", t.path, line)
         if empty[i]:
             raise InputError("geometry is empty", t.path, line)
-        raise InputError(f"geometry has a coordinate that is not a finite number of at most {MAX_ABS:g}", t.path, line)
+        raise InputError(f"geometry has a non-finite coordinate or one larger than {MAX_ABS:g}", t.path, line)
     return geoms, present
 
 
