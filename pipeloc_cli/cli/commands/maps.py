@@ -39,7 +39,7 @@ def import_map(sources, output, units, snap, corner_angle, keep_all_components, 
     The input form is recognised from the files:
       NODES.csv LINKS.csv   node table (id, x, y) and link table (id, start_node, end_node, [length], [wkt])
       PIPES.csv             pipe geometries in a WKT column (LINESTRING / MULTILINESTRING)
-      NETWORK.inp           EPANET input file (needs: pip install 'pipeloc[epanet]')
+      NETWORK.inp           EPANET input file (its geometry sections)
 
     \b
     Examples:
