@@ -86,7 +86,7 @@ import numpy as np
 
 from .. import noise
 from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
-from ..values import Integer, Number, OneOf
+from ..values import Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within, with_likelihood
 from .hybrid import MOTIONS
 from .resampling import SCHEMES
@@ -102,14 +102,14 @@ class ContinuousParams:
     particles: int = param(Integer(1), "M, the number of particles", expression=False)
     motion: str = param(OneOf(*MOTIONS), "eq. 14 noise: auto (as the robot moves), gaussian, drift (eq. 4)",
                         expression=False)
-    sigma_psi: float = param(Number(lo=0.0), "σ_ψ, eq. 14 Gaussian motion noise per metre (D1); matched: D17",
+    sigma_psi: float = param(bounded("filter_sigma"), "σ_ψ, eq. 14 Gaussian motion noise per metre (D1); matched: D17",
                              keywords={"matched": noise.matched_sigma_psi})
-    u_psi: float = param(Number(lo=0.0), "u of the filter's eq. 4 drift (m)")
+    u_psi: float = param(bounded("filter_noise_m"), "u of the filter's eq. 4 drift (m)")
     k_psi: float = param(Number(lo=0.0, hi=1.0, hi_open=True), "k of the filter's eq. 4 drift")
-    sigma_omega: float = param(Number(lo=0.0), "σ_ω, eq. 14 angular motion noise per radian turned")
-    sigma_omega_min: float = param(Number(lo=0.0), "σ_ω,min, eq. 14 angular noise floor of every step")
-    sigma_l: float = param(Number(lo=0.0, lo_open=True), "σ_l, eq. 16 link measurement std (m), D2")
-    sigma_n: float = param(Number(lo=0.0, lo_open=True), "σ_n, eq. 16 node measurement std (m), D2")
+    sigma_omega: float = param(bounded("filter_sigma"), "σ_ω, eq. 14 angular motion noise per radian turned")
+    sigma_omega_min: float = param(bounded("filter_sigma"), "σ_ω,min, eq. 14 angular noise floor of every step")
+    sigma_l: float = param(bounded("std_m"), "σ_l, eq. 16 link measurement std (m), D2")
+    sigma_n: float = param(bounded("std_m"), "σ_n, eq. 16 node measurement std (m), D2")
     noise_reading: str = from_scenario("noise_reading", "how sigma * magnitude is read (D1)")
     radius: float = from_scenario("threshold", "the confidence's radius: the error threshold (m)")
     robot_motion: str = from_scenario("robot.motion_noise", "the robot's motion model (eq. 3 or 4), for motion: auto")
@@ -131,6 +131,7 @@ class ContinuousFilter:
 
     name = "continuous"
     Params = ContinuousParams
+    bytes_per_particle = 1000  # peak memory per particle, measured (docs/scenarios.md, "Bounds")
     resampling = "multinomial"  # sequential importance resampling, eq. 17
 
     def __init__(self, hmap: HybridMap, params: ContinuousParams, rng: np.random.Generator):

@@ -52,7 +52,7 @@ def _hybrid(key: str, doc: str):
 class GridParams:
     """The grid filter's own keys (cell, prune) and the hybrid filter's model parameters, resolved."""
 
-    cell: float = param(Number(lo=0.01), "h, the cell length (m)", expression=False)
+    cell: float = param(Number(lo=0.1, hi=100.0), "h, the cell length (m)", expression=False)
     prune: float = param(Number(lo=0.0, hi=1e-3), "states below this share of the total mass are dropped",
                          expression=False)
     sigma_psi: float = _hybrid("sigma_psi", "σ_ψ of the hybrid filter (matched: D17; the grid carries no drift)")

@@ -53,11 +53,21 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 
+from ..errors import ScenarioError
 from ..network.model import HybridMap, wrap_angle
 from .groups import dense_unique, ragged_arange
 
 _MAX_PASSES = 10_000  # cycles of zero-length links cannot trap mass forever
 _MIN_SHARE = 1e-15  # shares of a passage below this are dropped (only a zero-length cycle makes them)
+# Mass in flight through nodes branches at every junction: a kernel that spans many links (sigma_psi of
+# tens of metres on a dense map) would follow millions of paths. Beyond these budgets the paths of the
+# smallest shares are dropped, so a step's memory stays bounded; at the matched parameters of any robot
+# Table I allows a step follows far fewer (docs/algorithms.md, "Grid filter").
+_MAX_IN_FLIGHT = 250_000
+# A step's kernel beyond this reach (mean + 6 std, metres) is refused: its passage through nodes would
+# follow every path of the map many times over, and its belief is no longer localized by the step.
+MAX_REACH_M = 1000.0
+_MAX_LANDED = 2_000_000
 
 
 @dataclass
@@ -193,11 +203,20 @@ def cells_of(hmap: HybridMap, h: float) -> Cells:
     return per_map[h]
 
 
+class ReachError(ScenarioError):
+    """A step whose motion kernel reaches farther than the grid filter follows (:data:`MAX_REACH_M`)."""
+
+
 def motion_kernels(mu: float, sigma: float, h: float):
     """Eq. 18 as cell offsets: (g, g0), the probabilities of moving k cells from a cell's centre (g) and from
     position 0, a node (g0); the move s ~ N(mu, sigma_eff^2) is clipped at 0 and sigma_eff^2 = sigma^2 - h^2/12."""
     s = math.sqrt(max(sigma * sigma - h * h / 12.0, 1e-18 * h * h))
-    K = int(math.ceil((max(mu, 0.0) + 6.0 * s) / h)) + 2
+    reach = max(mu, 0.0) + 6.0 * s
+    if reach > MAX_REACH_M:
+        raise ReachError(f"a step of {mu:g} m with a motion std of {sigma:g} m reaches {reach:,.0f} m; the grid "
+                         f"filter follows steps that reach at most {MAX_REACH_M:,.0f} m (mean + 6 std): use the hybrid "
+                         "filter, or a smaller sigma_psi", "filters.grid")
+    K = int(math.ceil(reach / h)) + 2
     k = np.arange(K + 1, dtype=np.float64)
     cdf_c = ndtr(((k + 0.5) * h - mu) / s)  # P(s < (k + 1/2) h): centre to centre, rounding to the nearest
     g = np.diff(np.concatenate([[0.0], cdf_c]))[:K]
@@ -253,6 +272,7 @@ def _layout(c: "Cells", dls: np.ndarray, lo_all: np.ndarray, K: int) -> _Layout:
     r = c.end_row[bdl[j]]
     share = np.ones(len(j))
     q = [], [], [], []
+    landed = 0
     for _ in range(_MAX_PASSES):
         if len(j) == 0:
             break
@@ -266,6 +286,12 @@ def _layout(c: "Cells", dls: np.ndarray, lo_all: np.ndarray, K: int) -> _Layout:
             lst.append(v)
         go = ~land & (share > _MIN_SHARE)  # a cycle of zero-length links halves a share on every pass
         j, o, r, share = j[go], o[go] - L2[go], c.end_row[dl2[go]], share[go]
+        landed += int(land.sum())
+        if landed >= _MAX_LANDED:
+            break
+        if len(j) > _MAX_IN_FLIGHT:  # keep the largest shares (a selection, deterministic for the same input)
+            keep = np.sort(np.argpartition(-share, _MAX_IN_FLIGHT - 1)[:_MAX_IN_FLIGHT])
+            j, o, r, share = j[keep], o[keep], r[keep], share[keep]
     q_src, q_row, q_cell, q_frac = (np.concatenate(v) if v else np.zeros(0, dtype=t)
                                     for v, t in zip(q, (np.int64, np.int64, np.int64, np.float64)))
     return _Layout(n_buf, seg, start[:-1], lo, ins, c.off[bdl[ins]] + bi[ins], q_src, q_row, q_cell, q_frac)

@@ -66,6 +66,12 @@ def group_sum(keys: np.ndarray, weights):
             return s[first], np.diff(np.append(first, len(s)))
         return s[first], np.add.reduceat(np.asarray(weights)[order], first)
     lo, width = span
-    s = np.bincount(keys - lo if lo else keys, weights=weights, minlength=width)
-    nz = np.flatnonzero(s)
+    k = keys - lo if lo else keys
+    s = np.bincount(k, weights=weights, minlength=width)
+    if weights is None:
+        nz = np.flatnonzero(s)
+    else:  # a key is present by its count, not its sum: weights may sum to zero (a drift of 0)
+        present = np.zeros(width, dtype=bool)
+        present[k] = True
+        nz = np.flatnonzero(present)
     return nz + lo, s[nz]

@@ -66,7 +66,7 @@ import numpy as np
 
 from .. import noise
 from ..network.model import HybridMap, HybridPose, wrap_angle
-from ..values import Flag, Integer, Number, OneOf
+from ..values import Flag, Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within, with_likelihood
 from .groups import dense_unique, group_sum, ragged_arange
 from .mode import mode_cells
@@ -87,19 +87,19 @@ class HybridParams:
     particles: int = param(Integer(1), "M, the number of particles", expression=False)
     motion: str = param(OneOf(*MOTIONS), "eq. 18 noise: auto (as the robot moves), gaussian, drift (eq. 4)",
                         expression=False)
-    sigma_psi: float = param(Number(lo=0.0), "σ_ψ, eq. 18 Gaussian motion noise per metre (D1); matched: D17",
+    sigma_psi: float = param(bounded("filter_sigma"), "σ_ψ, eq. 18 Gaussian motion noise per metre (D1); matched: D17",
                              keywords={"matched": noise.matched_sigma_psi})
-    u_psi: float = param(Number(lo=0.0), "u of the filter's eq. 4 drift (m)")
+    u_psi: float = param(bounded("filter_noise_m"), "u of the filter's eq. 4 drift (m)")
     k_psi: float = param(Number(lo=0.0, hi=1.0, hi_open=True), "k of the filter's eq. 4 drift")
-    sigma_n: float = param(Number(lo=0.0, lo_open=True), "σ_n, eq. 19 node transition std (m)")
+    sigma_n: float = param(bounded("std_m"), "σ_n, eq. 19 node transition std (m)")
     turn_weight: str = param(OneOf(*TURN_WEIGHTS), "eq. 23 kernel std: gyro (the measured turn's eq. 5 model) or "
                              "fixed (sigma_rho itself, Table II)", expression=False)
-    sigma_rho: float = param(Number(lo=0.0, lo_open=True), "σ_ρ, eq. 23: per radian turned (gyro) or the std (fixed), D3")
-    sigma_rho_min: float = param(Number(lo=0.0), "eq. 23 kernel std floor under turn_weight: gyro (rad)")
-    sigma_g: float = param(Number(lo=0.0, lo_open=True), "σ_g, eq. 27 kernel std (m), D4")
-    epsilon_alpha: float = param(Number(lo=0.0), "ε_α, eq. 20-21 weight floor")
+    sigma_rho: float = param(bounded("std_rad"), "σ_ρ, eq. 23: per radian turned (gyro) or the std (fixed), D3")
+    sigma_rho_min: float = param(bounded("filter_sigma"), "eq. 23 kernel std floor under turn_weight: gyro (rad)")
+    sigma_g: float = param(bounded("std_m"), "σ_g, eq. 27 kernel std (m), D4")
+    epsilon_alpha: float = param(Number(lo=0.0, hi=1.0), "ε_α, eq. 20-21 weight floor")
     mixture: bool = param(Flag(), "mixture distribution sampling, section IV-B (eq. 24-28)", expression=False)
-    mixture_weight: float = param(Number(lo=0.0), "scale of the proposals' weights against the predicted set's")
+    mixture_weight: float = param(bounded("scale"), "scale of the proposals' weights against the predicted set's")
     resample: str = param(OneOf("always", "ess"), "resample every step with new weights, or only when the "
                           "effective sample size falls below ess_threshold M", expression=False)
     ess_threshold: float = param(Number(lo=0.0, hi=1.0), "share of M the effective sample size must stay above")
@@ -132,6 +132,7 @@ class HybridFilter:
 
     name = "hybrid"
     Params = HybridParams
+    bytes_per_particle = 200  # peak memory per particle, measured (docs/scenarios.md, "Bounds")
     resampling = "stratified_systematic"  # paper IV-A-2
     cell_length = 10.0  # m, cells of the mode estimate
 

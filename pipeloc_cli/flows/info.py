@@ -13,7 +13,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..io import open_input
+from ..logs.reader import open_log
 from ..logs.summary import summarize_log
+from ..network.lengths import length_agreement
 from ..network.mapfile import map_from_bytes, map_hash
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -34,6 +36,7 @@ def map_summary(hmap) -> dict:
         "degree_histogram": {str(d): int(c) for d, c in enumerate(deg) if c},
         "extent": {"xmin": xmin, "ymin": ymin, "xmax": xmax, "ymax": ymax, "width_m": xmax - xmin, "height_m": ymax - ymin},
         "self_loops": int(np.sum(hmap.link_u == hmap.link_v)),
+        "length_agreement": length_agreement(hmap.link_length, hmap.poly_length),
     }
 
 
@@ -66,7 +69,7 @@ def describe(file) -> tuple[str, dict]:
         if not head:
             raise InputError("is empty: neither a map file nor a log", name)
         if head == MCAP_MAGIC:
-            return "log", summarize_log(_Prefixed(head, stream) if name == "-" else file)
+            return "log", summarize_log(open_log(_Prefixed(head, stream), "-") if name == "-" else file)
         data = head + stream.read()
     d = map_summary(map_from_bytes(data, name))
     d["hash"] = map_hash(data)

@@ -15,22 +15,45 @@ from ..scoring import BASELINE, CONFIDENT, DEFAULT_THRESHOLD, DeadReckoning, sco
 
 
 class _Series:
-    """One filter's positions, confidences and the truth at the same steps, as packed arrays (8 bytes a number)."""
+    """One filter's offsets from the truth, step by step: 16 bytes a step, 24 with confidence (docs/scoring.md, "Memory").
+
+    The exact median and the mean, RMSE and maximum as numpy computes them
+    over the whole series need every error, so the series is kept, packed:
+    the x and y offsets (estimate - truth, the same subtraction step_errors
+    does) and, only if the filter skips a step, the step numbers.
+    """
 
     def __init__(self):
-        self.step, self.x, self.y, self.tx, self.ty = array("q"), array("d"), array("d"), array("d"), array("d")
-        self.conf = array("d")
+        self.dx, self.dy = array("d"), array("d")
+        self.first = None  # the first step; the others follow it one by one unless ``step`` is kept
+        self.step: array | None = None
+        self.conf: array | None = None  # kept from the first step that carries a confidence
 
     def add(self, t: int, x: float, y: float, truth: dict, confidence=None) -> None:
-        self.step.append(t)
-        self.x.append(x)
-        self.y.append(y)
-        self.tx.append(truth["gx"])
-        self.ty.append(truth["gy"])
-        self.conf.append(math.nan if confidence is None else float(confidence))
+        n = len(self.dx)
+        if confidence is not None and self.conf is None:
+            self.conf = array("d", [math.nan]) * n
+        if self.conf is not None:
+            self.conf.append(math.nan if confidence is None else float(confidence))
+        if self.first is None:
+            self.first = t
+        elif self.step is None and t != self.first + n:
+            self.step = array("q", range(self.first, self.first + n))
+        if self.step is not None:
+            self.step.append(t)
+        self.dx.append(float(x) - float(truth["gx"]))
+        self.dy.append(float(y) - float(truth["gy"]))
 
-    def errors(self) -> np.ndarray:
-        return step_errors(np.frombuffer(self.x), np.frombuffer(self.y), np.frombuffer(self.tx), np.frombuffer(self.ty))
+    def score(self, threshold: float):
+        """(LogScore, errors, confidences or None); the offsets' memory is released as it goes."""
+        dx, dy = np.frombuffer(self.dx), np.frombuffer(self.dy)
+        errors = step_errors(dx, dy, 0.0, 0.0)  # hypot(est - truth): what step_errors computes from positions
+        del dx, dy
+        self.dx = self.dy = None
+        n = len(errors)
+        steps = np.frombuffer(self.step, dtype=np.int64) if self.step is not None else np.arange(self.first, self.first + n)
+        conf = np.frombuffer(self.conf) if self.conf is not None else None
+        return score_errors(errors, steps, threshold), errors, conf
 
 
 def score_log(source, threshold: float = DEFAULT_THRESHOLD, baseline: bool = False, name: str | None = None) -> dict:
@@ -61,12 +84,12 @@ def score_log(source, threshold: float = DEFAULT_THRESHOLD, baseline: bool = Fal
         raise InputError("log has no steps", where)
     if not any(f != BASELINE for f in series):
         raise InputError("log has no estimates: run pipeloc localize on it first", where)
-    errors = {f: s.errors() for f, s in series.items()}
+    scored = {f: s.score(threshold) for f, s in series.items()}
     return {
         "path": where,
         "steps": n,
-        "filters": {f: score_errors(errors[f], np.frombuffer(s.step, dtype=np.int64), threshold) for f, s in series.items()},
-        "series": {f: (np.frombuffer(s.conf), errors[f]) for f, s in series.items() if np.isfinite(np.frombuffer(s.conf)).any()},
+        "filters": {f: r[0] for f, r in scored.items()},
+        "series": {f: (r[2], r[1]) for f, r in scored.items() if r[2] is not None and np.isfinite(r[2]).any()},
     }
 
 

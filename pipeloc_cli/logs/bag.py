@@ -25,7 +25,7 @@ from ..errors import InputError
 from ..io import open_input
 from . import ros2
 from .reader import RawMessage
-from .records import ShortRead, StrictSource, strict_records
+from .records import Corrupt, ShortRead, StrictSource, TrailingData, records as mcap_records
 from .segment import Recording, heading_from_rates, heading_from_yaw, odometry_distance
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -181,7 +181,7 @@ def _check_topics(roles, topics, where):
 
 def _read_records(f, roles, factory, where):
     source = StrictSource(f)
-    records = strict_records(source)
+    records = mcap_records(source)
     schemas, channels, seen = {}, {}, {}
     n = 0
     start_ns = None
@@ -194,6 +194,10 @@ def _read_records(f, roles, factory, where):
             rec = None
         except CRCValidationError:
             raise InputError(f"corrupt bag: checksum mismatch after {n} messages", where) from None
+        except Corrupt as e:
+            raise InputError(f"corrupt bag after {n} messages: {e}", where) from None
+        except TrailingData:
+            raise InputError("data after the end of the bag (two files concatenated?)", where) from None
         except Exception as e:  # McapError, zstandard/lz4 errors, struct.error, ...
             raise InputError(f"corrupt bag after {n} messages ({type(e).__name__})", where) from None
         if rec is None:

@@ -1,10 +1,12 @@
 """Reading a pipeloc log (docs/log-format.md), in file order, on a file or a stream.
 
 The reader walks the records in file order (never seeks), so it works the
-same on a file and on a non-seekable stream such as stdin. It groups the
-messages of one step (same log_time) and hands over each step when the next
-one begins. A log that stops early raises :class:`TruncatedLogError` naming
-the number of complete steps.
+same on a file and on a non-seekable stream such as stdin; sizes are checked
+before anything is allocated (:mod:`.records`). It groups the messages of
+one step (same log_time) and hands over each step when the next one begins;
+steps must be 1, 2, 3, ... with none missing. A log that stops early raises
+:class:`TruncatedLogError` naming the number of complete steps; bytes after
+its end (two logs concatenated) are refused.
 """
 
 from __future__ import annotations
@@ -17,8 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
-from mcap.exceptions import InvalidMagic
-from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.exceptions import InvalidMagic, RecordLengthLimitExceeded
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError
 
 from ..errors import InputError, TruncatedLogError
@@ -26,7 +28,10 @@ from ..io import open_input
 from ..network.mapfile import map_from_bytes, map_hash
 from ..network.model import HybridPose
 from . import schema as S
-from .records import ShortRead, StrictSource, strict_records
+from .records import RECORD_LIMIT, Corrupt, ShortRead, StrictSource, TrailingData, records
+
+MAX_CHANNELS = 10_000  # channels (topics) of one log
+MAX_MESSAGES_PER_STEP = 100_000  # messages of one step: a handful per filter in a pipeloc log
 
 
 def _finite(v) -> bool:
@@ -106,7 +111,7 @@ class LogReader:
                 name = "<stdin>" if source is getattr(sys.stdin, "buffer", None) else str(getattr(source, "name", "<stream>"))
         self.path = name
         self._source = StrictSource(stream)
-        self._records = strict_records(self._source)
+        self._records = records(self._source)
         self._complete = 0
         self._iterated = False
         self.time_origin: int | None = None  # the origin of a recording's clock (format version 2); None: step clock
@@ -140,6 +145,16 @@ class LogReader:
             raise self._truncated() from None
         except CRCValidationError:
             raise InputError(f"corrupt log: checksum mismatch after {self._complete} complete steps", self.path) from None
+        except TrailingData:
+            raise InputError(
+                "data after the end of the log (two logs concatenated?): give each log as a file of its own", self.path
+            ) from None
+        except Corrupt as e:
+            raise InputError(f"corrupt log after {self._complete} complete steps: {e}", self.path) from None
+        except RecordLengthLimitExceeded:
+            raise InputError(
+                f"corrupt log after {self._complete} complete steps: a record declares more than "
+                f"{RECORD_LIMIT >> 20} MiB", self.path) from None
         except Exception as e:  # McapError, zstandard.ZstdError, struct.error, UnicodeDecodeError, ...
             raise InputError(f"corrupt log after {self._complete} complete steps ({type(e).__name__})", self.path) from None
 
@@ -160,7 +175,7 @@ class LogReader:
             elif isinstance(rec, Attachment):
                 if rec.name in (S.TRUE_MAP_NAME, S.BELIEVED_MAP_NAME):
                     maps.setdefault(rec.name, rec.data)
-            elif isinstance(rec, (Schema, Channel, Message, DataEnd, Footer)):
+            elif isinstance(rec, (Schema, Channel, Message, Chunk, DataEnd, Footer)):
                 what = "pipeloc metadata" if meta is None else "map attachments"
                 raise InputError(f"not a pipeloc log (no {what} before the first message){hint}", self.path)
         self.metadata = meta
@@ -175,7 +190,7 @@ class LogReader:
     def _parse_metadata(self, rec) -> dict:
         try:
             doc = json.loads(rec.metadata[S.METADATA_KEY])
-        except (KeyError, json.JSONDecodeError, TypeError):
+        except (KeyError, TypeError, ValueError, RecursionError):
             raise InputError("not a pipeloc log (unreadable pipeloc metadata)", self.path) from None
         if not isinstance(doc, dict) or doc.get("format") != S.LOG_FORMAT:
             raise InputError("not a pipeloc log (metadata format is not pipeloc-log)", self.path)
@@ -257,8 +272,12 @@ class LogReader:
                 elif isinstance(rec, Channel):
                     sch = schemas.get(rec.schema_id)
                     channels[rec.id] = self._classify(rec, sch)
+                    if len(channels) > MAX_CHANNELS:
+                        raise InputError(f"corrupt log: more than {MAX_CHANNELS} channels", self.path)
                 elif isinstance(rec, Schema):
                     schemas[rec.id] = rec
+                    if len(schemas) > MAX_CHANNELS:
+                        raise InputError(f"corrupt log: more than {MAX_CHANNELS} schemas", self.path)
                 elif isinstance(rec, DataEnd):
                     ended = True
                     if self._cur is not None:
@@ -268,18 +287,25 @@ class LogReader:
                 elif isinstance(rec, Footer):
                     if not ended:
                         raise InputError("corrupt log: footer without data end", self.path)
-                    # The magic after the footer must be there too.
+                    # The magic after the footer must be there too, and nothing after it.
                     try:
                         next(self._records)
                     except StopIteration:
-                        pass
+                        return
                     except (ShortRead, InvalidMagic):
                         raise self._truncated() from None
-                    return
+                    except TrailingData:
+                        raise InputError(
+                            "data after the end of the log (two logs concatenated?): give each log as a file of its own",
+                            self.path,
+                        ) from None
+                    raise InputError("corrupt log: records after the footer", self.path)
         finally:
             self.close()
 
     def _add(self, cur: Step, kind, topic, arg, rec) -> None:
+        if len(cur.raw) >= MAX_MESSAGES_PER_STEP:
+            raise InputError(f"corrupt log: step {cur.step} has more than {MAX_MESSAGES_PER_STEP} messages", self.path)
         if kind == _K_TRUTH:
             cur.truth = self._decode(rec, topic, cur.step, _POSE_FIELDS)
         elif kind == _K_EST:
@@ -305,6 +331,11 @@ class LogReader:
                 if t < cur.step:
                     raise InputError(f"messages out of order: step {t} after step {cur.step}", self.path)
                 done = self._finish_step(cur)
+            last = self._last_step_no
+            if t != last + 1:
+                follows = f"step {t} follows step {last}" if last else f"the first step is {t}"
+                raise InputError(f"step {last + 1} is missing ({follows})", self.path)
+            self._last_step_no = t
             cur = self._cur = Step(t, time_ns=t * S.NS_PER_STEP)
         if kind == _K_MEAS:
             cur.measurement = self._decode(rec, topic, t, _MEAS_FIELDS)
@@ -328,6 +359,9 @@ class LogReader:
             prev = self._last_step_no
             if isinstance(t, bool) or not isinstance(t, int) or t <= prev:
                 raise InputError(f"{topic} at {T} ns: step {t!r} does not follow step {prev}", self.path)
+            if t != prev + 1:
+                follows = f"step {t} follows step {prev}" if prev else f"the first step is {t}"
+                raise InputError(f"step {prev + 1} is missing ({follows})", self.path)
             self._cur = Step(t, measurement=doc, time_ns=T, leading=self._pending)
             self._pending, self._last_ns, self._last_step_no = [], T, t
         elif cur is not None:  # at the step's own time
@@ -340,6 +374,8 @@ class LogReader:
         elif kind in (_K_TRUTH, _K_EST):
             raise InputError(f"{topic} at {T} ns has no measurement at its time", self.path)
         elif kind == _K_RAW:
+            if len(self._pending) >= MAX_MESSAGES_PER_STEP:
+                raise InputError(f"corrupt log: more than {MAX_MESSAGES_PER_STEP} messages between two steps", self.path)
             self._pending.append(self._raw(arg, rec))
         return done
 
@@ -371,7 +407,7 @@ class LogReader:
         """A message of step t (None: the step is the message's own ``step``), its key fields checked."""
         try:
             doc = json.loads(rec.data)
-        except (json.JSONDecodeError, UnicodeDecodeError):
+        except (ValueError, RecursionError):  # JSONDecodeError and UnicodeDecodeError are ValueErrors
             raise InputError(f"step {t}: message on {topic} is not valid JSON", self.path) from None
         if t is None and isinstance(doc, dict):
             t = doc.get("step")

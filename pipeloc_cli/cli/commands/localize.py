@@ -32,9 +32,8 @@ def filter_overrides(filters, particles, no_mixture) -> tuple:
 @click.command("localize")
 @click.argument("logs", nargs=-1, required=True)
 @options.filters()
-@click.option("--particles", "-n", type=options.Particles(), default=None,
-              help="Particles per filter (default: the scenario's, Table II), short for --set filters.F.particles=N; "
-                   "auto: KLD sampling between filters.F.particles_min and particles_max.")
+@options.particles("Particles per filter (default: the scenario's, Table II), short for --set filters.F.particles=N; "
+                   "auto: KLD sampling between filters.F.particles_min and particles_max.", auto=True)
 @options.init()
 @options.seed("Seed of the filters (default: the log's seed).")
 @options.scenario("Take filter parameters from this scenario instead of the log's.")

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import InputError
-from .raw import COLUMN_ALIASES, DELIMITERS, GEOGRAPHIC
+from .raw import COLUMN_ALIASES, DELIMITERS, GEOGRAPHIC, MAX_ABS
 
 
 @dataclass
@@ -73,6 +73,8 @@ def _read_table(path: Path) -> _Table:
             lines.append(reader.line_num)
     except csv.Error as e:
         raise InputError(f"not a readable CSV file ({e})", path, reader.line_num) from None
+    if header is None:
+        raise InputError("no header line: every line is blank or holds empty fields only", path)
     columns = {}
     for i, h in enumerate(header):
         columns.setdefault(_norm(h), i)
@@ -138,6 +140,8 @@ def _number(s: str, what: str, t: _Table, line: int, allow_empty: bool = False) 
             raise InputError(f"{what} {s!r} is not a number", t.path, line) from None
     if not math.isfinite(value):
         raise InputError(f"{what} is {s!r}: it must be a finite number", t.path, line)
+    if abs(value) > MAX_ABS:
+        raise InputError(f"{what} {s!r} is out of range: at most {MAX_ABS:g} in size", t.path, line)
     return value
 
 
@@ -161,7 +165,7 @@ def _numbers(t: _Table, col: int, label: str, allow_empty: bool = False) -> np.n
     texts = [f[col] for f in t.rows]
     try:
         out = np.array(texts, dtype=np.float64)
-        if np.all(np.isfinite(out)):
+        if np.all(np.isfinite(out)) and np.all(np.abs(out) <= MAX_ABS):
             return out
     except ValueError:
         pass

@@ -1,0 +1,32 @@
+"""Grouping particles by key (filters/groups.py) against a plain dictionary, on both of its paths."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeloc_cli.filters.groups import group_sum
+
+# Small spans take the dense bincount path, wide ones the sort path.
+keys_st = st.one_of(
+    st.lists(st.integers(0, 50), min_size=1, max_size=200),
+    st.lists(st.integers(0, 2**40), min_size=1, max_size=200),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(keys_st, st.data())
+def test_group_sum_is_the_sum_per_distinct_key(keys, data):
+    keys = np.array(keys, dtype=np.int64)
+    # Weights that cancel or are zero must not lose their key: a drift of 0 sums to 0.
+    w = np.array(data.draw(st.lists(st.sampled_from([0.0, 1.0, -1.0, 0.5]), min_size=len(keys), max_size=len(keys))))
+    got_k, got_s = group_sum(keys, w)
+    expect: dict[int, float] = {}
+    for k, v in zip(keys.tolist(), w.tolist()):
+        expect[k] = expect.get(k, 0.0) + v
+    assert got_k.tolist() == sorted(expect)
+    np.testing.assert_allclose(got_s, [expect[k] for k in sorted(expect)], atol=1e-12)
+    got_k2, counts = group_sum(keys, None)
+    assert got_k2.tolist() == sorted(expect)
+    assert counts.tolist() == [int((keys == k).sum()) for k in sorted(expect)]
