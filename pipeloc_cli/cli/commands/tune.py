@@ -81,7 +81,7 @@ def tune_command(logs, filter_name, params, scenario_path, overrides, init, iter
     con.print(tune_table(history, names, {k: tuned["robot"][k] for k in names}, filter_name, params_of, seconds))
     robot = tuned["robot"]
     done = ", ".join(f"robot.{k} = {robot[k]:.4g}" for k in names)
-    header = (f"# pipeloc tune: {len(paths)} log(s), {len(history)} round(s) of Viterbi training, {seconds:.0f} s.\n"
+    header = (f"# pipeloc tune: {len(paths)} log(s), {len(history)} round(s) of Viterbi training.\n"
               f"# Tuned: {done}.\n"
               f"# With it, the {filter_name} filter runs with: "
               + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in params_of.items()) + "\n")
