@@ -8,6 +8,7 @@ Table II's "5x m" (docs/algorithms.md).
 
     python benchmarks/bench_relocalization.py                 # 60 seeds, 300 steps, sigma_g 5 and 25
     python benchmarks/bench_relocalization.py --sigma-g 5 10 25 50 --seeds 200
+    python benchmarks/bench_relocalization.py --sigma-g 25 --mixture-when always lost
 
 Writes benchmarks/results/relocalization.json (or --out).
 """
@@ -41,6 +42,8 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--particles", type=int, default=100)
     ap.add_argument("--sigma-g", type=float, nargs="+", default=[5.0, 25.0])
+    ap.add_argument("--mixture-when", nargs="+", default=["always"], choices=["always", "lost"],
+                    help="when the proposals are drawn (filters.hybrid.mixture_when), each compared")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "relocalization.json"))
     a = ap.parse_args(argv)
     m = read_map(bundled_map())
@@ -57,10 +60,13 @@ def main(argv=None):
     rows = []
     t0 = time.perf_counter()
     for sg in a.sigma_g:
-        for mixture in (True, False):
+        for mixture, when in ((True, "always"), (True, "lost"), (False, "always")):
+            if mixture and when not in a.mixture_when:
+                continue
             ok = 0
             for seed, data, wrong in trials:
-                p = dataclasses.replace(filter_params(sc, "hybrid"), mixture=mixture, sigma_g=sg, particles=a.particles)
+                p = dataclasses.replace(filter_params(sc, "hybrid"), mixture=mixture, mixture_when=when, sigma_g=sg,
+                                        particles=a.particles)
                 f = HybridFilter(m, p, np.random.default_rng(1000 + seed))
                 f.init_known(wrong)
                 err = []
@@ -68,8 +74,10 @@ def main(argv=None):
                     e = f.step(Measurement(meas["dx"], meas["bend"], meas["turn"], meas["z"] == "node"))
                     err.append(math.hypot(e.gx - truth["gx"], e.gy - truth["gy"]))
                 ok += bool(np.all(np.array(err[-tail:]) < 25.0))
-            rows.append({"sigma_g": sg, "mixture": mixture, "relocalized": ok, "trials": len(trials)})
-            print(f"sigma_g {sg:5.1f} m  mixture {str(mixture):5s}  relocalized {ok} of {len(trials)}", flush=True)
+            rows.append({"sigma_g": sg, "mixture": mixture, "mixture_when": when if mixture else None,
+                         "relocalized": ok, "trials": len(trials)})
+            print(f"sigma_g {sg:5.1f} m  mixture {str(mixture):5s} {when if mixture else '':6s}  relocalized {ok} of "
+                  f"{len(trials)}", flush=True)
     doc = {"command": "python benchmarks/bench_relocalization.py " + " ".join(sys.argv[1:] if argv is None else argv),
            "steps": a.steps, "particles": a.particles, "seconds": time.perf_counter() - t0, "rows": rows}
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)

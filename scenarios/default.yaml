@@ -39,6 +39,7 @@ filters:                      # Table II
     epsilon_alpha: 0.1        # ε_α, eq. 20-21 weight floor
     mixture: true             # section IV-B mixture distribution sampling (eq. 24-28)
     mixture_weight: 1.0       # scale of the proposals' weights against the predicted set's (1: combined as they are)
+    mixture_when: always      # "always": proposals at every detection (the paper); "lost": only while the lost detector fires
     resample: always          # "always" (the paper), or "ess": only when the effective sample size falls below ess_threshold M
     ess_threshold: 0.5
     adaptive: "off"           # "off": M particles; "kld": KLD sampling (Fox 2003) between particles_min and particles_max

@@ -138,6 +138,6 @@ def test_just_outside_a_bound_is_refused_naming_key_and_bound(key, lo, hi):
     sets = [f"{key}={hi * 1.5 + 1!r}"]
     if key.startswith("filters.map_error"):
         sets.append("map.dx_M=5")
-    with pytest.raises(ScenarioError, match=rf"^--set: {key.replace('.', r'[.]')}: must be in [[(]") as e:
+    with pytest.raises(ScenarioError, match=rf"^--set: {key.replace('.', r'[.]')}: must be in [\[(]") as e:
         load_scenario(None, tuple(sets))
     assert f"{hi:g}" in str(e.value)

@@ -194,3 +194,40 @@ def test_a_kidnapped_robot_is_detected_and_found_again_with_recovery():
     assert all(d is not None and d <= 8 for d in fired), fired
     # under no effect, "sooner" would be a coin: 7 or more of 8 has probability 3.5 %
     assert sooner >= 7 and found >= 6
+
+
+def test_mixture_when_lost_proposes_only_while_the_filter_is_lost():
+    """mixture_when: lost draws the eq. 24-28 proposals only while the lost detector fires: a run whose detector
+    never fires is the run without mixture, draw for draw; from a global start (lost: its confidence is low)
+    it proposes, and only while lost."""
+    from pipeloc_cli.flows.simulate import simulate_in_memory
+    from pipeloc_cli.network.mapfile import read_map
+    from pipeloc_cli.scenario import load_scenario
+
+    m = read_map("maps/l-town.map")
+    sc = load_scenario()
+    start, meas, truth = simulate_in_memory(m, sc, np.random.default_rng(3), 300)
+    pose = HybridPose(start.is_node, start.index, start.x, start.d)
+
+    def run(init, **kw):
+        f = filtering.start(filtering.make("hybrid", m, params("hybrid", sc, **kw), np.random.default_rng(1)),
+                            init, pose)
+        calls, inner = [], f._proposals
+
+        def spy(*a, **k):
+            calls.append(f.detector.lost)
+            return inner(*a, **k)
+
+        f._proposals = spy
+        out = [(e.gx, e.gy) for e in (f.step(x) for x in meas)]
+        return np.array(out), calls
+
+    # A detector made deaf (it fires only when the measurement is impossible): never lost from the known start.
+    deaf = dict(recovery_ratio=1e-12, recovery_confidence=0.0)
+    gated, calls = run("known", mixture_when="lost", **deaf)
+    assert calls == []
+    assert np.array_equal(gated, run("known", mixture=False, **deaf)[0])
+    _, calls = run("global", mixture_when="lost")
+    assert len(calls) > 0 and all(calls)
+    _, always = run("global")
+    assert len(always) == sum(x.z_node for x in meas)  # the paper's mixture: at every detection

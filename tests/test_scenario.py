@@ -60,6 +60,7 @@ def test_default_is_tables_I_and_II():
             "epsilon_alpha": 0.1,
             "mixture": True,
             "mixture_weight": 1.0,
+            "mixture_when": "always",  # the paper: proposals at every detection
             # the paper's filter: resampling every step, M fixed, no recovery beyond mixture sampling
             "resample": "always",
             "ess_threshold": 0.5,

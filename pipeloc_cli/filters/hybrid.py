@@ -100,6 +100,8 @@ class HybridParams:
     epsilon_alpha: float = param(Number(lo=0.0, hi=1.0), "ε_α, eq. 20-21 weight floor")
     mixture: bool = param(Flag(), "mixture distribution sampling, section IV-B (eq. 24-28)", expression=False)
     mixture_weight: float = param(bounded("scale"), "scale of the proposals' weights against the predicted set's")
+    mixture_when: str = param(OneOf("always", "lost"), "propose at every detection (the paper), or only while the "
+                              "lost detector says the filter is lost (filters/recovery.py)", expression=False)
     resample: str = param(OneOf("always", "ess"), "resample every step with new weights, or only when the "
                           "effective sample size falls below ess_threshold M", expression=False)
     ess_threshold: float = param(Number(lo=0.0, hi=1.0), "share of M the effective sample size must stay above")
@@ -157,6 +159,7 @@ class HybridFilter:
         self.beta_n = float(p.beta_n)
         self.mixture = bool(p.mixture)
         self.mixture_weight = float(p.mixture_weight)
+        self.mixture_when_lost = p.mixture_when == "lost"
         self.std_reading = noise.is_std(p.noise_reading)
         self.drift = p.uses_drift()
         self.u_psi, self.k_psi, self.step_dx = float(p.u_psi), float(p.k_psi), float(p.step_dx)
@@ -501,7 +504,10 @@ class HybridFilter:
         L = self._L[idx]
         to_v = x > L - x  # nearest node is the link's end node
         xi = np.where(to_v, L - x, x)  # eq. 9
-        proposals = self._proposals(idx, x, L, turn, mass) if self.mixture else None
+        # Proposals forget how the robot arrived (D12): on a grid of alike junctions they seed every block that
+        # fits the turn. Under mixture_when: lost they are drawn only when the filter needs them to relocalize.
+        propose = self.mixture and (not self.mixture_when_lost or self.detector.lost)
+        proposals = self._proposals(idx, x, L, turn, mass) if propose else None
         trans = self.rng.random(M) < np.exp(-0.5 * np.square(xi / self.sigma_n))  # eq. 19
         w = np.where(trans, 1.0 - self.beta_p, self.beta_p + self.epsilon_alpha)  # eq. 20
         j = np.flatnonzero(trans)
