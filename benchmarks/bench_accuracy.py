@@ -54,7 +54,7 @@ def map_path(name: str) -> Path:
     return p if p.is_file() else Path(name)
 
 
-def _context(maps, scenario, variants, runs, inits, seed, steps, baseline):
+def _context(maps, scenario, variants, runs, inits, seed, steps, baseline, smooth=False):
     worlds = {}
     for name in maps:
         true = read_map(map_path(name))
@@ -64,7 +64,7 @@ def _context(maps, scenario, variants, runs, inits, seed, steps, baseline):
         sc = apply_overrides(scenario, over) if over else scenario
         vparams[v] = {f: filter_params(sc, f) for f in {r[0] for r in runs}}
     return dict(worlds=worlds, scenario=scenario, vparams=vparams, runs=runs, inits=inits, seed=seed, steps=steps,
-                baseline=baseline)
+                baseline=baseline, smooth=smooth)
 
 
 def _fields(params) -> set:
@@ -75,6 +75,21 @@ def run_filter(f, meas) -> tuple[np.ndarray, float]:
     t0 = time.perf_counter()
     est = np.array([[e.gx, e.gy] for e in (f.step(m) for m in meas)])
     return est, time.perf_counter() - t0
+
+
+def run_smoothed(f, meas):
+    """The filter's estimates and its smoother's (``pipeloc localize --smooth``): (filtered, smoothed, seconds)."""
+    t0 = time.perf_counter()
+    sm = f.smoother(None, viterbi=False)
+    est, smoothed = [], {}
+    for t, m in enumerate(meas):
+        e = f.step(m)
+        est.append([e.gx, e.gy])
+        for kind, ts, se in sm.record(t, m):
+            smoothed[ts] = (se.gx, se.gy)
+    for kind, ts, se in sm.finish():
+        smoothed[ts] = (se.gx, se.gy)
+    return np.array(est), np.array([smoothed[t] for t in range(len(meas))]), time.perf_counter() - t0
 
 
 def _trajectory(c, job) -> list[dict]:
@@ -102,7 +117,11 @@ def _trajectory(c, job) -> list[dict]:
             for init in c["inits"]:
                 f = filtering.make(name, believed, params, seeds.rng(seeds.localize_filter(c["seed"], name, j)))
                 filtering.start(f, init, pose)
-                est, secs = run_filter(f, meas)
+                if c["smooth"]:
+                    est, smoothed, secs = run_smoothed(f, meas)
+                    record(variant, name + ".smoothed", n, init, smoothed, secs)
+                else:
+                    est, secs = run_filter(f, meas)
                 record(variant, name, n, init, est, secs)
     return rows
 
@@ -146,6 +165,7 @@ def main(argv=None):
     ap.add_argument("--variant", nargs="+", action="append", default=[], metavar=("NAME", "KEY=VALUE"),
                     help="a named set of filter overrides; repeat for several")
     ap.add_argument("--baseline", action="store_true", help="also dead reckoning")
+    ap.add_argument("--smooth", action="store_true", help="also each filter's smoothed estimates (FILTER.smoothed)")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "accuracy.json"))
     a = ap.parse_args(argv)
@@ -158,7 +178,7 @@ def main(argv=None):
     if not variants or variants[0][0] != "base" and not any(v[0] == "base" for v in variants):
         variants.insert(0, ("base", ()))
     t0 = time.perf_counter()
-    ctx = _context(a.maps, scenario, variants, runs, a.inits, a.seed, a.steps, a.baseline)
+    ctx = _context(a.maps, scenario, variants, runs, a.inits, a.seed, a.steps, a.baseline, a.smooth)
     jobs = [(m, j) for m in a.maps for j in range(a.trajectories)]
     rows = [r for rs in run_parallel(_trajectory, jobs, a.workers, context=ctx) for r in rs]
     table = summarize(rows, variants)
