@@ -45,7 +45,7 @@ from pipeloc_cli.flows.simulate import believed_map_of, believed_start_pose, sim
 from pipeloc_cli.network.mapfile import read_map  # noqa: E402
 from pipeloc_cli.network.model import HybridPose  # noqa: E402
 from pipeloc_cli.scenario import apply_overrides, filter_params, load_scenario  # noqa: E402
-from pipeloc_cli.scoring import DEFAULT_THRESHOLD, DeadReckoning, step_errors  # noqa: E402
+from pipeloc_cli.scoring import DEFAULT_THRESHOLD, DeadReckoning, calibration, step_errors  # noqa: E402
 
 
 def map_path(name: str) -> Path:
@@ -71,10 +71,15 @@ def _fields(params) -> set:
     return {f.name for f in dataclasses.fields(params)}
 
 
-def run_filter(f, meas) -> tuple[np.ndarray, float]:
+def run_filter(f, meas):
+    """(estimates (x, y, confidence), seconds, mean particle count)."""
     t0 = time.perf_counter()
-    est = np.array([[e.gx, e.gy] for e in (f.step(m) for m in meas)])
-    return est, time.perf_counter() - t0
+    est, n = [], 0
+    for m in meas:
+        e = f.step(m)
+        est.append([e.gx, e.gy, np.nan if e.confidence is None else e.confidence])
+        n += int(getattr(f, "n_particles", 0))
+    return np.array(est), time.perf_counter() - t0, n / max(len(meas), 1)
 
 
 def run_smoothed(f, meas):
@@ -82,13 +87,17 @@ def run_smoothed(f, meas):
     t0 = time.perf_counter()
     sm = f.smoother(None, viterbi=False)
     est, smoothed = [], {}
+
+    def conf(e):
+        return np.nan if e.confidence is None else e.confidence
+
     for t, m in enumerate(meas):
         e = f.step(m)
-        est.append([e.gx, e.gy])
+        est.append([e.gx, e.gy, conf(e)])
         for kind, ts, se in sm.record(t, m):
-            smoothed[ts] = (se.gx, se.gy)
+            smoothed[ts] = (se.gx, se.gy, conf(se))
     for kind, ts, se in sm.finish():
-        smoothed[ts] = (se.gx, se.gy)
+        smoothed[ts] = (se.gx, se.gy, conf(se))
     return np.array(est), np.array([smoothed[t] for t in range(len(meas))]), time.perf_counter() - t0
 
 
@@ -101,11 +110,12 @@ def _trajectory(c, job) -> list[dict]:
     pose = HybridPose(sp["element"] == "node", sp["index"], sp["x"], sp["d"])
     rows = []
 
-    def record(variant, name, n, init, est, secs):
+    def record(variant, name, n, init, est, secs, mean_particles=None):
         err = step_errors(est[:, 0], est[:, 1], truth[:, 0], truth[:, 1])
         rows.append({"map": map_name, "trajectory": j, "variant": variant, "filter": name, "particles": n, "init": init,
                      "error_rate": float(np.mean(err > DEFAULT_THRESHOLD)), "mean_m": float(err.mean()),
-                     "median_m": float(np.median(err)), "seconds": secs})
+                     "median_m": float(np.median(err)), "seconds": secs, "mean_particles": mean_particles,
+                     "_conf": est[:, 2] if est.shape[1] > 2 else None, "_err": err})
 
     if c["baseline"]:
         dr = DeadReckoning(*believed.pose_at(pose.is_node, pose.index, pose.x, pose.d))
@@ -120,9 +130,10 @@ def _trajectory(c, job) -> list[dict]:
                 if c["smooth"]:
                     est, smoothed, secs = run_smoothed(f, meas)
                     record(variant, name + ".smoothed", n, init, smoothed, secs)
+                    record(variant, name, n, init, est, secs)
                 else:
-                    est, secs = run_filter(f, meas)
-                record(variant, name, n, init, est, secs)
+                    est, secs, mean_n = run_filter(f, meas)
+                    record(variant, name, n, init, est, secs, mean_n)
     return rows
 
 
@@ -141,6 +152,14 @@ def summarize(rows, variants):
                  "error_rate_q1": float(np.quantile(rate, 0.25)), "error_rate_q3": float(np.quantile(rate, 0.75)),
                  "mean_error_m": float(np.mean([r["mean_m"] for r in rs])),
                  "seconds_per_run": float(np.mean([r["seconds"] for r in rs]))}
+        if all(r["mean_particles"] is not None for r in rs):
+            entry["mean_particles"] = float(np.mean([r["mean_particles"] for r in rs]))
+        if all(r["_conf"] is not None for r in rs):
+            cal = calibration(np.concatenate([r["_conf"] for r in rs]), np.concatenate([r["_err"] for r in rs]),
+                              DEFAULT_THRESHOLD)
+            if cal is not None:  # the confidence as a detector of error over 25 m, pooled over the trajectories
+                entry["calibration"] = {k: cal[k] for k in ("brier", "auroc", "error_rate_confident", "flagged_steps",
+                                                            "steps")}
         ref = groups.get((m, first, f, n, init))
         if ref is not None and v != first:
             ref = sorted(ref, key=lambda r: r["trajectory"])
@@ -182,6 +201,8 @@ def main(argv=None):
     jobs = [(m, j) for m in a.maps for j in range(a.trajectories)]
     rows = [r for rs in run_parallel(_trajectory, jobs, a.workers, context=ctx) for r in rs]
     table = summarize(rows, variants)
+    for r in rows:  # the per-step series stay out of the JSON
+        del r["_conf"], r["_err"]
     doc = {
         "command": "python benchmarks/bench_accuracy.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
@@ -198,7 +219,10 @@ def main(argv=None):
         vs_text = f"+{vs['better']}/-{vs['worse']}" if vs else ""
         print(f"{r['map']:8s} {r['variant']:12s} {r['filter']:15s} {r['init']:6s} {r['particles']:5d} {r['trajectories']:4d}"
               f" {100 * r['error_rate_mean']:6.2f}% {100 * r['error_rate_median']:6.2f}%"
-              f" {100 * r['error_rate_q1']:5.1f}..{100 * r['error_rate_q3']:5.1f}% {vs_text:>12s} {r['seconds_per_run']:6.2f}")
+              f" {100 * r['error_rate_q1']:5.1f}..{100 * r['error_rate_q3']:5.1f}% {vs_text:>12s} {r['seconds_per_run']:6.2f}"
+              + (f"  Brier {cal['brier']:.3f} AUROC {'-' if cal['auroc'] is None else format(cal['auroc'], '.3f')}"
+                 if (cal := r.get("calibration")) else "")
+              + (f"  M~{r['mean_particles']:.0f}" if r.get("mean_particles") else ""))
     print(f"wall {doc['wall_seconds']:.0f} s -> {a.out}")
 
 
