@@ -1,0 +1,94 @@
+"""Record, or compare against a record, the hybrid filter's estimates on seeded runs.
+
+A change made for speed must not change results: the same seed gives the
+same estimates, bit for bit. This runs 5 trajectories x 300 steps of the
+default scenario on L-Town at 100 and 1000 particles, from the known and the
+global start, with mixture sampling on and off, Gaussian and drift motion,
+plus one run each of the options that are off by default (ESS resampling,
+KLD sampling, recovery, a smoother's parent tracking), and stores every
+estimate field. ``--compare`` fails unless every array is equal.
+
+    python benchmarks/check_hybrid_identity.py --record /tmp/hybrid-before.npz
+    python benchmarks/check_hybrid_identity.py --compare /tmp/hybrid-before.npz
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from pipeloc_cli.filters import run as filtering  # noqa: E402
+from pipeloc_cli.flows.simulate import simulate_in_memory  # noqa: E402
+from pipeloc_cli.network.bundled import bundled_map  # noqa: E402
+from pipeloc_cli.network.mapfile import read_map  # noqa: E402
+from pipeloc_cli.scenario import filter_params, load_scenario  # noqa: E402
+
+FIELDS = ("is_node", "index", "x", "d", "gx", "gy", "theta", "spread", "confidence", "log_likelihood")
+
+
+def cases():
+    for n, init, mixture, motion in itertools.product((100, 1000), ("known", "global"), (True, False),
+                                                      ("gaussian", "drift")):
+        yield f"M{n}-{init}-mix{int(mixture)}-{motion}", dict(particles=n, mixture=mixture, motion=motion), init, False
+    yield "M300-ess", dict(particles=300, resample="ess"), "known", False
+    yield "kld", dict(adaptive="kld", particles_min=50, particles_max=500), "global", False
+    yield "M300-recovery", dict(particles=300, recovery="inject"), "global", False
+    yield "M300-parents", dict(particles=300), "global", True
+
+
+def run(trajectories: int, steps: int) -> dict:
+    hmap = read_map(bundled_map())
+    scenario = load_scenario(None, ())
+    logs = [simulate_in_memory(hmap, scenario, np.random.default_rng(100 + t), steps)[:2] for t in range(trajectories)]
+    out = {}
+    for name, over, init, parents in cases():
+        params = dataclasses.replace(filter_params(scenario, "hybrid"), **over)
+        rows = []
+        for t, (start, meas) in enumerate(logs):
+            f = filtering.start(filtering.make("hybrid", hmap, params, np.random.default_rng(7 + t)), init, start)
+            sm = f.smoother() if parents else None
+            for i, m in enumerate(meas):
+                e = f.step(m)
+                rows.append([getattr(e, k) if getattr(e, k) is not None else np.nan for k in FIELDS])
+                if sm is not None:
+                    list(sm.record(i, m))
+            if sm is not None:
+                rows.extend([[getattr(e, k) if getattr(e, k) is not None else np.nan for k in FIELDS]
+                             for _, _, e in sm.finish()])
+        arr = np.array(rows, dtype=np.float64)
+        for j, k in enumerate(FIELDS):
+            out[f"{name}/{k}"] = arr[:, j]
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    g = ap.add_mutually_exclusive_group(required=True)
+    g.add_argument("--record")
+    g.add_argument("--compare")
+    ap.add_argument("--trajectories", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=300)
+    a = ap.parse_args(argv)
+    res = run(a.trajectories, a.steps)
+    if a.record:
+        np.savez(a.record, **res)
+        print(f"{len(res)} arrays -> {a.record}")
+        return 0
+    ref = np.load(a.compare)
+    bad = [k for k in ref.files if k not in res or not np.array_equal(ref[k], res[k], equal_nan=True)]
+    bad += [k for k in res if k not in ref.files]
+    for k in bad:
+        print("DIFFERS:", k)
+    print(f"{len(ref.files) - len(bad)} of {len(ref.files)} arrays identical")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
