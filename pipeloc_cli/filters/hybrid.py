@@ -67,7 +67,7 @@ import numpy as np
 from .. import noise
 from ..network.model import HybridMap, HybridPose, wrap_angle
 from ..values import Flag, Integer, Number, OneOf, bounded
-from .base import Estimate, Measurement, from_scenario, param, share_within, with_likelihood
+from .base import Estimate, Measurement, from_scenario, param, share_within
 from .groups import dense_unique, group_sum, ragged_arange
 from .mode import mode_cells
 from .recovery import LostDetector, informed_nodes
@@ -276,8 +276,11 @@ class HybridFilter:
             self.b = noise.drift_step(self.b, self.k_psi, self.u_psi, self.rng.random(M))
             s = np.maximum(dx + self.b * (dx / self.step_dx), 0.0)
         else:  # eq. 18
-            psi = self.rng.standard_normal(M) * noise.std(self.sigma_psi, abs(dx), self.std_reading)
-            s = np.maximum(dx + psi, 0.0)  # the robot cannot turn round in a pipe (D5)
+            # In place: at 100 000 particles each temporary is a pass over memory.
+            s = self.rng.standard_normal(M)
+            s *= noise.std(self.sigma_psi, abs(dx), self.std_reading)
+            s += dx
+            np.maximum(s, 0.0, out=s)  # the robot cannot turn round in a pipe (D5)
         x = self.x
         x += self.d * s
         idx, d = self.idx, self.d
@@ -362,7 +365,6 @@ class HybridFilter:
             self._leave_nodes()
         passed, cross_arr = self._predict(float(dx))
         M = self.n_particles
-        mass = np.full(M, 1.0 / M) if self.w is None else self.w  # each particle's share of the predicted belief
         if passed is None and not z_node:
             # Eq. 21 with nobody past a node: every weight is 1 - beta_n; the particles stay as they are.
             self.last_w_reg = None
@@ -375,6 +377,7 @@ class HybridFilter:
         if passed is None:
             passed = np.zeros(M, dtype=np.int64)
             cross_arr = np.full(M, -1, dtype=np.int64)
+        mass = np.full(M, 1.0 / M) if self.w is None else self.w  # each particle's share of the predicted belief
         if z_node:
             w_reg, prop = self._node_detection(passed, cross_arr, turn, mass)
         else:
@@ -417,7 +420,9 @@ class HybridFilter:
         return self._estimate_step(ll)
 
     def _estimate_step(self, ll: float) -> Estimate:
-        e = with_likelihood(self.estimate(), ll)
+        # The likelihood goes into the one Estimate built: dataclasses.replace on a frozen record costs as
+        # much as a numpy pass over 100 particles.
+        e = self.estimate_of((self.is_node, self.idx, self.x, self.d), self.w, self._any_node, float(ll))
         self._last_confidence = e.confidence
         return e
 
@@ -570,7 +575,7 @@ class HybridFilter:
         """The mode of the particle distribution on the network (D13, :mod:`.mode`), and its spread."""
         return self.estimate_of((self.is_node, self.idx, self.x, self.d), self.w, self._any_node)
 
-    def estimate_of(self, particles, counts=None, any_node: bool = True) -> Estimate:
+    def estimate_of(self, particles, counts=None, any_node: bool = True, log_likelihood=None) -> Estimate:
         """The estimate of particles ``(is_node, idx, x, d)`` with multiplicities ``counts`` (None: one each)."""
         is_node, idx, x, d = particles
         mc = self._cells_of
@@ -585,12 +590,16 @@ class HybridFilter:
         c1 = fc.cells(is_node[s], idx[s], x[s], any_node)
         dist = np.hypot(fc.cx[c1] - est[4], fc.cy[c1] - est[5])
         if w is None:
-            return Estimate(*est, spread=float(np.sort(dist)[len(dist) // 2]), confidence=share_within(dist, self.radius))
+            # The median by partition: the same element a full sort puts there, at linear cost.
+            k = len(dist) // 2
+            return Estimate(*est, spread=float(np.partition(dist, k)[k]),
+                            confidence=int(np.count_nonzero(dist <= self.radius)) / len(dist),
+                            log_likelihood=log_likelihood)
         ws = w[s]
         order = np.argsort(dist)
         cw = np.cumsum(ws[order])
         spread = float(dist[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(cw) - 1)])
-        return Estimate(*est, spread=spread, confidence=share_within(dist, self.radius, ws))
+        return Estimate(*est, spread=spread, confidence=share_within(dist, self.radius, ws), log_likelihood=log_likelihood)
 
     def snapshot(self) -> tuple:
         """The particles after the last step (for the smoother): copies of (is_node, idx, x, d)."""

@@ -62,19 +62,20 @@ class ModeCells:
             score[1:] += half * mass[:-1]
             score[:-1] += half * mass[1:]
         best = int(keys[int(np.argmax(score))])
-        w = np.ones(len(cell)) if weights is None else weights
         if best >= self.n_link_cells:
             sel = cell == best
             K = self._maxdeg
+            w = np.ones(len(cell)) if weights is None else weights
             dd = int(np.argmax(np.bincount(d[sel] + K, weights=w[sel], minlength=2 * K + 1))) - K
             return True, best - self.n_link_cells, 0.0, dd
         link = int(self.link[best])
         sel = (cell >= max(best - 1, int(self.off[link]))) & (cell <= min(best + 1, int(self.last[link])))
-        ws = w[sel]
         if weights is None:
-            xm = float(x[sel].sum()) / len(ws)
+            xs = x[sel]
+            xm = float(xs.sum()) / len(xs)
             dd = 1 if d[sel].sum() >= 0 else -1
         else:
+            ws = weights[sel]
             xm = float(np.dot(x[sel], ws) / ws.sum())
             dd = 1 if np.dot(d[sel], ws) >= 0 else -1
         return False, link, xm, dd
