@@ -44,7 +44,7 @@ def dense_unique(keys: np.ndarray):
     k = keys - lo if lo else keys
     mark = np.zeros(width, dtype=bool)
     mark[k] = True
-    u = np.flatnonzero(mark)
+    u = mark.nonzero()[0]
     pos = np.empty(width, dtype=np.int64)
     pos[u] = np.arange(len(u))
     return u + lo, pos[k]
@@ -69,9 +69,9 @@ def group_sum(keys: np.ndarray, weights):
     k = keys - lo if lo else keys
     s = np.bincount(k, weights=weights, minlength=width)
     if weights is None:
-        nz = np.flatnonzero(s)
+        nz = s.nonzero()[0]
     else:  # a key is present by its count, not its sum: weights may sum to zero (a drift of 0)
         present = np.zeros(width, dtype=bool)
         present[k] = True
-        nz = np.flatnonzero(present)
+        nz = present.nonzero()[0]
     return nz + lo, s[nz]

@@ -245,14 +245,14 @@ class HybridFilter:
 
     def _leave_nodes(self) -> None:
         """Particles at nodes enter the link of their leaving direction d = +k."""
-        j = np.flatnonzero(self.is_node)
+        j = self.is_node.nonzero()[0]
         if len(j) == 0:
             return
         n = self.idx[j]
         d = self.d[j]
         # A node pose without a leaving direction (d <= 0): leave by another link, uniformly.
         undecided = d <= 0
-        if np.any(undecided):
+        if undecided.any():
             arr = np.where(d < 0, self._ptr[n] - d - 1, -1)
             row_u = self._other_link(n[undecided], arr[undecided])
             d = d.copy()
@@ -285,11 +285,11 @@ class HybridFilter:
         x += self.d * s
         idx, d = self.idx, self.d
         over = d * x - (d > 0) * self._L[idx]  # distance beyond the end ahead (eq. 18 overshoot)
-        j = np.flatnonzero(over > 0)
+        j = (over > 0).nonzero()[0]
         if len(j) == 0:
             return None, None
         passed = np.zeros(M, dtype=np.int64)
-        arr_row = np.full(M, -1, dtype=np.int64)
+        arr_row = _filled(M, -1, np.int64)
         for _ in range(_MAX_PASSES):
             if len(j) == 0:
                 break
@@ -376,8 +376,8 @@ class HybridFilter:
             return self._estimate_step(ll)
         if passed is None:
             passed = np.zeros(M, dtype=np.int64)
-            cross_arr = np.full(M, -1, dtype=np.int64)
-        mass = np.full(M, 1.0 / M) if self.w is None else self.w  # each particle's share of the predicted belief
+            cross_arr = _filled(M, -1, np.int64)
+        mass = _filled(M, 1.0 / M, np.float64) if self.w is None else self.w  # each particle's share of the predicted belief
         if z_node:
             w_reg, prop = self._node_detection(passed, cross_arr, turn, mass)
         else:
@@ -509,7 +509,7 @@ class HybridFilter:
         proposals = self._proposals(idx, x, L, turn, mass) if self.mixture else None
         trans = self.rng.random(M) < np.exp(-0.5 * np.square(xi / self.sigma_n))  # eq. 19
         w = np.where(trans, 1.0 - self.beta_p, self.beta_p + self.epsilon_alpha)  # eq. 20
-        j = np.flatnonzero(trans)
+        j = trans.nonzero()[0]
         if len(j):
             lj, tv, dj = idx[j], to_v[j], d[j]
             slot = self._slot[lj, tv.astype(np.int64)]  # this link's incidence at the node
@@ -520,7 +520,7 @@ class HybridFilter:
             arr = np.where(ahead, slot, np.where(behind_passed, cross_arr[j], -1))
             fwd = arr >= 0
             new_d = self._row_k[slot].copy()  # backward: leaving by the link it is in (+k)
-            if np.any(fwd):
+            if fwd.any():
                 alpha, leave = self._turn_weights(arr[fwd], turn)
                 w[j[fwd]] *= alpha
                 new_d[fwd] = self._row_k[leave]
@@ -630,6 +630,13 @@ def _kld_size(k: np.ndarray, epsilon: float, delta: float) -> np.ndarray:
     a = 2.0 / (9.0 * k1)
     n = k1 / (2.0 * epsilon) * (1.0 - a + np.sqrt(a) * z) ** 3
     return np.where(k > 1, np.ceil(n), 1.0)
+
+
+def _filled(n: int, value, dtype) -> np.ndarray:
+    """np.full without its Python wrapper, which costs as much as the fill at a hundred particles."""
+    a = np.empty(n, dtype=dtype)
+    a.fill(value)
+    return a
 
 
 def _strided(m: int, n: int):

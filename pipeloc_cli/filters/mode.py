@@ -61,7 +61,7 @@ class ModeCells:
             half = 0.5 * ((keys[1:] == keys[:-1] + 1) & self.has_next[keys[:-1]])
             score[1:] += half * mass[:-1]
             score[:-1] += half * mass[1:]
-        best = int(keys[int(np.argmax(score))])
+        best = int(keys[int(score.argmax())])
         if best >= self.n_link_cells:
             sel = cell == best
             K = self._maxdeg

@@ -49,7 +49,7 @@ def ess(W: np.ndarray) -> float:
 
 
 def _inverse_cdf(su: np.ndarray, W: np.ndarray) -> np.ndarray:
-    c = np.cumsum(W)
+    c = np.asarray(W, dtype=np.float64).cumsum()
     c[-1] = 1.0  # guard against rounding: every uniform lands in range
     return np.searchsorted(c, su, side="right").astype(np.int64)
 
@@ -84,7 +84,7 @@ def stratified_systematic(W: np.ndarray, M: int, rng: np.random.Generator) -> np
     elif rest < 0:  # cannot happen for normalised W; guard against rounding
         counts[np.argsort(-counts, kind="stable")[: -rest]] -= 1
     # Ancestors in order, each repeated by its count: sorted without a sort.
-    return np.repeat(np.arange(len(counts)), counts)
+    return np.arange(len(counts)).repeat(counts)
 
 
 SCHEMES = {
