@@ -377,19 +377,20 @@ class HybridFilter:
         if passed is None:
             passed = np.zeros(M, dtype=np.int64)
             cross_arr = _filled(M, -1, np.int64)
-        mass = _filled(M, 1.0 / M, np.float64) if self.w is None else self.w  # each particle's share of the predicted belief
         if z_node:
+            mass = _filled(M, 1.0 / M, np.float64) if self.w is None else self.w  # each particle's share of the belief
             w_reg, prop = self._node_detection(passed, cross_arr, turn, mass)
         else:
             # Eq. 21: a particle that passed a node the robot did not detect disagrees.
             w_reg = np.where(passed > 0, self.beta_n + self.epsilon_alpha, 1.0 - self.beta_n)
             prop = None
         self.last_w_reg = w_reg  # eq. 20-23 weights of the predicted particles, for inspection
-        w = w_reg * mass
+        # Equal shares multiply as the scalar 1/M: the same products as by an array of it, without building one.
+        w = w_reg * (1.0 / M) if self.w is None else w_reg * self.w
         mean_w = float(w.sum())  # the predicted particles' weighted mean weight: P(z_t | z_1..t-1) but for the turn's scale
         ll = self._log_likelihood(mean_w, turn if z_node else None)
         state = [self.is_node, self.idx, self.x, self.d, self.b]
-        parents = np.arange(M)
+        parents = np.arange(M) if self.track_parents else None
         if prop is not None:
             p_node, p_d, p_w, p_b, p_parent = prop
             w = np.concatenate([w, p_w])

@@ -51,7 +51,7 @@ def ess(W: np.ndarray) -> float:
 def _inverse_cdf(su: np.ndarray, W: np.ndarray) -> np.ndarray:
     c = np.asarray(W, dtype=np.float64).cumsum()
     c[-1] = 1.0  # guard against rounding: every uniform lands in range
-    return np.searchsorted(c, su, side="right").astype(np.int64)
+    return np.searchsorted(c, su, side="right").astype(np.int64, copy=False)
 
 
 def multinomial(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
