@@ -11,6 +11,7 @@ import numpy as np
 
 _DENSE_FACTOR = 16  # a table over 16 keys per particle costs about what sorting them does
 _DENSE_MIN = 1024  # below this a table is cheaper than any sort's overhead
+_COUNT_SORT_MAX = 1024  # up to this many keys, counting by sort beats the table (measured, docs/benchmarks.md)
 
 
 def ragged_arange(counts: np.ndarray) -> np.ndarray:
@@ -57,6 +58,16 @@ def group_sum(keys: np.ndarray, weights):
     against the sort it replaces (cost ~ keys log keys), so the cost follows
     the particles and not the map's size.
     """
+    if weights is None and len(keys) <= _COUNT_SORT_MAX:
+        # Counting a few hundred keys: a sort and its run edges take fewer and smaller passes than a table
+        # over their span (min, max, a bincount and a nonzero over up to 16 keys per particle).
+        s = np.sort(keys)
+        n = len(s)
+        edge = np.empty(n + 1, dtype=bool)
+        edge[0] = edge[n] = True
+        np.not_equal(s[1:], s[:-1], out=edge[1:n])
+        e = edge.nonzero()[0]
+        return s[e[:-1]], e[1:] - e[:-1]
     span = _key_span(keys)
     if span is None:
         order = np.argsort(keys, kind="stable")
