@@ -201,6 +201,9 @@ class HybridFilter:
         self._row_k = np.arange(len(self._alink)) - self._ptr[self._row_node] + 1
         self._cells_of = mode_cells(m, self.cell_length)  # cells of the mode estimate (D13)
         self._fine = mode_cells(m, 1.0)  # 1 m cells: the particles' positions for the confidence, to half a metre
+        mc, fc = self._cells_of, self._fine
+        self._cell_scale = np.stack([mc.inv_h, fc.inv_h], axis=1)  # per link: both cell tables side by side
+        self._cell_lims = np.stack([mc.off[:-1], mc.last, fc.off[:-1], fc.last], axis=1)
         self.radius = float(p.radius)
         self._link_p = self._L / self._L.sum() if self._L.sum() > 0 else np.full(m.n_links, 1.0 / m.n_links)
 
@@ -579,17 +582,30 @@ class HybridFilter:
     def estimate_of(self, particles, counts=None, any_node: bool = True, log_likelihood=None) -> Estimate:
         """The estimate of particles ``(is_node, idx, x, d)`` with multiplicities ``counts`` (None: one each)."""
         is_node, idx, x, d = particles
-        mc = self._cells_of
-        cell = mc.cells(is_node, idx, x, any_node)
+        mc, fc = self._cells_of, self._fine
+        if not any_node and len(idx) <= 1024:
+            # Every particle on a link and all of them in the spread: their 10 m and 1 m cells in one pass over
+            # both tables (the same products, truncations and clamps as ModeCells.cells, in fewer numpy calls).
+            q = (x[:, None] * self._cell_scale[idx]).astype(np.int64)
+            lim = self._cell_lims[idx]
+            q += lim[:, 0::2]
+            np.minimum(q, lim[:, 1::2], out=q)
+            cell, c1 = q[:, 0], q[:, 1]
+            s = slice(None)
+        else:
+            cell = mc.cells(is_node, idx, x, any_node)
+            s = None
         w = None if counts is None else np.asarray(counts, dtype=np.float64)
         est = mc.mode(cell, x, d, w)
         est = est + self.map.pose_at(*est)
         # Spread and confidence: the (weighted) median distance of (at most 1024) particles to the estimate and
         # their share within the radius, each particle at the centre of its 1 m cell.
-        s = _strided(len(cell), 1024)
-        fc = self._fine
-        c1 = fc.cells(is_node[s], idx[s], x[s], any_node)
-        dist = np.hypot(fc.cx[c1] - est[4], fc.cy[c1] - est[5])
+        if s is None:
+            s = _strided(len(cell), 1024)
+            c1 = fc.cells(is_node[s], idx[s], x[s], any_node)
+        dist = fc.cxy[c1]
+        dist -= (est[4], est[5])
+        dist = np.hypot(dist[:, 0], dist[:, 1])
         if w is None:
             # The median by partition: the same element a full sort puts there, at linear cost.
             k = len(dist) // 2

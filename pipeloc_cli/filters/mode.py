@@ -42,6 +42,7 @@ class ModeCells:
         cxy, _ = hmap.point_on_link(self.link, (ci + 0.5) * self.h[self.link])
         cell_xy = np.concatenate([cxy.reshape(-1, 2), hmap.node_xy])
         self.cx, self.cy = cell_xy[:, 0].copy(), cell_xy[:, 1].copy()
+        self.cxy = np.ascontiguousarray(cell_xy, dtype=np.float64)  # both coordinates in one gather
         self._maxdeg = int(hmap.degree.max()) if hmap.n_nodes else 0
 
     def cells(self, is_node, idx, x, any_node: bool = True) -> np.ndarray:
