@@ -285,7 +285,8 @@ class HybridFilter:
             s += dx
             np.maximum(s, 0.0, out=s)  # the robot cannot turn round in a pipe (D5)
         x = self.x
-        x += self.d * s
+        s *= self.d  # s is this step's own buffer: no temporary for the signed move
+        x += s
         idx, d = self.idx, self.d
         over = d * x - (d > 0) * self._L[idx]  # distance beyond the end ahead (eq. 18 overshoot)
         j = (over > 0).nonzero()[0]

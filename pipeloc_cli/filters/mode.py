@@ -70,7 +70,10 @@ class ModeCells:
             dd = int(np.argmax(np.bincount(d[sel] + K, weights=w[sel], minlength=2 * K + 1))) - K
             return True, best - self.n_link_cells, 0.0, dd
         link = int(self.link[best])
-        sel = (cell >= max(best - 1, int(self.off[link]))) & (cell <= min(best + 1, int(self.last[link])))
+        lo = max(best - 1, int(self.off[link]))
+        # lo <= cell <= hi as one unsigned comparison (cells below lo wrap round to huge): two passes, not three.
+        u = (cell - lo).astype(np.int64, copy=False)
+        sel = u.view(np.uint64) <= np.uint64(min(best + 1, int(self.last[link])) - lo)
         if weights is None:
             xs = x[sel]
             xm = float(xs.sum()) / len(xs)
