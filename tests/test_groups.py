@@ -30,3 +30,21 @@ def test_group_sum_is_the_sum_per_distinct_key(keys, data):
     got_k2, counts = group_sum(keys, None)
     assert got_k2.tolist() == sorted(expect)
     assert counts.tolist() == [int((keys == k).sum()) for k in sorted(expect)]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(0, 5000), min_size=0, max_size=1500))
+def test_counting_by_sort_and_by_table_agree(keys):
+    """Up to 1024 keys are counted by sorting them, more by a table: both give the same keys, counts and dtypes."""
+    from pipeloc_cli.filters import groups
+
+    k = np.asarray(keys, dtype=np.int64)
+    a = group_sum(k, None)
+    saved = groups._COUNT_SORT_MAX
+    try:
+        groups._COUNT_SORT_MAX = -1
+        b = group_sum(k, None) if len(k) else (np.unique(k), np.zeros(0, dtype=np.int64))
+    finally:
+        groups._COUNT_SORT_MAX = saved
+    for u, v in zip(a, b):
+        assert u.dtype == v.dtype and np.array_equal(u, v)

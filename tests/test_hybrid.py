@@ -362,3 +362,19 @@ def test_kidnapped_robot_relocalizes_with_mixture_sampling():
     assert trials >= 10
     assert ok[True] >= 2 * trials / 3
     assert ok[True] > ok[False]
+
+
+@pytest.mark.parametrize("M", [1, 37, 1024])
+def test_estimate_of_particles_on_links_takes_the_same_arithmetic_either_way(M):
+    """The estimate of particles all on links (one gather of both cell tables) equals the general path's, bit for bit."""
+    from pipeloc_cli.network.bundled import bundled_map
+    from pipeloc_cli.network.mapfile import read_map
+
+    hmap = read_map(bundled_map())
+    f = HybridFilter(hmap, hparams(M), np.random.default_rng(M))
+    f.init_global()
+    x = f.x.copy()
+    x[: M // 3] = f._L[f.idx[: M // 3]]  # at the far end exactly: the clamp of the last cell
+    parts = (f.is_node, f.idx, x, f.d)
+    fast, general = f.estimate_of(parts, None, any_node=False), f.estimate_of(parts, None, any_node=True)
+    assert fast == general

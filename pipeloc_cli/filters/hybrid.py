@@ -271,9 +271,8 @@ class HybridFilter:
     def _predict(self, dx: float, rows: bool = True):
         """Eq. 18 and the passage through nodes.
 
-        Returns (whether each particle passed a node, row of its last node
-        arrival), or (None, None) when no particle reached the end of its
-        link. ``rows`` False: no rows (None); only a node detection reads them.
+        Returns (nodes passed per particle, row of its last node arrival), or
+        (None, None) when no particle reached the end of its link. ``rows`` False: no rows (None); only a node detection reads them.
         """
         M = self.n_particles
         if self.drift:  # eq. 4 per particle; the bias of a full step, scaled to this step's odometry
@@ -293,7 +292,7 @@ class HybridFilter:
         j = (over > 0).nonzero()[0]
         if len(j) == 0:
             return None, None
-        passed = np.zeros(M, dtype=bool)
+        passed = np.zeros(M, dtype=np.int64)
         arr_row = _filled(M, -1, np.int64) if rows else None
         for _ in range(_MAX_PASSES):
             if len(j) == 0:
@@ -309,7 +308,7 @@ class HybridFilter:
             idx[j] = nl
             d[j] = np.where(start, 1, -1)
             x[j] = np.where(start, rem, self._L[nl] - rem)
-            passed[j] = True
+            passed[j] += 1
             if rows:
                 arr_row[j] = a
             o = rem - self._L[nl]  # what remains beyond the new link's far end
@@ -381,14 +380,14 @@ class HybridFilter:
             self._watch(1.0 - self.beta_n, m)
             return self._estimate_step(ll)
         if passed is None:
-            passed = np.zeros(M, dtype=bool)
+            passed = np.zeros(M, dtype=np.int64)
             cross_arr = _filled(M, -1, np.int64)
         if z_node:
             mass = _filled(M, 1.0 / M, np.float64) if self.w is None else self.w  # each particle's share of the belief
             w_reg, prop = self._node_detection(passed, cross_arr, turn, mass)
         else:
             # Eq. 21: a particle that passed a node the robot did not detect disagrees.
-            w_reg = np.where(passed, self.beta_n + self.epsilon_alpha, 1.0 - self.beta_n)
+            w_reg = np.where(passed > 0, self.beta_n + self.epsilon_alpha, 1.0 - self.beta_n)
             prop = None
         self.last_w_reg = w_reg  # eq. 20-23 weights of the predicted particles, for inspection
         # Equal shares multiply as the scalar 1/M: the same products as by an array of it, without building one.
@@ -523,7 +522,7 @@ class HybridFilter:
             node = self._row_node[slot]
             ahead = (dj > 0) == tv
             # The node behind is the one passed during this step: that is a forward arrival too.
-            behind_passed = ~ahead & passed[j]
+            behind_passed = ~ahead & (passed[j] > 0)
             arr = np.where(ahead, slot, np.where(behind_passed, cross_arr[j], -1))
             fwd = arr >= 0
             new_d = self._row_k[slot].copy()  # backward: leaving by the link it is in (+k)
