@@ -115,7 +115,7 @@ def time_numpy(y: np.ndarray, n: int, seed: int) -> dict:
         c = np.cumsum(w)
         c /= c[-1]
         c[-1] = 1.0
-        _mean = float(np.dot(w, x)) / float(c.size and w.sum())  # the estimate
+        _mean = float(np.dot(w, x)) / float(w.sum())  # the estimate
         a = np.searchsorted(c, (grid + rng.random()) / n)  # systematic resampling
         x = x[a]
         ns[i - 1] = clock() - t
@@ -171,11 +171,11 @@ def main(argv=None):
                     q[f"over_{ref}"] = r["median_step_us"] / by[(ref, n)]["median_step_us"]
             ratios.append(q)
             print(f"{r['kind']:10s} M={n:6d}  " + "  ".join(f"{k} {v:.2f}" for k, v in q.items() if k.startswith("over")))
+    from importlib.metadata import PackageNotFoundError, version
+
     try:
-        import particles as _p
-        from importlib.metadata import version
         pver = version("particles")
-    except Exception:  # noqa: BLE001 - absent or unreadable: recorded as such
+    except PackageNotFoundError:
         pver = None
     doc = {
         "command": "python benchmarks/bench_vs_libraries.py " + " ".join(sys.argv[1:] if argv is None else argv),

@@ -272,7 +272,8 @@ class HybridFilter:
         """Eq. 18 and the passage through nodes.
 
         Returns (nodes passed per particle, row of its last node arrival), or
-        (None, None) when no particle reached the end of its link. ``rows`` False: no rows (None); only a node detection reads them.
+        (None, None) when no particle reached the end of its link. With
+        ``rows`` False the rows are None: only a node detection reads them.
         """
         M = self.n_particles
         if self.drift:  # eq. 4 per particle; the bias of a full step, scaled to this step's odometry
