@@ -67,7 +67,7 @@ import numpy as np
 from .. import noise
 from ..network.model import HybridMap, HybridPose, wrap_angle
 from ..values import Flag, Integer, Number, OneOf, bounded
-from .base import Estimate, Measurement, from_scenario, param, share_within, with_likelihood
+from .base import Estimate, Measurement, from_scenario, param, share_within
 from .groups import dense_unique, group_sum, ragged_arange
 from .mode import mode_cells
 from .recovery import LostDetector, informed_nodes
@@ -204,6 +204,9 @@ class HybridFilter:
         self._row_k = np.arange(len(self._alink)) - self._ptr[self._row_node] + 1
         self._cells_of = mode_cells(m, self.cell_length)  # cells of the mode estimate (D13)
         self._fine = mode_cells(m, 1.0)  # 1 m cells: the particles' positions for the confidence, to half a metre
+        mc, fc = self._cells_of, self._fine
+        self._cell_scale = np.stack([mc.inv_h, fc.inv_h], axis=1)  # per link: both cell tables side by side
+        self._cell_lims = np.stack([mc.off[:-1], mc.last, fc.off[:-1], fc.last], axis=1)
         self.radius = float(p.radius)
         self._link_p = self._L / self._L.sum() if self._L.sum() > 0 else np.full(m.n_links, 1.0 / m.n_links)
 
@@ -248,14 +251,14 @@ class HybridFilter:
 
     def _leave_nodes(self) -> None:
         """Particles at nodes enter the link of their leaving direction d = +k."""
-        j = np.flatnonzero(self.is_node)
+        j = self.is_node.nonzero()[0]
         if len(j) == 0:
             return
         n = self.idx[j]
         d = self.d[j]
         # A node pose without a leaving direction (d <= 0): leave by another link, uniformly.
         undecided = d <= 0
-        if np.any(undecided):
+        if undecided.any():
             arr = np.where(d < 0, self._ptr[n] - d - 1, -1)
             row_u = self._other_link(n[undecided], arr[undecided])
             d = d.copy()
@@ -268,28 +271,33 @@ class HybridFilter:
         self.x[j] = np.where(at_start, 0.0, self._L[link])
         self.d[j] = np.where(at_start, 1, -1)
 
-    def _predict(self, dx: float):
+    def _predict(self, dx: float, rows: bool = True):
         """Eq. 18 and the passage through nodes.
 
-        Returns (nodes passed per particle, row of the last node arrival), or
-        (None, None) when no particle reached the end of its link.
+        Returns (nodes passed per particle, row of its last node arrival), or
+        (None, None) when no particle reached the end of its link. With
+        ``rows`` False the rows are None: only a node detection reads them.
         """
         M = self.n_particles
         if self.drift:  # eq. 4 per particle; the bias of a full step, scaled to this step's odometry
             self.b = noise.drift_step(self.b, self.k_psi, self.u_psi, self.rng.random(M))
             s = np.maximum(dx + self.b * (dx / self.step_dx), 0.0)
         else:  # eq. 18
-            psi = self.rng.standard_normal(M) * noise.std(self.sigma_psi, abs(dx), self.std_reading)
-            s = np.maximum(dx + psi, 0.0)  # the robot cannot turn round in a pipe (D5)
+            # In place: at 100 000 particles each temporary is a pass over memory.
+            s = self.rng.standard_normal(M)
+            s *= noise.std(self.sigma_psi, abs(dx), self.std_reading)
+            s += dx
+            np.maximum(s, 0.0, out=s)  # the robot cannot turn round in a pipe (D5)
         x = self.x
-        x += self.d * s
+        s *= self.d  # s is this step's own buffer: no temporary for the signed move
+        x += s
         idx, d = self.idx, self.d
         over = d * x - (d > 0) * self._L[idx]  # distance beyond the end ahead (eq. 18 overshoot)
-        j = np.flatnonzero(over > 0)
+        j = (over > 0).nonzero()[0]
         if len(j) == 0:
             return None, None
         passed = np.zeros(M, dtype=np.int64)
-        arr_row = np.full(M, -1, dtype=np.int64)
+        arr_row = _filled(M, -1, np.int64) if rows else None
         for _ in range(_MAX_PASSES):
             if len(j) == 0:
                 break
@@ -305,7 +313,8 @@ class HybridFilter:
             d[j] = np.where(start, 1, -1)
             x[j] = np.where(start, rem, self._L[nl] - rem)
             passed[j] += 1
-            arr_row[j] = a
+            if rows:
+                arr_row[j] = a
             o = rem - self._L[nl]  # what remains beyond the new link's far end
             over[j] = o
             j = j[o > 0]
@@ -363,9 +372,8 @@ class HybridFilter:
         self.events = []
         if self._any_node:
             self._leave_nodes()
-        passed, cross_arr = self._predict(float(dx))
+        passed, cross_arr = self._predict(float(dx), bool(z_node))
         M = self.n_particles
-        mass = np.full(M, 1.0 / M) if self.w is None else self.w  # each particle's share of the predicted belief
         if passed is None and not z_node:
             # Eq. 21 with nobody past a node: every weight is 1 - beta_n; the particles stay as they are.
             self.last_w_reg = None
@@ -377,19 +385,21 @@ class HybridFilter:
             return self._estimate_step(ll)
         if passed is None:
             passed = np.zeros(M, dtype=np.int64)
-            cross_arr = np.full(M, -1, dtype=np.int64)
+            cross_arr = _filled(M, -1, np.int64)
         if z_node:
+            mass = _filled(M, 1.0 / M, np.float64) if self.w is None else self.w  # each particle's share of the belief
             w_reg, prop = self._node_detection(passed, cross_arr, turn, mass)
         else:
             # Eq. 21: a particle that passed a node the robot did not detect disagrees.
             w_reg = np.where(passed > 0, self.beta_n + self.epsilon_alpha, 1.0 - self.beta_n)
             prop = None
         self.last_w_reg = w_reg  # eq. 20-23 weights of the predicted particles, for inspection
-        w = w_reg * mass
+        # Equal shares multiply as the scalar 1/M: the same products as by an array of it, without building one.
+        w = w_reg * (1.0 / M) if self.w is None else w_reg * self.w
         mean_w = float(w.sum())  # the predicted particles' weighted mean weight: P(z_t | z_1..t-1) but for the turn's scale
         ll = self._log_likelihood(mean_w, turn if z_node else None)
         state = [self.is_node, self.idx, self.x, self.d, self.b]
-        parents = np.arange(M)
+        parents = np.arange(M) if self.track_parents else None
         if prop is not None:
             p_node, p_d, p_w, p_b, p_parent = prop
             w = np.concatenate([w, p_w])
@@ -420,7 +430,9 @@ class HybridFilter:
         return self._estimate_step(ll)
 
     def _estimate_step(self, ll: float) -> Estimate:
-        e = with_likelihood(self.estimate(), ll)
+        # The likelihood goes into the one Estimate built: dataclasses.replace on a frozen record costs as
+        # much as a numpy pass over 100 particles.
+        e = self.estimate_of((self.is_node, self.idx, self.x, self.d), self.w, self._any_node, float(ll))
         self._last_confidence = e.confidence
         return e
 
@@ -510,7 +522,7 @@ class HybridFilter:
         proposals = self._proposals(idx, x, L, turn, mass) if propose else None
         trans = self.rng.random(M) < np.exp(-0.5 * np.square(xi / self.sigma_n))  # eq. 19
         w = np.where(trans, 1.0 - self.beta_p, self.beta_p + self.epsilon_alpha)  # eq. 20
-        j = np.flatnonzero(trans)
+        j = trans.nonzero()[0]
         if len(j):
             lj, tv, dj = idx[j], to_v[j], d[j]
             slot = self._slot[lj, tv.astype(np.int64)]  # this link's incidence at the node
@@ -521,7 +533,7 @@ class HybridFilter:
             arr = np.where(ahead, slot, np.where(behind_passed, cross_arr[j], -1))
             fwd = arr >= 0
             new_d = self._row_k[slot].copy()  # backward: leaving by the link it is in (+k)
-            if np.any(fwd):
+            if fwd.any():
                 alpha, leave = self._turn_weights(arr[fwd], turn)
                 w[j[fwd]] *= alpha
                 new_d[fwd] = self._row_k[leave]
@@ -576,27 +588,44 @@ class HybridFilter:
         """The mode of the particle distribution on the network (D13, :mod:`.mode`), and its spread."""
         return self.estimate_of((self.is_node, self.idx, self.x, self.d), self.w, self._any_node)
 
-    def estimate_of(self, particles, counts=None, any_node: bool = True) -> Estimate:
+    def estimate_of(self, particles, counts=None, any_node: bool = True, log_likelihood=None) -> Estimate:
         """The estimate of particles ``(is_node, idx, x, d)`` with multiplicities ``counts`` (None: one each)."""
         is_node, idx, x, d = particles
-        mc = self._cells_of
-        cell = mc.cells(is_node, idx, x, any_node)
+        mc, fc = self._cells_of, self._fine
+        if not any_node and len(idx) <= 1024:
+            # Every particle on a link and all of them in the spread: their 10 m and 1 m cells in one pass over
+            # both tables (the same products, truncations and clamps as ModeCells.cells, in fewer numpy calls).
+            q = (x[:, None] * self._cell_scale[idx]).astype(np.int64)
+            lim = self._cell_lims[idx]
+            q += lim[:, 0::2]
+            np.minimum(q, lim[:, 1::2], out=q)
+            cell, c1 = q[:, 0], q[:, 1]
+            s = slice(None)
+        else:
+            cell = mc.cells(is_node, idx, x, any_node)
+            s = None
         w = None if counts is None else np.asarray(counts, dtype=np.float64)
         est = mc.mode(cell, x, d, w)
         est = est + self.map.pose_at(*est)
         # Spread and confidence: the (weighted) median distance of (at most 1024) particles to the estimate and
         # their share within the radius, each particle at the centre of its 1 m cell.
-        s = _strided(len(cell), 1024)
-        fc = self._fine
-        c1 = fc.cells(is_node[s], idx[s], x[s], any_node)
-        dist = np.hypot(fc.cx[c1] - est[4], fc.cy[c1] - est[5])
+        if s is None:
+            s = _strided(len(cell), 1024)
+            c1 = fc.cells(is_node[s], idx[s], x[s], any_node)
+        dist = fc.cxy[c1]
+        dist -= (est[4], est[5])
+        dist = np.hypot(dist[:, 0], dist[:, 1])
         if w is None:
-            return Estimate(*est, spread=float(np.sort(dist)[len(dist) // 2]), confidence=share_within(dist, self.radius))
+            # The median by partition: the same element a full sort puts there, at linear cost.
+            k = len(dist) // 2
+            return Estimate(*est, spread=float(np.partition(dist, k)[k]),
+                            confidence=int(np.count_nonzero(dist <= self.radius)) / len(dist),
+                            log_likelihood=log_likelihood)
         ws = w[s]
         order = np.argsort(dist)
         cw = np.cumsum(ws[order])
         spread = float(dist[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(cw) - 1)])
-        return Estimate(*est, spread=spread, confidence=share_within(dist, self.radius, ws))
+        return Estimate(*est, spread=spread, confidence=share_within(dist, self.radius, ws), log_likelihood=log_likelihood)
 
     def snapshot(self) -> tuple:
         """The particles after the last step (for the smoother): copies of (is_node, idx, x, d)."""
@@ -627,6 +656,13 @@ def _kld_size(k: np.ndarray, epsilon: float, delta: float) -> np.ndarray:
     a = 2.0 / (9.0 * k1)
     n = k1 / (2.0 * epsilon) * (1.0 - a + np.sqrt(a) * z) ** 3
     return np.where(k > 1, np.ceil(n), 1.0)
+
+
+def _filled(n: int, value, dtype) -> np.ndarray:
+    """np.full without its Python wrapper, which costs as much as the fill at a hundred particles."""
+    a = np.empty(n, dtype=dtype)
+    a.fill(value)
+    return a
 
 
 def _strided(m: int, n: int):

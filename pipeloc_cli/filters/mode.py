@@ -42,6 +42,7 @@ class ModeCells:
         cxy, _ = hmap.point_on_link(self.link, (ci + 0.5) * self.h[self.link])
         cell_xy = np.concatenate([cxy.reshape(-1, 2), hmap.node_xy])
         self.cx, self.cy = cell_xy[:, 0].copy(), cell_xy[:, 1].copy()
+        self.cxy = np.ascontiguousarray(cell_xy, dtype=np.float64)  # both coordinates in one gather
         self._maxdeg = int(hmap.degree.max()) if hmap.n_nodes else 0
 
     def cells(self, is_node, idx, x, any_node: bool = True) -> np.ndarray:
@@ -61,20 +62,24 @@ class ModeCells:
             half = 0.5 * ((keys[1:] == keys[:-1] + 1) & self.has_next[keys[:-1]])
             score[1:] += half * mass[:-1]
             score[:-1] += half * mass[1:]
-        best = int(keys[int(np.argmax(score))])
-        w = np.ones(len(cell)) if weights is None else weights
+        best = int(keys[int(score.argmax())])
         if best >= self.n_link_cells:
             sel = cell == best
             K = self._maxdeg
+            w = np.ones(len(cell)) if weights is None else weights
             dd = int(np.argmax(np.bincount(d[sel] + K, weights=w[sel], minlength=2 * K + 1))) - K
             return True, best - self.n_link_cells, 0.0, dd
         link = int(self.link[best])
-        sel = (cell >= max(best - 1, int(self.off[link]))) & (cell <= min(best + 1, int(self.last[link])))
-        ws = w[sel]
+        lo = max(best - 1, int(self.off[link]))
+        # lo <= cell <= hi as one unsigned comparison (cells below lo wrap round to huge): two passes, not three.
+        u = (cell - lo).astype(np.int64, copy=False)
+        sel = u.view(np.uint64) <= np.uint64(min(best + 1, int(self.last[link])) - lo)
         if weights is None:
-            xm = float(x[sel].sum()) / len(ws)
+            xs = x[sel]
+            xm = float(xs.sum()) / len(xs)
             dd = 1 if d[sel].sum() >= 0 else -1
         else:
+            ws = weights[sel]
             xm = float(np.dot(x[sel], ws) / ws.sum())
             dd = 1 if np.dot(d[sel], ws) >= 0 else -1
         return False, link, xm, dd
