@@ -155,3 +155,29 @@ def test_a_missing_step_is_refused_naming_it(logs, tmp_path, keep, missing, foll
         msg = one_line_error(cli(*cmd))
         assert str(p) in msg and f"step {missing} is missing" in msg
     assert sorted(x.name for x in tmp_path.iterdir()) == ["gap.mcap"]
+
+
+@pytest.mark.parametrize("compression", ["LZ4", "ZSTD", "NONE"])
+def test_every_mcap_chunk_compression_reads_back_record_for_record(compression):
+    """A ROS 2 recorder may write lz4 chunks: the bounded reader expands lz4, zstd and uncompressed chunks, small
+    (in memory) and large (streamed), to exactly the messages written."""
+    import io
+
+    from mcap.records import Message
+    from mcap.writer import CompressionType, Writer
+
+    from pipeloc_cli.logs.records import IN_MEMORY, StrictSource, records
+
+    payloads = [bytes([i % 251]) * (1 + (i * 7919) % 3000) for i in range(400)]
+    payloads.append(b"x" * (IN_MEMORY + 1024))  # one chunk beyond the in-memory size: the streamed path
+    buf = io.BytesIO()
+    w = Writer(buf, chunk_size=1 << 16, compression=getattr(CompressionType, compression))
+    w.start()
+    sid = w.register_schema("s", "jsonschema", b"{}")
+    cid = w.register_channel("/t", "json", sid)
+    for i, p in enumerate(payloads):
+        w.add_message(cid, log_time=i, data=p, publish_time=i)
+    w.finish()
+    buf.seek(0)
+    got = [r.data for r in records(StrictSource(buf)) if isinstance(r, Message)]
+    assert got == payloads
