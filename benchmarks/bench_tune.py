@@ -74,9 +74,9 @@ def main():
         paths = sorted(str(p) for p in Path(d, "runs").glob("*.mcap"))
         base = load_scenario(None, tuple(f"robot.{k}={v}" for k, v in START.items()))
         names = tuple(TRUTH)
-        c0, w0 = time.process_time(), time.perf_counter()
+        w0 = time.perf_counter()
         tuned, history = tune(paths, base, names, iterations=a.iterations, workers=a.workers)
-        cpu, wall = time.process_time() - c0, time.perf_counter() - w0  # cpu: this process only (workers excluded)
+        wall = time.perf_counter() - w0
         real = realized(paths)
     est = {k: float(tuned["robot"][k]) for k in names}
     for row in history:

@@ -15,7 +15,7 @@ from ..scoring import BASELINE, CONFIDENT, DEFAULT_THRESHOLD, DeadReckoning, sco
 
 
 class _Series:
-    """One filter's offsets from the truth, step by step: 16 bytes a step, 24 with confidence (docs/scoring.md, "Memory").
+    """One filter's offsets from the truth: 16 bytes a step, 24 with confidence (docs/scoring.md, "Memory").
 
     The exact median and the mean, RMSE and maximum as numpy computes them
     over the whole series need every error, so the series is kept, packed:
