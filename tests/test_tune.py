@@ -153,3 +153,12 @@ def test_stdin_and_missing_files_are_refused(logs, tmp_path):
     assert "give files, not -" in one_line_error(cli("tune", "-", "-o", tmp_path / "t.yaml"))
     assert "no such file" in one_line_error(cli("tune", tmp_path / "nope.mcap", "-o", tmp_path / "t.yaml"))
     assert not (tmp_path / "t.yaml").exists()
+
+
+def test_tune_filter_names_the_filter_whose_parameters_it_writes(logs, tmp_path):
+    out = tmp_path / "t.yaml"
+    ok("tune", logs / "runs", "--params", "sigma_theta", "--filter", "continuous", "--iterations", 1,
+       "--workers", 1, "-o", out)
+    header = [line for line in out.read_text().splitlines() if line.startswith("# With it")][0]
+    assert header.startswith("# With it, the continuous filter runs with:")
+    assert "sigma_omega=" in header and "sigma_rho=" not in header  # the continuous filter's own keys
