@@ -78,8 +78,8 @@ SWEEP = {
     "name": "kill",
     "map": str(REPO / "maps" / "tiny.map"),
     "seed": 5,
-    "trajectories": 8,
-    "steps": 300,
+    "trajectories": 16,  # enough work that the run is still going when it is killed (1.5 s after its workers start)
+    "steps": 600,
     "filters": ["hybrid"],
     "particles": [30, 60],
     "panels": [{"name": "(a)", "conditions": [{"robot.sigma_x": 0.2}, {"robot.sigma_x": 0.6}]}],

@@ -43,7 +43,7 @@ class Measurement:
     z_node: bool = False
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # not frozen: a frozen record's __init__ costs a quarter of a filter step at 100 particles
 class Estimate:
     """One step's estimate: hybrid pose (eq. 1), global pose (eq. 2), spread (m), confidence, likelihood.
 

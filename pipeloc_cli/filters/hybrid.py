@@ -65,15 +65,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import noise
+from ..jit import jit, pairwise_sum
 from ..network.model import HybridMap, HybridPose, wrap_angle
 from ..values import Flag, Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within
 from .groups import dense_unique, group_sum, ragged_arange
-from .mode import mode_cells
+from .mode import _NO_WEIGHTS, mode_cells
 from .recovery import LostDetector, informed_nodes
 from .resampling import ess, resample
 
 _MAX_PASSES = 10_000  # cycles of zero-length links cannot trap a particle forever
+_NO_ROWS = np.empty(0, dtype=np.int64)
 
 
 MOTIONS = ("auto", "gaussian", "drift")
@@ -204,9 +206,6 @@ class HybridFilter:
         self._row_k = np.arange(len(self._alink)) - self._ptr[self._row_node] + 1
         self._cells_of = mode_cells(m, self.cell_length)  # cells of the mode estimate (D13)
         self._fine = mode_cells(m, 1.0)  # 1 m cells: the particles' positions for the confidence, to half a metre
-        mc, fc = self._cells_of, self._fine
-        self._cell_scale = np.stack([mc.inv_h, fc.inv_h], axis=1)  # per link: both cell tables side by side
-        self._cell_lims = np.stack([mc.off[:-1], mc.last, fc.off[:-1], fc.last], axis=1)
         self.radius = float(p.radius)
         self._link_p = self._L / self._L.sum() if self._L.sum() > 0 else np.full(m.n_links, 1.0 / m.n_links)
 
@@ -242,12 +241,9 @@ class HybridFilter:
 
         ``arr_row`` -1 means no arrival: any incidence, uniformly.
         """
-        deg = self._deg[node]
-        skip = (arr_row >= 0) & (deg > 1)
-        r = (self.rng.random(len(node)) * (deg - skip)).astype(np.int64)
-        row = self._ptr[node] + r
-        row = row + (skip & (row >= arr_row))
-        return np.where((arr_row >= 0) & (deg == 1), arr_row, row)
+        out = np.empty(len(node), dtype=np.int64)
+        _other_rows(node, arr_row, self.rng.random(len(node)), self._deg, self._ptr, out)
+        return out
 
     def _leave_nodes(self) -> None:
         """Particles at nodes enter the link of their leaving direction d = +k."""
@@ -281,46 +277,29 @@ class HybridFilter:
         M = self.n_particles
         if self.drift:  # eq. 4 per particle; the bias of a full step, scaled to this step's odometry
             self.b = noise.drift_step(self.b, self.k_psi, self.u_psi, self.rng.random(M))
-            s = np.maximum(dx + self.b * (dx / self.step_dx), 0.0)
+            u, scale = self.b, dx / self.step_dx
         else:  # eq. 18
-            # In place: at 100 000 particles each temporary is a pass over memory.
-            s = self.rng.standard_normal(M)
-            s *= noise.std(self.sigma_psi, abs(dx), self.std_reading)
-            s += dx
-            np.maximum(s, 0.0, out=s)  # the robot cannot turn round in a pipe (D5)
-        x = self.x
-        s *= self.d  # s is this step's own buffer: no temporary for the signed move
-        x += s
-        idx, d = self.idx, self.d
-        over = d * x - (d > 0) * self._L[idx]  # distance beyond the end ahead (eq. 18 overshoot)
-        j = (over > 0).nonzero()[0]
-        if len(j) == 0:
+            u, scale = self.rng.standard_normal(M), noise.std(self.sigma_psi, abs(dx), self.std_reading)
+        x, idx, d = self.x, self.idx, self.d
+        over = np.empty(M)
+        j = np.empty(M, dtype=np.int64)  # the particles beyond the end ahead, in order
+        n_over = _advance(u, scale, dx, x, d, idx, self._L, over, j)
+        if n_over == 0:
             return None, None
+        j = j[:n_over]
         passed = np.zeros(M, dtype=np.int64)
-        arr_row = _filled(M, -1, np.int64) if rows else None
+        arr_row = _filled(M, -1, np.int64) if rows else _NO_ROWS
         for _ in range(_MAX_PASSES):
             if len(j) == 0:
                 break
-            l = idx[j]
-            fwd = d[j] > 0
-            a = self._slot[l, fwd.astype(np.int64)]  # incidence by which the particle arrives
-            node = np.where(fwd, self._v[l], self._u[l])
-            row = self._other_link(node, a)
-            nl = self._alink[row]
-            start = self._aend[row] == 0
-            rem = over[j]
-            idx[j] = nl
-            d[j] = np.where(start, 1, -1)
-            x[j] = np.where(start, rem, self._L[nl] - rem)
-            passed[j] += 1
-            if rows:
-                arr_row[j] = a
-            o = rem - self._L[nl]  # what remains beyond the new link's far end
-            over[j] = o
-            j = j[o > 0]
+            # Into another link at the node ahead, uniformly (eq. 19's transition); those still beyond its far
+            # end pass the next node too.
+            k = _pass_nodes(j, self.rng.random(len(j)), idx, d, x, over, passed, arr_row, rows, self._slot, self._u,
+                            self._v, self._deg, self._ptr, self._alink, self._aend, self._L)
+            j = j[:k]
         else:  # pragma: no cover - only a cycle of zero-length links gets here
             x[j] = np.clip(x[j], 0.0, self._L[idx[j]])
-        return passed, arr_row
+        return passed, (arr_row if rows else None)
 
     def turn_kernel_std(self, turn: float) -> float:
         """Eq. 23's rho for a measured turn: the gyro's eq. 5 std of it plus a floor (D18), or fixed (Table II)."""
@@ -389,14 +368,17 @@ class HybridFilter:
         if z_node:
             mass = _filled(M, 1.0 / M, np.float64) if self.w is None else self.w  # each particle's share of the belief
             w_reg, prop = self._node_detection(passed, cross_arr, turn, mass)
+            self.last_w_reg = w_reg  # eq. 20-23 weights of the predicted particles, for inspection
+            # Equal shares multiply as the scalar 1/M: the same products as by an array of it, without building one.
+            w = w_reg * (1.0 / M) if self.w is None else w_reg * self.w
+            mean_w = float(w.sum())  # the predicted particles' weighted mean weight: P(z_t | z_1..t-1) but for the turn's scale
         else:
             # Eq. 21: a particle that passed a node the robot did not detect disagrees.
-            w_reg = np.where(passed > 0, self.beta_n + self.epsilon_alpha, 1.0 - self.beta_n)
+            w_reg, w = np.empty(M), np.empty(M)
+            mean_w = _missed_nodes(passed, self.beta_n + self.epsilon_alpha, 1.0 - self.beta_n,
+                                   _NO_WEIGHTS if self.w is None else self.w, 1.0 / M, w_reg, w)
+            self.last_w_reg = w_reg
             prop = None
-        self.last_w_reg = w_reg  # eq. 20-23 weights of the predicted particles, for inspection
-        # Equal shares multiply as the scalar 1/M: the same products as by an array of it, without building one.
-        w = w_reg * (1.0 / M) if self.w is None else w_reg * self.w
-        mean_w = float(w.sum())  # the predicted particles' weighted mean weight: P(z_t | z_1..t-1) but for the turn's scale
         ll = self._log_likelihood(mean_w, turn if z_node else None)
         state = [self.is_node, self.idx, self.x, self.d, self.b]
         parents = np.arange(M) if self.track_parents else None
@@ -408,7 +390,7 @@ class HybridFilter:
                      np.concatenate([self.b, p_b]) if self.drift else self.b]
             if self.track_parents:
                 parents = np.concatenate([parents, p_parent])
-        tot = w.sum()
+        tot = mean_w if prop is None else w.sum()
         if not np.isfinite(tot) or tot <= 0:
             # Every hypothesis was ruled out: keep them all, equally weighted.
             self.n_recoveries += 1
@@ -592,35 +574,17 @@ class HybridFilter:
         """The estimate of particles ``(is_node, idx, x, d)`` with multiplicities ``counts`` (None: one each)."""
         is_node, idx, x, d = particles
         mc, fc = self._cells_of, self._fine
-        if not any_node and len(idx) <= 1024:
-            # Every particle on a link and all of them in the spread: their 10 m and 1 m cells in one pass over
-            # both tables (the same products, truncations and clamps as ModeCells.cells, in fewer numpy calls).
-            q = (x[:, None] * self._cell_scale[idx]).astype(np.int64)
-            lim = self._cell_lims[idx]
-            q += lim[:, 0::2]
-            np.minimum(q, lim[:, 1::2], out=q)
-            cell, c1 = q[:, 0], q[:, 1]
-            s = slice(None)
-        else:
-            cell = mc.cells(is_node, idx, x, any_node)
-            s = None
         w = None if counts is None else np.asarray(counts, dtype=np.float64)
-        est = mc.mode(cell, x, d, w)
+        est = mc.pose_mode(is_node, idx, x, d, w, any_node)
         est = est + self.map.pose_at(*est)
         # Spread and confidence: the (weighted) median distance of (at most 1024) particles to the estimate and
         # their share within the radius, each particle at the centre of its 1 m cell.
-        if s is None:
-            s = _strided(len(cell), 1024)
-            c1 = fc.cells(is_node[s], idx[s], x[s], any_node)
-        dist = fc.cxy[c1]
-        dist -= (est[4], est[5])
-        dist = np.hypot(dist[:, 0], dist[:, 1])
+        s = _strided(len(idx), 1024)
         if w is None:
-            # The median by partition: the same element a full sort puts there, at linear cost.
-            k = len(dist) // 2
-            return Estimate(*est, spread=float(np.partition(dist, k)[k]),
-                            confidence=int(np.count_nonzero(dist <= self.radius)) / len(dist),
-                            log_likelihood=log_likelihood)
+            spread, confidence = fc.spread(is_node[s], idx[s], x[s], any_node, est[4], est[5], self.radius)
+            return Estimate(*est, spread=spread, confidence=confidence, log_likelihood=log_likelihood)
+        c1 = fc.cells(is_node[s], idx[s], x[s], any_node)
+        dist = np.hypot(fc.cx[c1] - est[4], fc.cy[c1] - est[5])
         ws = w[s]
         order = np.argsort(dist)
         cw = np.cumsum(ws[order])
@@ -644,6 +608,84 @@ class HybridFilter:
         """Global poses (x, y, theta) of the particles, or of a strided subsample of at most n."""
         s = self._subsample(n) if n else slice(None)
         return self.map.to_global(self.is_node[s], self.idx[s], self.x[s], self.d[s])
+
+
+@jit
+def _advance(u, scale, dx, x, d, idx, L, over, beyond):
+    """Eq. 18's move ``s = max(dx + scale u, 0)`` (D5: no turning round in a pipe) along each particle's
+    direction; ``over`` gets the distance beyond the end ahead, ``beyond`` the particles with some. Returns
+    how many there are."""
+    n_over = 0
+    for i in range(len(x)):
+        s = u[i] * scale + dx
+        if s < 0.0:
+            s = 0.0
+        x[i] += s * d[i]
+        o = d[i] * x[i] - (L[idx[i]] if d[i] > 0 else 0.0)
+        over[i] = o
+        if o > 0:
+            beyond[n_over] = i
+            n_over += 1
+    return n_over
+
+
+@jit
+def _missed_nodes(passed, w_passed, w_stayed, prev, share, w_reg, w):
+    """Eq. 21 without a detection: ``w_reg`` is w_passed for a particle past a node, w_stayed otherwise; ``w``
+    that times the particle's share (``prev``, or ``share`` each when empty). Returns sum(w), as numpy's."""
+    for i in range(len(passed)):
+        w_reg[i] = w_passed if passed[i] > 0 else w_stayed
+        w[i] = w_reg[i] * (prev[i] if len(prev) else share)
+    return pairwise_sum(w)
+
+
+@jit
+def _other_row(node, arr, u, deg, ptr):
+    """Incidence row of ``node`` chosen by the uniform ``u`` among those other than ``arr`` (itself at a dead
+    end; ``arr`` -1: among all)."""
+    k = deg[node]
+    if arr >= 0 and k == 1:
+        return arr
+    skip = 1 if arr >= 0 else 0
+    row = ptr[node] + np.int64(u * (k - skip))
+    if skip and row >= arr:
+        row += 1
+    return row
+
+
+@jit
+def _other_rows(node, arr, u, deg, ptr, out):
+    for i in range(len(node)):
+        out[i] = _other_row(node[i], arr[i], u[i], deg, ptr)
+
+
+@jit
+def _pass_nodes(j, u, idx, d, x, over, passed, arr_row, rows, slot, u_node, v_node, deg, ptr, alink, aend, L):
+    """Particles ``j`` beyond the end ahead take another link at that node (by the uniforms ``u``) and carry
+    the rest of their move into it; ``j`` is compacted in place to those beyond its far end too, and their
+    number returned. ``arr_row`` gets each one's arrival incidence when ``rows``."""
+    k = 0
+    for q in range(len(j)):
+        i = j[q]
+        l = idx[i]
+        fwd = d[i] > 0
+        a = slot[l, 1 if fwd else 0]  # incidence by which the particle arrives
+        row = _other_row(v_node[l] if fwd else u_node[l], a, u[q], deg, ptr)
+        nl = alink[row]
+        start = aend[row] == 0
+        rem = over[i]
+        idx[i] = nl
+        d[i] = 1 if start else -1
+        x[i] = rem if start else L[nl] - rem
+        passed[i] += 1
+        if rows:
+            arr_row[i] = a
+        o = rem - L[nl]  # what remains beyond the new link's far end
+        over[i] = o
+        if o > 0:
+            j[k] = i
+            k += 1
+    return k
 
 
 def _kld_size(k: np.ndarray, epsilon: float, delta: float) -> np.ndarray:

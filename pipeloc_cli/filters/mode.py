@@ -13,12 +13,17 @@ Every per-step table spans the cells the belief occupies, not the map
 
 from __future__ import annotations
 
+import math
 import weakref
 
 import numpy as np
 
+from ..jit import jit, kth_smallest, pairwise_sum, stable_order
 from ..network.model import HybridMap
-from .groups import group_sum
+from .groups import _DENSE_FACTOR, _DENSE_MIN
+
+_NO_WEIGHTS = np.empty(0)
+_FEW = 64  # distinct cells counted by insertion into a sorted list, before a sort takes over
 
 
 class ModeCells:
@@ -47,42 +52,202 @@ class ModeCells:
 
     def cells(self, is_node, idx, x, any_node: bool = True) -> np.ndarray:
         """The cell of each pose: its link cell, or ``n_link_cells + node`` at a node."""
-        if not any_node:
-            return np.minimum(self.off[idx] + (x * self.inv_h[idx]).astype(np.int64), self.last[idx])
-        li = np.where(is_node, 0, idx)
-        c = np.minimum(self.off[li] + (x * self.inv_h[li]).astype(np.int64), self.last[li])
-        return np.where(is_node, self.n_link_cells + idx, c)
+        out = np.empty(len(idx), dtype=np.int64)
+        _cells(is_node, idx, x, bool(any_node), self.off, self.inv_h, self.last, self.n_link_cells, out)
+        return out
+
+    def pose_mode(self, is_node, idx, x, d, weights, any_node: bool) -> tuple:
+        """mode(cells(is_node, idx, x, any_node), x, d, weights) in one call."""
+        w = _NO_WEIGHTS if weights is None else weights
+        return _pose_mode(is_node, idx, x, d, w, weights is not None, bool(any_node), self.off, self.inv_h, self.last,
+                          self.n_link_cells, self.has_next, self.link, self._maxdeg)
+
+    def spread(self, is_node, idx, x, any_node: bool, ex: float, ey: float, radius: float) -> tuple:
+        """(median distance, share within ``radius``) of the poses, each at its cell's centre, to (ex, ey)."""
+        return _spread(is_node, idx, x, bool(any_node), self.off, self.inv_h, self.last, self.n_link_cells, self.cxy,
+                       ex, ey, radius)
 
     def mode(self, cell, x, d, weights=None) -> tuple:
         """(is_node, index, x, d) of the mode of poses in ``cell`` with distances ``x``, directions ``d``."""
-        keys, mass = group_sum(cell, weights)
-        score = mass.astype(np.float64)
-        if len(keys) > 1:
-            # Neighbouring cells of one link: consecutive ids, not across a link's last cell.
-            half = 0.5 * ((keys[1:] == keys[:-1] + 1) & self.has_next[keys[:-1]])
-            score[1:] += half * mass[:-1]
-            score[:-1] += half * mass[1:]
-        best = int(keys[int(score.argmax())])
-        if best >= self.n_link_cells:
-            sel = cell == best
-            K = self._maxdeg
-            w = np.ones(len(cell)) if weights is None else weights
-            dd = int(np.argmax(np.bincount(d[sel] + K, weights=w[sel], minlength=2 * K + 1))) - K
-            return True, best - self.n_link_cells, 0.0, dd
-        link = int(self.link[best])
-        lo = max(best - 1, int(self.off[link]))
-        # lo <= cell <= hi as one unsigned comparison (cells below lo wrap round to huge): two passes, not three.
-        u = (cell - lo).astype(np.int64, copy=False)
-        sel = u.view(np.uint64) <= np.uint64(min(best + 1, int(self.last[link])) - lo)
-        if weights is None:
-            xs = x[sel]
-            xm = float(xs.sum()) / len(xs)
-            dd = 1 if d[sel].sum() >= 0 else -1
+        return cell_mode(cell, x, d, weights, self.has_next, self.link, self.off, self.last, self.n_link_cells,
+                         self._maxdeg)
+
+
+def cell_mode(cell, x, d, weights, has_next, cell_link, off, last, n_link_cells: int, max_degree: int) -> tuple:
+    """ModeCells.mode on explicit tables: ``cell_link``, ``off``, ``last`` per cell id / link, ``has_next``
+    per cell id (cell id + 1 is in the same link), node cells from ``n_link_cells``, directions in
+    [-max_degree, max_degree]."""
+    w = _NO_WEIGHTS if weights is None else np.asarray(weights, dtype=np.float64)
+    return _mode(cell, x, d, w, weights is not None, has_next, cell_link, off, last, n_link_cells, max_degree)
+
+
+@jit
+def _cells(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, out):
+    for i in range(len(idx)):
+        if any_node and is_node[i]:
+            out[i] = n_link_cells + idx[i]
         else:
-            ws = weights[sel]
-            xm = float(np.dot(x[sel], ws) / ws.sum())
-            dd = 1 if np.dot(d[sel], ws) >= 0 else -1
-        return False, link, xm, dd
+            l = idx[i]
+            out[i] = min(off[l] + np.int64(x[i] * inv_h[l]), last[l])  # the cell's offset, truncated
+
+
+@jit
+def _pose_mode(is_node, idx, x, d, w, weighted, any_node, off, inv_h, last, n_link_cells, has_next, cell_link, K):
+    cell = np.empty(len(idx), dtype=np.int64)
+    _cells(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, cell)
+    return _mode(cell, x, d, w, weighted, has_next, cell_link, off, last, n_link_cells, K)
+
+
+@jit
+def _spread(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, cxy, ex, ey, radius):
+    n = len(idx)
+    cell = np.empty(n, dtype=np.int64)
+    _cells(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, cell)
+    dist = np.empty(n)
+    near = 0
+    for i in range(n):
+        dist[i] = math.hypot(cxy[cell[i], 0] - ex, cxy[cell[i], 1] - ey)
+        near += dist[i] <= radius
+    return kth_smallest(dist, n // 2), near / n
+
+
+@jit
+def _few_keys(cell):
+    """The distinct cells, sorted, and their counts, while there are at most _FEW of them (else empty arrays):
+    a particle cloud on a few links has cells far apart in id but few of them, and a sort costs more."""
+    keys = np.empty(_FEW, dtype=np.int64)
+    count = np.zeros(_FEW)
+    m = 0
+    for i in range(len(cell)):
+        c = cell[i]
+        lo, hi = 0, m
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if keys[mid] < c:
+                lo = mid + 1
+            else:
+                hi = mid
+        if lo < m and keys[lo] == c:
+            count[lo] += 1.0
+            continue
+        if m == _FEW:
+            return keys[:0], count[:0]
+        for j in range(m, lo, -1):
+            keys[j] = keys[j - 1]
+            count[j] = count[j - 1]
+        keys[lo], count[lo] = c, 1.0
+        m += 1
+    return keys[:m], count[:m]
+
+
+@jit
+def _sorted_runs(cell, w, weighted):
+    """The distinct cells, sorted, and the sum of weights (or the count) of each, via a stable sort:
+    each run's sum as numpy's add.reduceat takes it (the first, plus the pairwise sum of the rest)."""
+    n = len(cell)
+    order = stable_order(cell)
+    m = 1
+    for i in range(1, n):
+        m += cell[order[i]] != cell[order[i - 1]]
+    keys = np.empty(m, dtype=np.int64)
+    mass = np.empty(m)
+    run = np.empty(n)
+    r = 0
+    start = 0
+    for i in range(1, n + 1):
+        if i == n or cell[order[i]] != cell[order[start]]:
+            keys[r] = cell[order[start]]
+            if weighted:
+                for q in range(start, i):
+                    run[q - start] = w[order[q]]
+                mass[r] = run[0] + pairwise_sum(run[1 : i - start])
+            else:
+                mass[r] = i - start
+            r += 1
+            start = i
+    return keys, mass
+
+
+@jit
+def _mode(cell, x, d, w, weighted, has_next, cell_link, off, last, n_link_cells, K):
+    n = len(cell)
+    # Mass per occupied cell, in cell order: a table over the cells' span where it is narrow (the sums in
+    # particle order, as numpy's bincount), else runs of the sorted cells (each run's sum as numpy's add.reduceat).
+    lo, hi = cell[0], cell[0]
+    for i in range(1, n):
+        lo, hi = min(lo, cell[i]), max(hi, cell[i])
+    if hi - lo < _DENSE_FACTOR * n + _DENSE_MIN:
+        width = hi - lo + 1
+        table = np.zeros(width)
+        present = np.zeros(width, dtype=np.bool_)
+        for i in range(n):
+            k = cell[i] - lo
+            table[k] += w[i] if weighted else 1.0
+            present[k] = True
+        m = 0
+        for k in range(width):
+            m += present[k]
+        keys = np.empty(m, dtype=np.int64)
+        mass = np.empty(m)
+        r = 0
+        for k in range(width):
+            if present[k]:
+                keys[r] = k + lo
+                mass[r] = table[k]
+                r += 1
+    else:
+        keys, mass = _few_keys(cell) if not weighted else (np.empty(0, dtype=np.int64), np.empty(0))
+        if len(keys) == 0:
+            keys, mass = _sorted_runs(cell, w, weighted)
+    # Score: a cell's mass plus half its neighbours' in the same link (consecutive ids, not across a link's
+    # last cell); the first best wins.
+    m = len(keys)
+    best, best_score = 0, -np.inf
+    for i in range(m):
+        sc = mass[i]
+        if i > 0:
+            sc += (0.5 if (keys[i] == keys[i - 1] + 1 and has_next[keys[i - 1]]) else 0.0) * mass[i - 1]
+        if i < m - 1:
+            sc += (0.5 if (keys[i + 1] == keys[i] + 1 and has_next[keys[i]]) else 0.0) * mass[i + 1]
+        if sc > best_score:
+            best, best_score = i, sc
+    b = keys[best]
+    if b >= n_link_cells:
+        # A node: the direction with the most weight (the lowest of equals).
+        votes = np.zeros(2 * K + 1)
+        for i in range(n):
+            if cell[i] == b:
+                votes[d[i] + K] += w[i] if weighted else 1.0
+        top = 0
+        for k in range(1, 2 * K + 1):
+            if votes[k] > votes[top]:
+                top = k
+        return True, b - n_link_cells, 0.0, np.int64(top - K)
+    # A link: the mean distance and the prevailing direction of the poses in the cell and its neighbours.
+    link = cell_link[b]
+    c0, c1 = max(b - 1, off[link]), min(b + 1, last[link])
+    xs = np.empty(n)
+    ws = np.empty(n)
+    k = 0
+    dsum = 0
+    dw = 0.0
+    for i in range(n):
+        if c0 <= cell[i] <= c1:
+            if weighted:
+                xs[k] = x[i] * w[i]
+                ws[k] = w[i]
+                dw += d[i] * w[i]
+            else:
+                xs[k] = x[i]
+                dsum += d[i]
+            k += 1
+    if weighted:
+        xm = pairwise_sum(xs[:k]) / pairwise_sum(ws[:k])
+        dd = 1 if dw >= 0 else -1
+    else:
+        xm = pairwise_sum(xs[:k]) / k
+        dd = 1 if dsum >= 0 else -1
+    return False, link, xm, np.int64(dd)
 
 
 _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()

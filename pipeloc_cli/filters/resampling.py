@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..jit import jit, pairwise_sum
+
 
 def normalise_log_weights(logw: np.ndarray) -> tuple[np.ndarray, float]:
     """exp-normalise log-weights; returns (W, log of the mean unnormalised weight).
@@ -70,21 +72,62 @@ def systematic(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
 
 def stratified_systematic(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
     """Deterministic floor(M W) copies, then stratified draws on the residual weights."""
-    mw = M * np.asarray(W, dtype=np.float64)
-    counts = mw.astype(np.int64)  # floor, weights being non-negative
-    rest = M - int(counts.sum())
+    W = np.ascontiguousarray(W, dtype=np.float64)
+    counts = np.empty(len(W), dtype=np.int64)
+    r = np.empty(len(W))
+    rest, r_sum = _floor_counts(W, M, counts, r)  # counts = floor(M W), r = M W - counts
     if rest > 0:
-        r = mw - counts
-        r_sum = r.sum()
         if r_sum <= 0:  # rounding left copies over: give them to the largest weights
-            extra = np.argsort(-mw, kind="stable")[:rest]
+            counts += np.bincount(np.argsort(-(M * W), kind="stable")[:rest], minlength=len(counts))
         else:
-            extra = _inverse_cdf((np.arange(rest) + rng.random(rest)) / rest, r / r_sum)
-        counts += np.bincount(extra, minlength=len(counts))
+            _residual_draws(rng.random(rest), r, r_sum, counts)
     elif rest < 0:  # cannot happen for normalised W; guard against rounding
         counts[np.argsort(-counts, kind="stable")[: -rest]] -= 1
     # Ancestors in order, each repeated by its count: sorted without a sort.
-    return np.arange(len(counts)).repeat(counts)
+    return _repeat_indices(counts)
+
+
+@jit
+def _floor_counts(W, M, counts, r):
+    total = 0
+    for i in range(len(W)):
+        mw = M * W[i]
+        counts[i] = np.int64(mw)  # floor, weights being non-negative
+        r[i] = mw - counts[i]
+        total += counts[i]
+    return M - total, pairwise_sum(r)
+
+
+@jit
+def _residual_draws(U, r, r_sum, counts):
+    """counts += the stratified draws (m + U_m) / rest, m < rest, on the cumulative residual weights r / r_sum."""
+    n, rest = len(r), len(U)
+    c = np.empty(n)
+    acc = 0.0
+    for i in range(n):
+        acc += r[i] / r_sum
+        c[i] = acc
+    c[n - 1] = 1.0  # guard against rounding: every uniform lands in range
+    i = 0  # the uniforms increase with m: one merge over c (numpy's searchsorted, side right, finds the same i)
+    for m in range(rest):
+        su = (m + U[m]) / rest
+        while i < n - 1 and c[i] <= su:  # su < 1 = c[n - 1]: the last index but for rounding
+            i += 1
+        counts[i] += 1
+
+
+@jit
+def _repeat_indices(counts):
+    total = 0
+    for i in range(len(counts)):
+        total += counts[i]
+    out = np.empty(total, dtype=np.int64)
+    k = 0
+    for i in range(len(counts)):
+        for _ in range(counts[i]):
+            out[k] = i
+            k += 1
+    return out[:k]
 
 
 SCHEMES = {

@@ -1,0 +1,162 @@
+"""Compiled kernels (numba): one loop in place of many numpy calls, with the same results bit for bit.
+
+A filter step at a hundred particles costs what its numpy calls cost, about a
+microsecond each whatever their size, and at 100 000 particles what its passes
+over memory cost; a kernel makes one call and one pass. Each kernel is the only
+implementation of its equation (there is no numpy copy to keep in step), and is
+written to do the same IEEE operations in the same order as the numpy
+expressions it replaced, so seeded results do not change
+(``benchmarks/check_identity.py``):
+
+- no ``fastmath``: no reassociation, no fused multiply-add;
+- sums of many floats use :func:`pairwise_sum`, numpy's own summation order;
+- functions whose numpy and libm results can differ in the last bit (``exp``,
+  ``sin``, ``cos`` have SIMD versions in numpy) stay in numpy, outside the
+  kernels; the random numbers are drawn by numpy's generator, outside too.
+
+Compiled code is cached on disk (``cache=True``: ``__pycache__`` beside the
+module, or numba's user-wide cache where that is not writable), so only the
+first run on a machine pays the compilation; ``NUMBA_DISABLE_JIT=1`` runs the
+same kernels as plain Python, for debugging.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+jit = numba.njit(cache=True, nogil=True)
+
+
+@jit
+def pairwise_sum(a):
+    """``a.sum()`` bit for bit, for a 1-D float64 array: numpy adds the pairwise sum to the identity 0."""
+    return 0.0 + _pairwise(a, 0, len(a))
+
+
+@jit
+def _pairwise(a, lo, n):
+    """numpy's pairwise summation: blocks of at most 128 summed with 8 accumulators, halves above.
+
+    numpy recurses; this walks the same tree with a stack (numba cannot load a recursive function
+    from its cache), so the additions are associated exactly as numpy's.
+    """
+    if n <= 128:
+        return _block(a, lo, n)
+    st_lo = np.empty(64, dtype=np.int64)
+    st_n = np.empty(64, dtype=np.int64)
+    st_state = np.zeros(64, dtype=np.int64)  # 0: left half next, 1: right half next, 2: both done
+    st_left = np.empty(64)
+    sp = 0
+    st_lo[0], st_n[0] = lo, n
+    ret = 0.0
+    while sp >= 0:
+        m = st_n[sp]
+        if m <= 128:
+            ret = _block(a, st_lo[sp], m)
+            sp -= 1
+            continue
+        n2 = m // 2
+        n2 -= n2 % 8
+        if st_state[sp] == 0:
+            st_state[sp] = 1
+            sp += 1
+            st_lo[sp], st_n[sp], st_state[sp] = st_lo[sp - 1], n2, 0
+        elif st_state[sp] == 1:
+            st_left[sp] = ret
+            st_state[sp] = 2
+            sp += 1
+            st_lo[sp], st_n[sp], st_state[sp] = st_lo[sp - 1] + n2, m - n2, 0
+        else:
+            ret = st_left[sp] + ret
+            sp -= 1
+    return ret
+
+
+@jit
+def _block(a, lo, n):
+    if n < 8:
+        res = -0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    m = n - n % 8
+    while i < m:
+        j = lo + i
+        r0 += a[j]
+        r1 += a[j + 1]
+        r2 += a[j + 2]
+        r3 += a[j + 3]
+        r4 += a[j + 4]
+        r5 += a[j + 5]
+        r6 += a[j + 6]
+        r7 += a[j + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@jit
+def stable_order(keys):
+    """``numpy.argsort(keys, kind="stable")`` for a 1-D integer array: a bottom-up merge sort.
+
+    Plain loops: numba's own sorts take seconds each to compile, this a fraction of one."""
+    n = len(keys)
+    a = np.arange(n)
+    b = np.empty(n, dtype=np.int64)
+    width = 1
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid, hi = min(lo + width, n), min(lo + 2 * width, n)
+            i, j, k = lo, mid, lo
+            while i < mid and j < hi:
+                if keys[a[j]] < keys[a[i]]:  # the left run's first on equal keys: stable
+                    b[k] = a[j]
+                    j += 1
+                else:
+                    b[k] = a[i]
+                    i += 1
+                k += 1
+            while i < mid:
+                b[k] = a[i]
+                i += 1
+                k += 1
+            while j < hi:
+                b[k] = a[j]
+                j += 1
+                k += 1
+        a, b = b, a
+        width *= 2
+    return a
+
+
+@jit
+def kth_smallest(v, k):
+    """``numpy.partition(v, k)[k]``, the k-th smallest value (0-based), by quickselect on a copy of ``v``."""
+    a = v.copy()
+    lo, hi = 0, len(a) - 1
+    while lo < hi:
+        pivot = a[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return a[k]

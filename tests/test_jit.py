@@ -1,0 +1,93 @@
+"""The compiled kernels (pipeloc_cli.jit): numpy's results bit for bit, and a cache that loads."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeloc_cli.filters.median import median_particle
+from pipeloc_cli.filters.mode import cell_mode
+from pipeloc_cli.jit import kth_smallest, pairwise_sum, stable_order
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.integers(0, 5000), st.integers(0, 2**32 - 1), st.sampled_from([1e-3, 1.0, 1e6]), st.integers(0, 40))
+def test_pairwise_sum_is_numpys_sum_bit_for_bit(n, seed, scale, lo):
+    a = np.random.default_rng(seed).standard_normal(n + lo) * scale
+    assert pairwise_sum(a[lo:]) == a[lo:].sum()
+    assert pairwise_sum(a[:0]) == 0.0
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.integers(0, 2000), st.integers(0, 2**32 - 1), st.integers(1, 10**9))
+def test_stable_order_and_kth_smallest_are_numpys(n, seed, span):
+    rng = np.random.default_rng(seed)
+    keys = rng.integers(0, span, n)
+    assert np.array_equal(stable_order(keys), np.argsort(keys, kind="stable"))
+    if n:
+        v = np.round(rng.normal(size=n), int(rng.integers(0, 3)))  # rounded: many equal values
+        k = int(rng.integers(0, n))
+        assert kth_smallest(v, k) == np.partition(v, k)[k]
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.integers(1, 3000), st.integers(0, 2**32 - 1), st.booleans())
+def test_mode_counts_cells_as_a_brute_force_does(n, seed, wide):
+    """The best cell's score (mass plus half each same-link neighbour's) is the highest, the lowest id of equals."""
+    rng = np.random.default_rng(seed)
+    span = 200 * n if wide else 40  # wide: the sort path; narrow: the table
+    cell = rng.integers(0, span, n)
+    n_link_cells = span - 5  # the last five ids are nodes
+    has_next = rng.random(span + 1) < 0.8
+    cell_link = np.arange(span + 1)  # every cell its own link: only the score matters here
+    off, last = np.arange(span + 1), np.arange(span + 1)
+    x, d = rng.random(n), rng.choice([-1, 1], n)
+    keys, mass = np.unique(cell, return_counts=True)
+    score = mass.astype(float)
+    for i in range(len(keys)):
+        if i > 0 and keys[i] == keys[i - 1] + 1 and has_next[keys[i - 1]]:
+            score[i] += 0.5 * mass[i - 1]
+        if i + 1 < len(keys) and keys[i + 1] == keys[i] + 1 and has_next[keys[i]]:
+            score[i] += 0.5 * mass[i + 1]
+    best = keys[int(np.argmax(score))]
+    is_node, index, xm, dd = cell_mode(cell, x, d, None, has_next, cell_link, off, last, n_link_cells, 1)
+    assert is_node == (best >= n_link_cells)
+    if is_node:
+        assert index == best - n_link_cells and xm == 0.0
+        votes = np.bincount(d[cell == best] + 1, minlength=3)
+        assert dd == int(np.argmax(votes)) - 1
+    else:
+        sel = cell == best  # its own link: no neighbours in the mean
+        assert index == best and xm == x[sel].sum() / sel.sum()
+        assert dd == (1 if d[sel].sum() >= 0 else -1)
+
+
+def test_collinear_ties_go_to_the_smallest_index():
+    """Points on a line with an even split of weight: every point between the middle two has the least total."""
+    x = np.array([5.0, 0.0, 3.0, 1.0, 4.0, 2.0])  # weight 3 on each side of the interval [2, 3]
+    xy = np.column_stack([x, 2.0 * x]) + 1000.0
+    assert median_particle(xy) == 2  # x = 3 (index 2) and x = 2 (index 5) tie; the smaller index wins
+
+
+def test_compiled_kernels_load_from_their_cache(tmp_path):
+    """The second process loads what the first compiled (numba cannot load some functions, e.g. recursive ones)."""
+    code = textwrap.dedent("""
+        import numpy as np
+        from pipeloc_cli.jit import kth_smallest, pairwise_sum, stable_order
+        from pipeloc_cli.filters.median import median_particle
+        a = np.random.default_rng(0).random(10_000)
+        assert pairwise_sum(a) == a.sum()
+        xy = np.random.default_rng(1).normal(size=(300, 2))
+        print(median_particle(xy))
+    """)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True) for _ in range(2)]
+    assert [r.returncode for r in runs] == [0, 0], [r.stderr[-2000:] for r in runs]
+    assert runs[0].stdout == runs[1].stdout
+    assert any(p.suffix == ".nbc" for p in tmp_path.rglob("*"))
