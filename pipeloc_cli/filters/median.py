@@ -2,13 +2,17 @@ r"""The median particle of the continuous filter's estimate (paper III-4), exact
 
 ``argmin_i sum_j w_j |p_i - p_j|`` without the M x M matrix: lower bounds for
 every point from K projections (a sort and prefix sums each), exact totals
-only for the few points whose bound does not rule them out.
+only for the few points whose bound does not rule them out (a compiled
+kernel, :mod:`pipeloc_cli.jit`).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from scipy.spatial.distance import cdist
+
+from ..jit import jit
 
 
 def _direction_bounds(k: int) -> tuple[np.ndarray, float]:
@@ -26,22 +30,30 @@ def _direction_bounds(k: int) -> tuple[np.ndarray, float]:
 
 
 _DIRS: dict[int, tuple[np.ndarray, float]] = {}
+_TIE = 1e-12  # relative: totals this close are equal, and the smallest index wins
 
 
-def total_distance(xy, w, rows, block_entries: int = 1 << 17) -> np.ndarray:
-    """sum_j w_j |xy[i] - xy[j]| for i in rows, in blocks of rows of about block_entries distances.
-
-    Memory O(block_entries); blocks that fit in cache are also the fastest.
-    """
+def total_distance(xy, w, rows) -> np.ndarray:
+    """sum_j w_j |xy[i] - xy[j]| for i in rows (exact, O(len(rows) M) time, no M x M matrix)."""
+    xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+    rows = np.asarray(rows, dtype=np.int64)
     out = np.empty(len(rows))
-    block = min(max(block_entries // max(len(xy), 1), 1), 1024)
-    for s in range(0, len(rows), block):
-        r = rows[s : s + block]
-        out[s : s + block] = cdist(xy[r], xy) @ w
+    for k in range(len(rows)):
+        out[k] = _total(xy, np.asarray(w, dtype=np.float64), rows[k])
     return out
 
 
-def median_particle(xy, counts=None, n_directions: int | None = None, brute_below: int = 256) -> int:
+@jit
+def _total(xy, w, i):
+    x, y = xy[i, 0], xy[i, 1]
+    f = 0.0
+    for j in range(len(xy)):
+        dx, dy = xy[j, 0] - x, xy[j, 1] - y
+        f += w[j] * math.sqrt(dx * dx + dy * dy)
+    return f
+
+
+def median_particle(xy, counts=None, n_directions: int | None = None, brute_below: int = 0) -> int:
     """Index of the point with the smallest total (count-weighted) distance to all points, exact.
 
     The total ``f(i) = sum_j w_j |p_i - p_j|`` is bounded below for every
@@ -55,18 +67,20 @@ def median_particle(xy, counts=None, n_directions: int | None = None, brute_belo
     one sort and prefix sums. The bound is within a factor
     ``1 / cos(pi / 2K)`` of f (2 % for K = 8, 0.5 % for K = 16; by default
     K = 8 below 3000 points and 16 from there, where fewer survivors repay
-    the extra sorts). The exact f of the point
-    with the smallest bound is an upper bound of the minimum; every point
-    whose lower bound is above it is discarded, and f is computed exactly
-    (blocked distances) for the few that remain, the argmin among which is
-    the answer. Cost: O(K M log M) for the bounds plus O(S M) for the S
-    survivors (a few per cent of M), memory O(K M + block M), instead of
-    O(M^2) for both. Ties are broken by the smallest index among survivors.
+    the extra sorts). Branch and bound: points are taken in order of their
+    bound and f computed exactly for each, until the next bound exceeds the
+    smallest f found; every minimiser's bound is at most the minimum, so all
+    of them are reached, and ties go to the smallest index (totals within a
+    relative 1e-12 are ties: collinear particles tie exactly, and rounding
+    would otherwise choose among them). Cost: O(K M log
+    M) for the bounds plus O(S M) for the S points evaluated (a few per
+    cent of M), memory O(M), instead of O(M^2) for both. ``brute_below``:
+    evaluate every point below that many (for tests).
     """
     return _median_particle(xy, counts, n_directions, brute_below)[0]
 
 
-def _median_particle(xy, counts, n_directions, brute_below):
+def _median_particle(xy, counts, n_directions, brute_below=0):
     """median_particle, and the number of points whose total distance was computed exactly."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     n = len(xy)
@@ -74,29 +88,58 @@ def _median_particle(xy, counts, n_directions, brute_below):
         raise ValueError("no points")
     w = np.ones(n) if counts is None else np.asarray(counts, dtype=np.float64).reshape(-1)
     xy = xy - xy[0]  # small magnitudes: the prefix sums below lose nothing to cancellation
-    if n <= brute_below:
-        return int(np.argmin(total_distance(xy, w, np.arange(n)))), n
     if n_directions is None:
         n_directions = 8 if n < 3000 else 16
     if n_directions not in _DIRS:
         _DIRS[n_directions] = _direction_bounds(n_directions)
     u, c_max = _DIRS[n_directions]
-    s = u @ xy.T  # (K, n) projections, one row per direction (contiguous sorts)
-    order = np.argsort(s, axis=1)
-    flat = (order + (np.arange(n_directions) * n)[:, None]).ravel()
-    ss = np.take(s.ravel(), flat).reshape(n_directions, n)
-    ws = w[order]
-    cw = np.cumsum(ws, axis=1)  # prefix weights
-    cs = np.cumsum(ws * ss, axis=1)  # prefix weighted projections
-    # 1-D total distance at sorted position r: s_r (W_<=r) - S_<=r + (S_total - S_<=r) - s_r (W_total - W_<=r).
-    f_sorted = ss * (2.0 * cw - cw[:, -1:]) - 2.0 * cs + cs[:, -1:]
-    g = np.bincount(order.ravel(), weights=f_sorted.ravel(), minlength=n)  # sum over the K directions
+    proj = u @ xy.T  # (K, n) projections, one row per direction (contiguous sorts)
+    order = np.argsort(proj, axis=1)  # numpy's sort, not a compiled one (pipeloc_cli.jit)
+    i, n_exact = _bound_and_search(xy, w, proj, order, c_max, n <= brute_below)
+    return int(i), int(n_exact)
+
+
+@jit
+def _bound_and_search(xy, w, proj, order, c_max, every):
+    n = len(xy)
+    K = len(proj)
+    g = np.zeros(n)  # sum over the K directions of the 1-D total distances
+    big = 0.0
+    wtot = 0.0
+    for k in range(K):
+        o = order[k]
+        wtot, stot = 0.0, 0.0
+        for r in range(n):
+            wtot += w[o[r]]
+            stot += w[o[r]] * proj[k, o[r]]
+        cw, cs = 0.0, 0.0  # prefix weights and weighted projections
+        for r in range(n):
+            j = o[r]
+            sj = proj[k, j]
+            cw += w[j]
+            cs += w[j] * sj
+            # 1-D total distance at sorted position r: s_r W_<=r - S_<=r + (S_total - S_<=r) - s_r (W_total - W_<=r).
+            g[j] += sj * (2.0 * cw - wtot) - 2.0 * cs + stot
+        big = max(big, -proj[k, o[0]], proj[k, o[n - 1]])
     # Rounding: the prefix sums carry an absolute error far below this slack.
     # |S_<=r| <= W max|s|, so every term above is at most 3 W max|s| in magnitude.
-    scale = 3.0 * float(cw[0, -1]) * float(max(-ss[:, 0].min(), ss[:, -1].max())) * n_directions
-    lower = g / c_max - 1e-12 * scale
-    first = int(np.argmin(g))
-    best = total_distance(xy, w, np.array([first]))[0]
-    rows = np.flatnonzero(lower <= best)
-    f = total_distance(xy, w, rows)
-    return int(rows[np.argmin(f)]), len(rows)
+    slack = 1e-12 * 3.0 * wtot * big * K
+    first = 0
+    for i in range(n):
+        if g[i] < g[first]:
+            first = i
+    # Every point whose bound is above the total of the one with the least bound is ruled out. Collinear
+    # particles (along a pipe) tie exactly where the weight splits evenly, and which of them rounding makes
+    # smallest depends on the order of summation: totals within _TIE of the best count as equal.
+    cap = _total(xy, w, first) * (1.0 + _TIE)
+    best, best_i, n_exact = np.inf, -1, 0
+    for i in range(n):
+        if g[i] / c_max - slack > cap and not every:
+            continue
+        f = _total(xy, w, i)
+        n_exact += 1
+        if f < best * (1.0 - _TIE):
+            best, best_i = f, i
+        elif f < best:
+            best = f
+    return best_i, n_exact
