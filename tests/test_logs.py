@@ -240,6 +240,24 @@ def test_deterministic_bytes():
     assert a == b
 
 
+@pytest.mark.parametrize("chunk_size", [512 * 1024, 2000])  # 2000: a chunk every few steps
+def test_message_fast_path_writes_the_mcap_librarys_bytes(monkeypatch, chunk_size):
+    """LogWriter appends messages to the chunk itself; the bytes are those of mcap's Writer.add_message."""
+    from pipeloc_cli.logs import writer as writer_mod
+
+    steps = make_steps(300, np.random.default_rng(9))
+    fast = log_bytes(steps, chunk_size=chunk_size)
+    init = writer_mod._Messages.__init__
+
+    def library_only(self, w):
+        init(self, w)
+        assert self.fast  # the layout of the installed mcap is the one the fast path knows
+        self.fast = False
+
+    monkeypatch.setattr(writer_mod._Messages, "__init__", library_only)
+    assert log_bytes(steps, chunk_size=chunk_size) == fast
+
+
 # ------------------------------------------------------------------ truncation
 def expected_complete(full: bytes, cut: int) -> int:
     """Complete steps of a copy cut at byte ``cut``, from the chunk index of the whole file.

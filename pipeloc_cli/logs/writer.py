@@ -16,9 +16,12 @@ the time the caller gives (docs/log-format.md, "Time base").
 from __future__ import annotations
 
 import io
+import struct
 from typing import BinaryIO
 
 import numpy as np
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from .. import __version__
@@ -27,6 +30,50 @@ from . import schema as S
 from .foxglove import pose_in_frame_json, poses_in_frame_json, scene_bytes
 
 CHUNK_SIZE = 512 * 1024  # bytes of uncompressed messages per chunk
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, channel, sequence, log and publish times
+
+
+class _Messages:
+    """Appends Message records to the mcap Writer's open chunk: the bytes its ``add_message`` writes.
+
+    ``add_message`` builds a record object and writes it field by field, some 15 Python calls a message;
+    this packs the record's head in one call and keeps the same chunk, index and statistics. It reaches
+    into the writer's private state, so it checks that state first and, if the library's layout is not
+    the one known here, leaves every message to ``add_message`` (tests/test_logs.py compares the bytes).
+    """
+
+    def __init__(self, w: Writer):
+        self._w = w
+        try:
+            self._stats = w._Writer__statistics
+            self._chunk = w._Writer__chunk_builder
+            self._finalize = w._Writer__maybe_finalize_chunk
+            ok = (self._chunk is not None and hasattr(self._chunk.record_writer, "_buffer")
+                  and isinstance(self._chunk.message_indices, dict) and hasattr(self._stats, "channel_message_counts"))
+        except AttributeError:
+            ok = False
+        self.fast = ok
+
+    def add(self, cid: int, t: int, data: bytes, seq: int) -> None:
+        if not self.fast:
+            self._w.add_message(channel_id=cid, log_time=t, data=data, publish_time=t, sequence=seq)
+            return
+        st, cb = self._stats, self._chunk
+        st.message_start_time = t if st.message_count == 0 else min(t, st.message_start_time)
+        st.message_end_time = max(t, st.message_end_time)
+        st.channel_message_counts[cid] += 1
+        st.message_count += 1
+        cb.message_start_time = t if cb.num_messages == 0 else min(cb.message_start_time, t)
+        cb.message_end_time = max(cb.message_end_time, t)
+        buf = cb.record_writer._buffer
+        index = cb.message_indices.get(cid)
+        if not index:
+            index = cb.message_indices[cid] = MessageIndex(channel_id=cid, records=[])
+        index.records.append((t, buf.tell()))
+        cb.num_messages += 1
+        buf.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(data), cid, seq, t, t))
+        buf.write(data)
+        self._finalize()
 
 
 class _CountingSink:
@@ -104,6 +151,7 @@ class LogWriter:
         self._sink = _CountingSink(stream)
         self._w = Writer(self._sink, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._w.start(profile="", library=f"pipeloc/{__version__}; {LIBRARY_IDENTIFIER}")
+        self._messages = _Messages(self._w)
         self.metadata = log_metadata(metadata, true_map_bytes, believed_map_bytes)
         self._origin = recording_origin(self.metadata)  # None: the step clock
         self._stamp = self._origin is not None  # Foxglove stamps from the recording's times
@@ -144,7 +192,7 @@ class LogWriter:
             cid = self._channel(topic, S.topic_schema(topic))
         seq = self._seq[cid]
         self._seq[cid] = seq + 1
-        self._w.add_message(channel_id=cid, log_time=log_time, data=data, publish_time=log_time, sequence=seq & 0xFFFFFFFF)
+        self._messages.add(cid, log_time, data, seq & 0xFFFFFFFF)
 
     # ------------------------------------------------------------- public
     def write_step(self, measurement: dict, truth: dict | None = None, time_ns: int | None = None) -> None:
