@@ -162,8 +162,9 @@ def test_median_particle_is_the_brute_force_argmin(case):
     w = np.ones(len(xy)) if counts is None else counts.astype(float)
     d = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=-1)
     total = d @ w  # brute force: the full M x M matrix
-    i = median_particle(xy, counts, n_directions=k)
+    i = median_particle(xy, counts, n_directions=k, brute_below=0)  # the bounds at every size
     assert total[i] <= total.min() * (1 + 1e-12) + 1e-9
+    assert median_particle(xy, counts, n_directions=k, brute_below=len(xy)) == i  # every total: the same point
 
 
 def test_median_particle_needs_few_exact_totals():

@@ -85,6 +85,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import noise
+from ..jit import jit
 from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
 from ..values import Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within, with_likelihood
@@ -238,16 +239,12 @@ class ContinuousFilter:
         psi, omega = self.rng.standard_normal((2, m))
         if self.drift:  # eq. 4 per particle, the bias of a full step scaled to this step's odometry (D17)
             self.b = noise.drift_step(self.b, self.k_psi, self.u_psi, self.rng.random(m))
-            move = dx + self.b * (dx / self.step_dx)
+            u, scale = self.b, dx / self.step_dx
         else:
-            move = dx + noise.std(self.sigma_psi, abs(dx), self.std_reading) * psi
-        advance = move * np.cos(0.5 * bend)
-        heading = self.theta + 0.5 * bend
-        self.xy[:, 0] += advance * np.cos(heading)
-        self.xy[:, 1] += advance * np.sin(heading)
-        theta = self.theta + (bend + turn)
-        theta += sd_omega * omega
-        theta -= TWO_PI * np.rint(theta * (1.0 / TWO_PI))  # to [-pi, pi], cheaper than a modulo
+            u, scale = psi, noise.std(self.sigma_psi, abs(dx), self.std_reading)
+        theta = np.empty(m)
+        _move(u, scale, dx, float(np.cos(0.5 * bend)), 0.5 * bend, bend + turn, omega, float(sd_omega), self.xy,
+              self.theta, theta)
         self.theta = theta
 
     def log_likelihood(self, z_node: bool) -> np.ndarray:
@@ -364,3 +361,18 @@ class ContinuousFilter:
         """(M, 3) particle poses x, y, theta, or a strided subsample of at most n (the particles topic)."""
         s = slice(None) if not n or self.n_particles <= n else np.linspace(0, self.n_particles - 1, n).astype(np.int64)
         return np.column_stack([self.xy[s], wrap_angle(self.theta[s])])
+
+
+@jit
+def _move(u, scale, dx, cos_half_bend, half_bend, heading_change, omega, sd_omega, xy, theta, theta_out):
+    """Eq. 13-14 with the bend mid-step (module docstring): the move ``dx + scale u`` along the heading
+    half-way through the bend, then the heading ``theta + bend + turn + sd_omega omega`` wrapped to
+    [-pi, pi] (``theta - 2 pi rint(theta / 2 pi)``, cheaper than a modulo)."""
+    for i in range(len(u)):
+        advance = (dx + u[i] * scale) * cos_half_bend
+        heading = theta[i] + half_bend
+        xy[i, 0] += advance * math.cos(heading)
+        xy[i, 1] += advance * math.sin(heading)
+        t = theta[i] + heading_change
+        t += sd_omega * omega[i]
+        theta_out[i] = t - TWO_PI * np.rint(t * (1.0 / TWO_PI))

@@ -30,6 +30,7 @@ def _direction_bounds(k: int) -> tuple[np.ndarray, float]:
 
 
 _DIRS: dict[int, tuple[np.ndarray, float]] = {}
+BRUTE_BELOW = 128  # up to this many points every total is computed: fewer operations than the bounds' sorts
 _TIE = 1e-12  # relative: totals this close are equal, and the smallest index wins
 
 
@@ -53,7 +54,7 @@ def _total(xy, w, i):
     return f
 
 
-def median_particle(xy, counts=None, n_directions: int | None = None, brute_below: int = 0) -> int:
+def median_particle(xy, counts=None, n_directions: int | None = None, brute_below: int = BRUTE_BELOW) -> int:
     """Index of the point with the smallest total (count-weighted) distance to all points, exact.
 
     The total ``f(i) = sum_j w_j |p_i - p_j|`` is bounded below for every
@@ -74,13 +75,13 @@ def median_particle(xy, counts=None, n_directions: int | None = None, brute_belo
     relative 1e-12 are ties: collinear particles tie exactly, and rounding
     would otherwise choose among them). Cost: O(K M log
     M) for the bounds plus O(S M) for the S points evaluated (a few per
-    cent of M), memory O(M), instead of O(M^2) for both. ``brute_below``:
-    evaluate every point below that many (for tests).
+    cent of M), memory O(M), instead of O(M^2) for both. Up to
+    ``brute_below`` points, every total is computed (the same answer, sooner).
     """
     return _median_particle(xy, counts, n_directions, brute_below)[0]
 
 
-def _median_particle(xy, counts, n_directions, brute_below=0):
+def _median_particle(xy, counts, n_directions, brute_below=None):
     """median_particle, and the number of points whose total distance was computed exactly."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     n = len(xy)
@@ -92,15 +93,30 @@ def _median_particle(xy, counts, n_directions, brute_below=0):
         n_directions = 8 if n < 3000 else 16
     if n_directions not in _DIRS:
         _DIRS[n_directions] = _direction_bounds(n_directions)
+    if n <= (BRUTE_BELOW if brute_below is None else brute_below):
+        return int(_least_total(xy, w)), n
     u, c_max = _DIRS[n_directions]
     proj = u @ xy.T  # (K, n) projections, one row per direction (contiguous sorts)
     order = np.argsort(proj, axis=1)  # numpy's sort, not a compiled one (pipeloc_cli.jit)
-    i, n_exact = _bound_and_search(xy, w, proj, order, c_max, n <= brute_below)
+    i, n_exact = _bound_and_search(xy, w, proj, order, c_max)
     return int(i), int(n_exact)
 
 
 @jit
-def _bound_and_search(xy, w, proj, order, c_max, every):
+def _least_total(xy, w):
+    """The argmin of every point's exact total (the same rule for ties)."""
+    best, best_i = np.inf, -1
+    for i in range(len(xy)):
+        f = _total(xy, w, i)
+        if f < best * (1.0 - _TIE):
+            best, best_i = f, i
+        elif f < best:
+            best = f
+    return best_i
+
+
+@jit
+def _bound_and_search(xy, w, proj, order, c_max):
     n = len(xy)
     K = len(proj)
     g = np.zeros(n)  # sum over the K directions of the 1-D total distances
@@ -134,7 +150,7 @@ def _bound_and_search(xy, w, proj, order, c_max, every):
     cap = _total(xy, w, first) * (1.0 + _TIE)
     best, best_i, n_exact = np.inf, -1, 0
     for i in range(n):
-        if g[i] / c_max - slack > cap and not every:
+        if g[i] / c_max - slack > cap:
             continue
         f = _total(xy, w, i)
         n_exact += 1

@@ -55,6 +55,7 @@ import weakref
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..jit import jit
 from .geometry import NodeIndex, inverse_sq_length, segment_projection
 
 CELLS_PER_ELEMENT = 64
@@ -204,24 +205,15 @@ class CandidateGrid:
 
     def cell_of(self, xy):
         """Row of each point's cell in the candidate lists, -1 off the grid or in a far cell."""
-        gx = (xy[:, 0] - self.origin[0]) * self._inv_cell
-        gy = (xy[:, 1] - self.origin[1]) * self._inv_cell
-        inside = (gx >= 0.0) & (gx < self._nx) & (gy >= 0.0) & (gy < self._ny)
-        cells = gy.astype(np.int64) * self._nx + gx.astype(np.int64)  # truncation = floor when inside
-        if not inside.all():
-            cells[~inside] = 0
-            cells = np.take(self._cellmap, cells)
-            cells[~inside] = -1
-            return cells
-        return np.take(self._cellmap, cells)
+        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        out = np.empty(len(xy), dtype=np.int64)
+        _cell_rows(xy, float(self.origin[0]), float(self.origin[1]), self._inv_cell, self._nx, self._ny,
+                   self._cellmap, out)
+        return out
 
     def _gather(self, cells):
         """Ragged expansion of the points' cell candidates: (point row of each pair, index into the data)."""
-        start = self.ptr[cells]
-        cnt = self.ptr[cells + 1] - start
-        off = np.cumsum(cnt) - cnt
-        rows = np.repeat(np.arange(len(cells)), cnt)
-        idx = np.arange(len(rows)) + (start - off)[rows]
+        rows, idx = _expand(cells, self.ptr)
         return rows, (idx if self._direct else np.take(self.cand, idx))
 
     def distance_sq(self, xy):
@@ -244,9 +236,7 @@ class CandidateGrid:
 
     def _distance_sq_cells(self, xy, cells):
         rows, _, _, d2 = self._pairs(xy, cells)
-        best = np.full(len(cells), np.inf)
-        np.minimum.at(best, rows, d2)  # every cell has a candidate, so no inf survives
-        return best
+        return _row_min(rows, d2, len(cells))  # every cell has a candidate, so no inf survives
 
     def nearest_cells(self, xy, cells):
         """(element, t along it, distance) for points inside the grid, exact."""
@@ -275,6 +265,44 @@ class CandidateGrid:
         e = ap - t * self._cab[idx]
         j = int(np.argmin(e.real * e.real + e.imag * e.imag))
         return int(self.cand[lo + j]), float(t[j]), float(abs(e[j]))
+
+
+@jit
+def _cell_rows(xy, ox, oy, inv_cell, nx, ny, cellmap, out):
+    for i in range(len(xy)):
+        gx = (xy[i, 0] - ox) * inv_cell
+        gy = (xy[i, 1] - oy) * inv_cell
+        if 0.0 <= gx < nx and 0.0 <= gy < ny:
+            out[i] = cellmap[np.int64(gy) * nx + np.int64(gx)]  # truncation = floor inside the grid
+        else:
+            out[i] = -1
+
+
+@jit
+def _expand(cells, ptr):
+    """(point of each pair, candidate slot of each pair): every point's cell's candidates, in order."""
+    n = 0
+    for c in cells:
+        n += ptr[c + 1] - ptr[c]
+    rows = np.empty(n, dtype=np.int64)
+    idx = np.empty(n, dtype=np.int64)
+    k = 0
+    for i in range(len(cells)):
+        for j in range(ptr[cells[i]], ptr[cells[i] + 1]):
+            rows[k] = i
+            idx[k] = j
+            k += 1
+    return rows, idx
+
+
+@jit
+def _row_min(rows, v, n):
+    """The least of v per row (numpy.minimum.at over an array of inf)."""
+    best = np.full(n, np.inf)
+    for k in range(len(rows)):
+        if v[k] < best[rows[k]] or v[k] != v[k]:  # a NaN wins, as in numpy.minimum
+            best[rows[k]] = v[k]
+    return best
 
 
 class MapDistance:
