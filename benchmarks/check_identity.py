@@ -1,15 +1,22 @@
-"""Record, or compare against a record, the hybrid filter's estimates on seeded runs.
+"""Record, or compare against a record, a filter's estimates on seeded runs.
 
 A change made for speed must not change results: the same seed gives the
 same estimates, bit for bit. This runs 5 trajectories x 300 steps of the
-default scenario on L-Town at 100 and 1000 particles, from the known and the
-global start, with mixture sampling on and off, Gaussian and drift motion,
-plus one run each of the options that are off by default (ESS resampling,
-KLD sampling, recovery, a smoother's parent tracking), and stores every
-estimate field. ``--compare`` fails unless every array is equal.
+default scenario on L-Town and stores every estimate field.
 
-    python benchmarks/check_hybrid_identity.py --record /tmp/hybrid-before.npz
-    python benchmarks/check_hybrid_identity.py --compare /tmp/hybrid-before.npz
+- hybrid: 100 and 1000 particles, from the known and the global start, with
+  mixture sampling on and off, Gaussian and drift motion, plus one run each
+  of the options that are off by default (ESS resampling, KLD sampling,
+  recovery, a smoother's parent tracking);
+- continuous: 100, 400 and 1000 particles, known and global start, Gaussian
+  and drift motion.
+
+``--compare`` fails unless every array is equal, and prints the largest
+difference of those that are not.
+
+    python benchmarks/check_identity.py --record /tmp/hybrid-before.npz
+    python benchmarks/check_identity.py --compare /tmp/hybrid-before.npz
+    python benchmarks/check_identity.py --filter continuous --record /tmp/continuous-before.npz
 """
 
 from __future__ import annotations
@@ -33,7 +40,11 @@ from pipeloc_cli.scenario import filter_params, load_scenario  # noqa: E402
 FIELDS = ("is_node", "index", "x", "d", "gx", "gy", "theta", "spread", "confidence", "log_likelihood")
 
 
-def cases():
+def cases(name: str):
+    if name == "continuous":
+        for n, init, motion in itertools.product((100, 400, 1000), ("known", "global"), ("gaussian", "drift")):
+            yield f"M{n}-{init}-{motion}", dict(particles=n, motion=motion), init, False
+        return
     for n, init, mixture, motion in itertools.product((100, 1000), ("known", "global"), (True, False),
                                                       ("gaussian", "drift")):
         yield f"M{n}-{init}-mix{int(mixture)}-{motion}", dict(particles=n, mixture=mixture, motion=motion), init, False
@@ -43,16 +54,16 @@ def cases():
     yield "M300-parents", dict(particles=300), "global", True
 
 
-def run(trajectories: int, steps: int) -> dict:
+def run(filter_name: str, trajectories: int, steps: int) -> dict:
     hmap = read_map(bundled_map())
     scenario = load_scenario(None, ())
     logs = [simulate_in_memory(hmap, scenario, np.random.default_rng(100 + t), steps)[:2] for t in range(trajectories)]
     out = {}
-    for name, over, init, parents in cases():
-        params = dataclasses.replace(filter_params(scenario, "hybrid"), **over)
+    for name, over, init, parents in cases(filter_name):
+        params = dataclasses.replace(filter_params(scenario, filter_name), **over)
         rows = []
         for t, (start, meas) in enumerate(logs):
-            f = filtering.start(filtering.make("hybrid", hmap, params, np.random.default_rng(7 + t)), init, start)
+            f = filtering.start(filtering.make(filter_name, hmap, params, np.random.default_rng(7 + t)), init, start)
             sm = f.smoother() if parents else None
             for i, m in enumerate(meas):
                 e = f.step(m)
@@ -73,10 +84,11 @@ def main(argv=None):
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--record")
     g.add_argument("--compare")
+    ap.add_argument("--filter", default="hybrid", choices=("hybrid", "continuous"))
     ap.add_argument("--trajectories", type=int, default=5)
     ap.add_argument("--steps", type=int, default=300)
     a = ap.parse_args(argv)
-    res = run(a.trajectories, a.steps)
+    res = run(a.filter, a.trajectories, a.steps)
     if a.record:
         np.savez(a.record, **res)
         print(f"{len(res)} arrays -> {a.record}")
@@ -85,7 +97,12 @@ def main(argv=None):
     bad = [k for k in ref.files if k not in res or not np.array_equal(ref[k], res[k], equal_nan=True)]
     bad += [k for k in res if k not in ref.files]
     for k in bad:
-        print("DIFFERS:", k)
+        if k in res and k in ref.files and ref[k].shape == res[k].shape:
+            dev = np.abs(ref[k] - res[k])
+            print(f"DIFFERS: {k}: {int(np.sum(~(dev == 0) & ~(np.isnan(ref[k]) & np.isnan(res[k]))))} of {len(dev)} values,"
+                  f" largest difference {np.nanmax(dev):.3g}")
+        else:
+            print("DIFFERS:", k)
     print(f"{len(ref.files) - len(bad)} of {len(ref.files)} arrays identical")
     return 1 if bad else 0
 

@@ -1,0 +1,148 @@
+"""Log I/O: what reading and writing a log adds to `pipeloc localize`, per step, and where it goes.
+
+A log of the default scenario on L-Town (``--steps``, default 10 000) is
+simulated to a file once. Then, in this process and in CPU time:
+
+- ``localize``: the whole of ``localize_log`` (read, filter, write) into an
+  in-memory stream, with the filter's ``step`` timed on its own; the
+  difference per step is what the log costs on top of the filter;
+- ``read``: iterating the log's steps and building each Measurement;
+- ``encode``: the JSON of the estimate message and its Foxglove pose;
+- ``write``: the output log's messages per step (the input step's three
+  messages copied, the estimate and its pose) through the writer, encoding
+  included, with the filter and the reading left out.
+
+    python benchmarks/bench_log_io.py                      # writes benchmarks/results/log_io.json
+    python benchmarks/bench_log_io.py --steps 2000 --repeat 1
+
+Each figure is the best of ``--repeat`` runs (the machine's other jobs only
+ever add time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from pipeloc_cli.filters.hybrid import HybridFilter  # noqa: E402
+from pipeloc_cli.flows.localize import LocalizeSpec, localize_log, step_measurement  # noqa: E402
+from pipeloc_cli.logs import schema as S  # noqa: E402
+from pipeloc_cli.logs.foxglove import pose_in_frame_json  # noqa: E402
+from pipeloc_cli.logs.reader import open_log  # noqa: E402
+from pipeloc_cli.logs.writer import LogWriter  # noqa: E402
+
+clock = time.process_time
+
+
+def simulate_log(path: Path, steps: int) -> None:
+    from click.testing import CliRunner
+
+    from pipeloc_cli.cli import main
+
+    r = CliRunner().invoke(main, ["simulate", "--seed", "3", "--steps", str(steps), "-o", str(path)])
+    if r.exit_code != 0:
+        raise SystemExit(r.output)
+
+
+def time_localize(path: Path) -> tuple[float, float, int]:
+    """(whole localize_log, the filter's steps alone, steps) in CPU seconds."""
+    spent = [0.0]
+    step = HybridFilter.step
+
+    def timed(self, m):
+        t = clock()
+        e = step(self, m)
+        spent[0] += clock() - t
+        return e
+
+    HybridFilter.step = timed
+    try:
+        t = clock()
+        with open(path, "rb") as f:
+            info = localize_log(f, io.BytesIO(), LocalizeSpec(filters=("hybrid",)), name=str(path))
+        whole = clock() - t
+    finally:
+        HybridFilter.step = step
+    return whole, spent[0], info["steps"]
+
+
+def time_read(path: Path) -> float:
+    t = clock()
+    with open(path, "rb") as f:
+        reader = open_log(f, str(path))
+        for st in reader.steps():
+            step_measurement(st)
+    return clock() - t
+
+
+def time_write(path: Path, est_msg: dict) -> tuple[float, float]:
+    """(writing the output's messages, encoding the estimate and its pose alone), CPU seconds."""
+    with open(path, "rb") as f:
+        reader = open_log(f, str(path))
+        steps = list(reader.steps())
+        true_b, bel_b, meta = reader.true_map_bytes, reader.believed_map_bytes, dict(reader.metadata)
+    meta = {k: v for k, v in meta.items() if k not in ("format", "format_version", "maps")}
+    t = clock()
+    with LogWriter(io.BytesIO(), meta, true_b, bel_b) as w:
+        for st in steps:
+            w.write_step(st.measurement, st.truth, st.time_ns)
+            w.copy_raw(st.raw)
+            w.write_estimate("hybrid", st.step, dict(est_msg, step=st.step))
+    write = clock() - t
+    t = clock()
+    for st in steps:
+        m = dict(est_msg, step=st.step)
+        S.dumps(m).encode()
+        pose_in_frame_json(st.step, m["gx"], m["gy"], m["theta"], None).encode()
+    encode = clock() - t
+    return write, encode
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps", type=int, default=10_000)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "log_io.json"))
+    a = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "run.mcap"
+        simulate_log(path, a.steps)
+        size = path.stat().st_size
+        best = {}
+        for _ in range(a.repeat):
+            whole, filt, n = time_localize(path)
+            read = time_read(path)
+            est = {"step": 0, "is_node": False, "index": 17, "x": 41.28307619738262, "d": 1, "gx": 1834.6125387113463,
+                   "gy": -2170.840392745711, "theta": 1.2011287347839216, "spread": 3.4851208541398797,
+                   "confidence": 0.97, "log_likelihood": -0.05129329438755058}
+            write, encode = time_write(path, est)
+            run = {"localize_us": whole / n * 1e6, "filter_us": filt / n * 1e6, "log_io_us": (whole - filt) / n * 1e6,
+                   "read_us": read / n * 1e6, "write_us": write / n * 1e6, "encode_us": encode / n * 1e6}
+            best = {k: min(v, best.get(k, np.inf)) for k, v in run.items()}
+            print("  ".join(f"{k} {v:7.1f}" for k, v in run.items()), flush=True)
+    doc = {
+        "command": "python benchmarks/bench_log_io.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
+                    "numpy": np.__version__, "load_average": os.getloadavg()},
+        "steps": a.steps, "log_bytes": size, "repeat": a.repeat, "best_per_step": best,
+    }
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(doc, indent=2) + "\n")
+    print("best per step (us): " + "  ".join(f"{k} {v:.1f}" for k, v in best.items()))
+    print(f"-> {out}")
+
+
+if __name__ == "__main__":
+    main()
