@@ -6,8 +6,10 @@
 #
 # Five sources of uncertainty, three magnitudes each: the Table I value first,
 # then two larger ones. The paper does not print its magnitudes; these were
-# chosen by pilot sweeps to span "both filters work" to "both fail" on the
-# L-Town map (docs/results.md, "Fig. 4 reproduction", says why each).
+# chosen by pilot sweeps under the current defaults (benchmarks/results/fig4-pilot-std.yaml)
+# to span "both filters work" to "both fail" on the L-Town map (docs/results.md,
+# "Fig. 4 reproduction", says why each). scenarios/fig4-earlier.yaml has the
+# magnitudes chosen under the variance reading, for the earlier figures.
 # Conditions are scenario overrides over the base scenario (Tables I and II);
 # the section V filter overrides (filters.map_error) apply by themselves
 # whenever map.dx_M > 0. Described key by key in docs/sweeps.md.
@@ -24,12 +26,12 @@ init: known                   # the filters start from the robot's true start po
 threshold_m: 25               # error rate: share of steps with error > 25 m
 
 panels:
-  - name: "(a) Gaussian motion noise"         # eq. 3, variance sigma_x*dx per step
+  - name: "(a) Gaussian motion noise"         # eq. 3: std sigma_x*dx per step (D1)
     conditions:
       - {robot.sigma_x: 0.2}                  # Table I
-      - {robot.sigma_x: 1.0}
-      - {robot.sigma_x: 4.0}
-  - name: "(b) angular measurement noise"     # eq. 5, variance sigma_theta*|dtheta|
+      - {robot.sigma_x: 0.7}
+      - {robot.sigma_x: 2.0}
+  - name: "(b) angular measurement noise"     # eq. 5: std sigma_theta*|dtheta| (D1)
     conditions:
       - {robot.sigma_theta: 0.1}              # Table I
       - {robot.sigma_theta: 0.4}
@@ -38,12 +40,12 @@ panels:
     set: {robot.motion_noise: uniform}
     conditions:
       - {robot.u_x: 1.0}                      # Table I
-      - {robot.u_x: 4.0}
-      - {robot.u_x: 8.0}
+      - {robot.u_x: 6.0}
+      - {robot.u_x: 12.0}
   - name: "(d) false detection rates"         # II-C, beta_p = beta_n
     conditions:
       - {robot.beta_p: 0.0, robot.beta_n: 0.0}    # Table I
-      - {robot.beta_p: 0.02, robot.beta_n: 0.02}
+      - {robot.beta_p: 0.05, robot.beta_n: 0.05}
       - {robot.beta_p: 0.1, robot.beta_n: 0.1}
   - name: "(e) map distortion"                # eq. 29, k_M = 0.01; section V filter overrides when > 0
     conditions:
