@@ -16,6 +16,7 @@ the time the caller gives (docs/log-format.md, "Time base").
 from __future__ import annotations
 
 import io
+import itertools
 import struct
 from typing import BinaryIO
 
@@ -31,6 +32,18 @@ from .foxglove import pose_in_frame_json, poses_in_frame_json, scene_bytes
 
 CHUNK_SIZE = 512 * 1024  # bytes of uncompressed messages per chunk
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, channel, sequence, log and publish times
+
+
+class _PackedIndex(MessageIndex):
+    """A chunk's message index for one channel, written in one pack: MessageIndex.write's bytes, which it
+    writes as two calls per message."""
+
+    def write(self, stream) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(self.records) * 16)
+        stream.write(struct.pack(f"<{2 * len(self.records)}Q", *itertools.chain.from_iterable(self.records)))
+        stream.finish_record()
 
 
 class _Messages:
@@ -68,7 +81,7 @@ class _Messages:
         buf = cb.record_writer._buffer
         index = cb.message_indices.get(cid)
         if not index:
-            index = cb.message_indices[cid] = MessageIndex(channel_id=cid, records=[])
+            index = cb.message_indices[cid] = _PackedIndex(channel_id=cid, records=[])
         index.records.append((t, buf.tell()))
         cb.num_messages += 1
         buf.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(data), cid, seq, t, t))
