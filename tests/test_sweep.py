@@ -357,3 +357,34 @@ def test_fig4_draws_one_violin_per_cell_with_its_median(reference, tmp_path):
         assert ax.get_title(loc="left") == pname
     out = plot_fig4(run.out_dir, tmp_path / "fig4.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_filter_without_particles_runs_a_job_once_on_the_same_trajectory(reference):
+    """Particle count 0 runs the filter's own parameters (the grid filter's ceiling, benchmarks/fig4_grid_ceiling.py):
+    on the job's trajectory, the one the sweep's particle filters ran, as a run from its seeds outside the sweep shows."""
+    from pipeloc_cli import seeds
+    from pipeloc_cli.filters import run as filtering
+    from pipeloc_cli.flows.simulate import simulate_in_memory
+    from pipeloc_cli.flows.sweep.job import JobContext, run_job
+    from pipeloc_cli.network.mapfile import read_map
+    from pipeloc_cli.network.model import HybridPose
+    from pipeloc_cli.scenario import filter_params
+    from pipeloc_cli.scoring import score_errors, step_errors
+
+    sw, _ = reference
+    cond, j = sw.conditions[0], 1
+    ctx = JobContext(map_bytes=Path(sw.map_path).read_bytes(), map_hash=sw.map_hash,
+                     scenarios={cond.job_key: cond.scenario}, world_crcs={cond.job_key: cond.world_crc}, seed=sw.seed,
+                     steps=sw.steps, filters=("grid",), particles=(0,), init=sw.init, threshold_m=sw.threshold_m)
+    job = next(jb for jb in sw.jobs() if jb.key == cond.job_key and jb.trajectory == j)
+    (row,) = run_job(ctx, job)
+    assert (row["filter"], row["particles"]) == ("grid", 0)
+    m = read_map(sw.map_path)
+    start, meas, truth = simulate_in_memory(m, cond.scenario, seeds.rng(seeds.sweep_trajectory(sw.seed, cond.world_crc, j)),
+                                            sw.steps)
+    f = filtering.start(filtering.make("grid", m, filter_params(cond.scenario, "grid"),
+                                       seeds.rng(seeds.sweep_filter(sw.seed, cond.world_crc, j, "grid", 0))),
+                        "known", HybridPose(start.is_node, start.index, start.x, start.d))
+    est = np.array([[e["grid"].gx, e["grid"].gy] for _, e in filtering.track({"grid": f}, meas, lambda x: x)])
+    s = score_errors(step_errors(est[:, 0], est[:, 1], truth[:, 0], truth[:, 1]), np.arange(1, len(meas) + 1), sw.threshold_m)
+    assert row["error_rate"] == s.error_rate and row["rmse_m"] == s.rmse_m

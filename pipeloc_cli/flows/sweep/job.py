@@ -74,7 +74,8 @@ def run_job(ctx: JobContext, job: Job) -> list[dict]:
     for name in ctx.filters:
         base = filter_params(scenario, name)
         for m in ctx.particles:
-            params = dataclasses.replace(base, particles=int(m))
+            # A filter without particles (the grid) runs once, as particle count 0.
+            params = dataclasses.replace(base, particles=int(m)) if m else base
             f = filtering.make(name, believed_map, params, seeds.rng(seeds.sweep_filter(ctx.seed, crc, j, name, m)))
             t0 = time.perf_counter()  # after construction: a map's spatial index is built once per worker
             filtering.start(f, ctx.init, pose)
