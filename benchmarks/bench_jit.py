@@ -5,8 +5,9 @@ directory (``NUMBA_CACHE_DIR``), so every kernel is compiled on its first
 call, as on a fresh install; ``cached``: the same directory again, so every
 kernel is loaded from disk, as on every later run. Within the process each
 kernel is called once on small inputs and that call is timed (wall clock);
-the filters' first steps are timed after them, when nothing is left to
-compile. Also `pipeloc demo --quick` in both states, the acceptance test of
+then 50 steps of each filter, in which its kernels not called before
+compile (the passage through nodes, eq. 21, the continuous filter's move
+and lookups). Also `pipeloc demo --quick` in both states, the acceptance test of
 a fresh install.
 
     python benchmarks/bench_jit.py            # writes benchmarks/results/jit.json
@@ -32,7 +33,7 @@ import numba
 t1 = time.perf_counter()
 import numpy as np
 from pipeloc_cli.jit import pairwise_sum
-from pipeloc_cli.filters import mode, hybrid, median
+from pipeloc_cli.filters import mode, hybrid, median, resampling
 t2 = time.perf_counter()
 out = {"import_numba_s": t1 - t0, "import_pipeloc_s": t2 - t1}
 rng = np.random.default_rng(0)
@@ -47,7 +48,9 @@ calls = {
     "mode._cells": lambda: mode._cells(nodes, idx, x, True, tab, x, tab, n, np.empty(n, dtype=np.int64)),
     "mode.cell_mode (counts)": lambda: mode.cell_mode(cell, x, d, None, flags, tab, tab, tab, n + 1, 1),
     "mode.cell_mode (weights, wide)": lambda: mode.cell_mode(cell * 100, x, d, w, flags, tab, tab, tab, 100 * n + 1, 1),
-    "hybrid._advance": lambda: hybrid._advance(x.copy(), 1.0, 5.0, x.copy(), d, idx, x, np.empty(n)),
+    "hybrid._advance": lambda: hybrid._advance(x.copy(), 1.0, 5.0, x.copy(), d, idx, x, np.empty(n),
+                                               np.empty(n, dtype=np.int64)),
+    "resampling.stratified_systematic": lambda: resampling.stratified_systematic(w / w.sum(), n, rng),
     "mode._spread": lambda: mode._spread(nodes, idx, x, True, tab, x, tab, n, xy, 0.0, 0.0, 25.0),
     "mode._pose_mode": lambda: mode._pose_mode(nodes, idx, x, d, mode._NO_WEIGHTS, False, True, tab, x, tab, n,
                                                flags, tab, 1),
@@ -66,7 +69,7 @@ for name in ("hybrid", "continuous"):
     f = filtering.start(filtering.make(name, hmap, filter_params(sc, name), np.random.default_rng(1)), "known", start)
     t = time.perf_counter()
     for m in meas: f.step(m)
-    out[f"50 steps of {name}, after"] = time.perf_counter() - t
+    out[f"50 steps of {name} (its other kernels compile here)"] = time.perf_counter() - t
 print(json.dumps(out))
 """
 
