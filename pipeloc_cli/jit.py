@@ -17,7 +17,12 @@ expressions it replaced, so seeded results do not change
 Compiled code is cached on disk (``cache=True``: ``__pycache__`` beside the
 module, or numba's user-wide cache where that is not writable), so only the
 first run on a machine pays the compilation; ``NUMBA_DISABLE_JIT=1`` runs the
-same kernels as plain Python, for debugging.
+same kernels as plain Python, for debugging. A kernel's cache is keyed by its
+own file: after editing a kernel that kernels in other files call (this
+module's), delete the ``*.nbi`` and ``*.nbc`` files under ``pipeloc_cli``, or
+those callers keep the old code. Numba cannot load a recursive function from
+its cache (the process crashes), so no kernel recurses; tests/test_jit.py runs
+the cached kernels in a second process.
 """
 
 from __future__ import annotations
