@@ -30,7 +30,13 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-jit = numba.njit(cache=True, nogil=True)
+def jit(fn):
+    """``numba.njit`` with its code cached on disk; compiled in every process where there is nowhere to cache
+    (a read-only install without a writable home), rather than failing at import."""
+    try:
+        return numba.njit(cache=True, nogil=True)(fn)
+    except RuntimeError:  # numba: "cannot cache function ...: no locator available"
+        return numba.njit(nogil=True)(fn)
 
 
 @jit

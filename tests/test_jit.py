@@ -75,6 +75,15 @@ def test_collinear_ties_go_to_the_smallest_index():
     assert median_particle(xy) == 2  # x = 3 (index 2) and x = 2 (index 5) tie; the smaller index wins
 
 
+def test_a_kernel_with_nowhere_to_cache_still_compiles():
+    """Where numba finds no cache directory (here: a function with no source file) the kernel compiles anyway."""
+    from pipeloc_cli.jit import jit
+
+    scope = {}
+    exec(compile("def twice(a):\n    return 2.0 * a.sum()\n", "<no file>", "exec"), scope)
+    assert jit(scope["twice"])(np.arange(4.0)) == 12.0
+
+
 def test_compiled_kernels_load_from_their_cache(tmp_path):
     """The second process loads what the first compiled (numba cannot load some functions, e.g. recursive ones)."""
     code = textwrap.dedent("""
