@@ -14,9 +14,10 @@ expressions it replaced, so seeded results do not change
   ``sin``, ``cos`` have SIMD versions in numpy) stay in numpy, outside the
   kernels; the random numbers are drawn by numpy's generator, outside too.
 
-Compiled code is cached on disk (``cache=True``: ``__pycache__`` beside the
-module, or numba's user-wide cache where that is not writable), so only the
-first run on a machine pays the compilation; ``NUMBA_DISABLE_JIT=1`` runs the
+A kernel is compiled at its first use (so a command that runs no filter never
+imports numba) and the compiled code is cached on disk (``cache=True``:
+``__pycache__`` beside the module, or numba's user-wide cache where that is
+not writable), so only the first run on a machine pays the compilation; ``NUMBA_DISABLE_JIT=1`` runs the
 same kernels as plain Python, for debugging. A kernel's cache is keyed by its
 own file: after editing a kernel that kernels in other files call (this
 module's), delete the ``*.nbi`` and ``*.nbc`` files under ``pipeloc_cli``, or
@@ -27,16 +28,47 @@ the cached kernels in a second process.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+
+class _Kernel:
+    """A kernel compiled with numba on first use: commands that run no filter (simulate, score, plot, ...)
+    import neither numba nor LLVM (0.3 s and 56 MB a process).
+
+    On first call, or when a kernel that calls it is compiled, the kernel is compiled (or loaded from the
+    cache) and the name in its module is rebound to numba's dispatcher, so later calls go straight to it.
+    """
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.dispatcher = None
+        self.__doc__, self.__name__, self.__wrapped__ = fn.__doc__, fn.__name__, fn
+
+    def compiled(self):
+        if self.dispatcher is None:
+            import numba
+
+            g = self.fn.__globals__
+            for name in self.fn.__code__.co_names:  # the kernels it calls must be numba's before it is typed
+                if isinstance(g.get(name), _Kernel):
+                    g[name] = g[name].compiled()
+            try:
+                self.dispatcher = numba.njit(cache=True, nogil=True)(self.fn)
+            except RuntimeError:  # "cannot cache function ...: no locator available": compile in every process
+                self.dispatcher = numba.njit(nogil=True)(self.fn)
+            if g.get(self.fn.__name__) is self:
+                g[self.fn.__name__] = self.dispatcher
+        return self.dispatcher
+
+    def __call__(self, *args):
+        return self.compiled()(*args)
+
+
 def jit(fn):
-    """``numba.njit`` with its code cached on disk; compiled in every process where there is nowhere to cache
-    (a read-only install without a writable home), rather than failing at import."""
-    try:
-        return numba.njit(cache=True, nogil=True)(fn)
-    except RuntimeError:  # numba: "cannot cache function ...: no locator available"
-        return numba.njit(nogil=True)(fn)
+    """Make ``fn`` a compiled kernel (:class:`_Kernel`): ``numba.njit`` with its code cached on disk,
+    compiled at first use; where there is nowhere to cache (a read-only install without a writable home)
+    compiled in every process, rather than failing."""
+    return _Kernel(fn)
 
 
 @jit
