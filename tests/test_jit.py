@@ -100,3 +100,21 @@ def test_compiled_kernels_load_from_their_cache(tmp_path):
     assert [r.returncode for r in runs] == [0, 0], [r.stderr[-2000:] for r in runs]
     assert runs[0].stdout == runs[1].stdout
     assert any(p.suffix == ".nbc" for p in tmp_path.rglob("*"))
+
+
+def test_commands_that_run_no_filter_do_not_import_numba(tmp_path):
+    """Kernels compile at first use: simulating a log and reading its summary never import numba (0.3 s, 56 MB)."""
+    code = textwrap.dedent(f"""
+        import sys
+        from click.testing import CliRunner
+        from pipeloc_cli.cli import main
+        log = {str(tmp_path / "run.mcap")!r}
+        r = CliRunner().invoke(main, ["simulate", "--seed", "1", "--steps", "30", "-o", log])
+        assert r.exit_code == 0, r.output
+        r = CliRunner().invoke(main, ["info", log])
+        assert r.exit_code == 0, r.output
+        print("numba" in sys.modules)
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "False"
