@@ -144,7 +144,7 @@ def _bound_and_search(xy, w, proj, order, c_max):
     for i in range(n):
         if g[i] < g[first]:
             first = i
-    # Every point whose bound is above the total of the one with the least bound is ruled out. Collinear
+    # Every point whose bound is above the total of the one with the least bound is ruled out. D22: collinear
     # particles (along a pipe) tie exactly where the weight splits evenly, and which of them rounding makes
     # smallest depends on the order of summation: totals within _TIE of the best count as equal.
     cap = _total(xy, w, first) * (1.0 + _TIE)
