@@ -10,9 +10,15 @@ expressions it replaced, so seeded results do not change
 
 - no ``fastmath``: no reassociation, no fused multiply-add;
 - sums of many floats use :func:`pairwise_sum`, numpy's own summation order;
-- functions whose numpy and libm results can differ in the last bit (``exp``,
-  ``sin``, ``cos`` have SIMD versions in numpy) stay in numpy, outside the
-  kernels; the random numbers are drawn by numpy's generator, outside too.
+- in the hybrid filter, functions whose numpy and libm results can differ in
+  the last bit (``exp``, ``sin``, ``cos`` have SIMD versions in numpy) stay in
+  numpy, outside the kernels; the continuous filter's distances and ``exp``
+  are its kernels' since decision D23 (docs/decisions.md);
+- the random numbers are drawn by numpy's generator, outside the kernels.
+
+A kernel called once per element of a loop should take no arrays: numba
+counts references to each array argument at every call, which costs more
+than a few multiplies.
 
 A kernel is compiled at its first use (so a command that runs no filter never
 imports numba) and the compiled code is cached on disk (``cache=True``:
@@ -182,7 +188,13 @@ def stable_order(keys):
 @jit
 def kth_smallest(v, k):
     """``numpy.partition(v, k)[k]``, the k-th smallest value (0-based), by quickselect on a copy of ``v``."""
-    a = v.copy()
+    return select(v.copy(), k)
+
+
+@jit
+def select(a, k):
+    """Quickselect in place: afterwards ``a[k]`` is the k-th smallest value (returned), none of ``a[:k]`` is
+    larger and none of ``a[k + 1:]`` smaller."""
     lo, hi = 0, len(a) - 1
     while lo < hi:
         pivot = a[(lo + hi) // 2]

@@ -107,6 +107,31 @@ def test_weights_follow_eq_16():
     np.testing.assert_allclose(f.weights, expected / expected.sum(), rtol=1e-12)
 
 
+def test_step_likelihood_is_the_mean_of_eq_16_alpha():
+    """log p(z_t | z_1..t-1) = log mean_i (sigma sqrt(2 pi))^-1 exp(-zeta_i^2 / sigma^2)."""
+    hmap = HybridMap.from_parts([[0.0, 0.0], [100.0, 0.0]], [0], [1])
+    f = ContinuousFilter(hmap, cparams(dict(NOISE_FREE, sigma_l=4.0), 5), np.random.default_rng(0))
+    off = np.array([0.0, 1.0, 3.0, 7.0, 30.0])
+    f.init_particles(np.column_stack([np.full(5, 50.0), off, np.zeros(5)]))
+    e = f.step(Measurement(0.0, 0.0, None, False))
+    alpha = np.exp(-(off**2) / 16.0) / (4.0 * np.sqrt(2 * np.pi))
+    assert e.log_likelihood == pytest.approx(np.log(alpha.mean()), rel=1e-12)
+
+
+def test_spread_and_confidence_are_the_median_distance_and_the_share_within_the_radius():
+    from pipeloc_cli.filters.continuous import _spread_near
+
+    rng = np.random.default_rng(9)
+    for m in (1, 2, 5, 400, 1001):
+        xy = rng.normal(0, 20, (m, 2)) + 2000.0
+        xy[rng.integers(0, m, m // 3)] = xy[0]  # copies: equal distances
+        for k in (0, m - 1):
+            dist = np.hypot(*(xy - xy[k]).T)
+            spread, near = _spread_near(xy, k, 25.0)
+            assert spread == pytest.approx(float(np.median(dist)), rel=1e-15, abs=1e-12)
+            assert near == int(np.sum(dist <= 25.0))
+
+
 def test_zero_sigma_is_the_limit_and_collapse_recovers_with_uniform_weights():
     hmap = HybridMap.from_parts([[0.0, 0.0], [100.0, 0.0]], [0], [1])
     f = ContinuousFilter(hmap, cparams(dict(NOISE_FREE, sigma_l=0.0), 4), np.random.default_rng(0))
@@ -137,7 +162,7 @@ def test_zero_sigma_is_the_limit_and_collapse_recovers_with_uniform_weights():
 def point_sets(draw):
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     n = draw(st.sampled_from([1, 2, 3, 17, 150, 400, 1200]))
-    kind = draw(st.sampled_from(["blob", "line", "two", "grid", "dup"]))
+    kind = draw(st.sampled_from(["blob", "line", "two", "grid", "dup", "ulp"]))
     if kind == "blob":
         xy = rng.normal(0, 10, (n, 2))
     elif kind == "line":  # particles along a pipe
@@ -146,10 +171,13 @@ def point_sets(draw):
         xy = rng.normal(0, 3, (n, 2)) + np.where(rng.random(n) < 0.5, 0.0, 200.0)[:, None]
     elif kind == "grid":  # many exact ties
         xy = np.column_stack([rng.integers(0, 4, n), rng.integers(0, 4, n)]).astype(float)
-    else:  # resampled copies
+    elif kind == "dup":  # resampled copies
         base = rng.normal(0, 5, (max(1, n // 5), 2))
         xy = base[rng.integers(0, len(base), n)]
-    xy = xy + rng.uniform(-3000, 3000, 2)  # map coordinates: far from the origin
+    else:  # a few ulp apart: the sort keys' low bits, which carry the index, reorder such projections
+        xy = 1.0 + rng.integers(0, 64, (n, 2)) * np.spacing(1.0)
+    if kind != "ulp":
+        xy = xy + rng.uniform(-3000, 3000, 2)  # map coordinates: far from the origin
     counts = rng.integers(1, 6, n) if draw(st.booleans()) else None
     k = draw(st.sampled_from([None, 4, 8, 16]))
     return xy, counts, k
@@ -165,6 +193,22 @@ def test_median_particle_is_the_brute_force_argmin(case):
     i = median_particle(xy, counts, n_directions=k, brute_below=0)  # the bounds at every size
     assert total[i] <= total.min() * (1 + 1e-12) + 1e-9
     assert median_particle(xy, counts, n_directions=k, brute_below=len(xy)) == i  # every total: the same point
+
+
+def test_median_particle_ties_go_to_the_smallest_index():
+    """D22: of the totals within a relative 1e-12 of the least, the first. Collinear points with as much
+    weight on either side of the two middle ones: the criterion is flat between them, and they tie."""
+    rng = np.random.default_rng(7)
+    for left in (rng.integers(-90, -2, 150).astype(float), -2.0 - rng.random(150) * 90):  # exact sums, rounded
+        right = -left[rng.permutation(150)]
+        x = np.concatenate([left, [-1.0, 1.0], right])
+        order = rng.permutation(len(x))
+        xy = np.column_stack([x[order], np.full(len(x), 0.5)]) @ np.array([[0.6, 0.8], [-0.8, 0.6]])  # a pipe
+        total = total_distance(xy, np.ones(len(x)), np.arange(len(x)))
+        tied = np.flatnonzero(total <= total.min() * (1 + 1e-12))
+        assert len(tied) == 2
+        for brute_below in (0, len(x)):
+            assert median_particle(xy, brute_below=brute_below) == tied[0]
 
 
 def test_median_particle_needs_few_exact_totals():

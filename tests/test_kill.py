@@ -112,7 +112,8 @@ def test_a_killed_sweep_leaves_nothing_running_and_resumes_at_once(sweep_referen
 @pytest.fixture(scope="module")
 def many_logs(tmp_path_factory):
     d = tmp_path_factory.mktemp("kill-logs")
-    ok("simulate", "--seed", 8, "--steps", 500, "--trajectories", 6, "-j", 2, "-o", d / "logs")
+    # Enough work that the run is still going when it is killed (1.5 s after its workers start).
+    ok("simulate", "--seed", 8, "--steps", 1000, "--trajectories", 10, "-j", 2, "-o", d / "logs")
     logs = sorted((d / "logs").glob("*.mcap"))
     ok("localize", *logs, "-n", 60, "-j", 1, "-o", f"{d / 'reference'}/")
     return logs, d / "reference"

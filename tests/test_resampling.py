@@ -33,6 +33,22 @@ def test_every_scheme_returns_M_valid_sorted_indices(w, M, seed):
         assert np.all(np.diff(a) >= 0)
 
 
+@settings(max_examples=80, derandomize=True, deadline=None)
+@given(w=st.lists(st.sampled_from([0.0, 1e-300, 1e-17, 0.1, 0.3, 1.0]), min_size=1, max_size=40).filter(any),
+       M=st.integers(1, 60), seed=st.integers(0, 2**31))
+def test_inverse_cdf_is_a_search_of_the_cumulative_weights(w, M, seed):
+    """The merge walk gives searchsorted's answer on the cumulative sum (its last entry 1), ties included:
+    uniforms equal to a cumulative weight, and the weights of zero that repeat it."""
+    from pipeloc_cli.filters.resampling import _inverse_cdf
+
+    W = np.array(w) / np.sum(w)
+    c = np.cumsum(W)
+    c[-1] = 1.0
+    rng = np.random.default_rng(seed)
+    su = np.sort(np.concatenate([rng.random(M), rng.choice(c[:-1], M) if len(c) > 1 else []]))
+    np.testing.assert_array_equal(_inverse_cdf(su, W), np.searchsorted(c, su, side="right"))
+
+
 @settings(max_examples=60, derandomize=True, deadline=None)
 @given(w=weights, M=st.integers(1, 60), seed=st.integers(0, 2**31))
 def test_low_variance_guarantees(w, M, seed):

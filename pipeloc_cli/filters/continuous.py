@@ -85,10 +85,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import noise
-from ..jit import jit
+from ..jit import jit, pairwise_sum, select
 from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
 from ..values import Integer, Number, OneOf, bounded
-from .base import Estimate, Measurement, from_scenario, param, share_within, with_likelihood
+from .base import Estimate, Measurement, from_scenario, param, share_within
 from .hybrid import MOTIONS
 from .resampling import SCHEMES
 
@@ -249,32 +249,44 @@ class ContinuousFilter:
 
     def log_likelihood(self, z_node: bool) -> np.ndarray:
         """Eq. 15-16 (D2) on the log scale, without the constant: -zeta^2 / sigma^2."""
+        return self._eq16(z_node)[0]
+
+    def _eq16(self, z_node: bool):
+        """(log-likelihoods, exp(log-likelihood - top), top, their sum) of the predicted particles."""
         if z_node:
             d2, sigma = self._dist.node_sq(self.xy), self.sigma_n
         else:
             d2, sigma = self._dist.link_sq(self.xy), self.sigma_l
-        if sigma > 0:
-            return d2 * (-1.0 / (sigma * sigma))
-        return np.where(d2 == 0.0, 0.0, -np.inf)
+        logw, w = np.empty(len(d2)), np.empty(len(d2))
+        top, total = _eq16(d2, sigma, logw, w)
+        return logw, w, top, total
 
     def weigh(self, z_node: bool) -> np.ndarray:
         """Normalised weights of the predicted particles (eq. 16), uniform after a collapse."""
-        logw = self.log_likelihood(z_node)
+        self._weigh(z_node)
+        return self.weights
+
+    def _weigh(self, z_node: bool) -> float:
+        """weigh(), returning log p(z_t | z_1..t-1) by the predicted particles: the mean of eq. 16's alpha,
+        with its constant."""
+        logw, w, top, total = self._eq16(z_node)
         self.log_weights = logw
-        top = float(np.max(logw))
         if not top >= LOG_TINY:  # also catches NaN and -inf
             self.n_recoveries += 1
             w = np.full(self.n_particles, 1.0 / self.n_particles)
         else:
-            w = np.exp(logw - top)
-            w /= w.sum()
+            w /= total
         self.weights = w
-        return w
+        if not math.isfinite(top):
+            return -math.inf
+        sigma = self.sigma_n if z_node else self.sigma_l
+        norm = -math.log(sigma * math.sqrt(2.0 * math.pi)) if sigma > 0 else 0.0
+        return top + math.log(total / len(logw)) + norm
 
     def resample(self) -> np.ndarray:
         """Eq. 17: draw M ancestors from the weights and copy them; returns the ancestor indices."""
         a = self._resample(self.weights, self.n_particles, self.rng)
-        self.xy = self.xy[a]
+        self.xy = np.take(self.xy, a, axis=0)  # several times faster than xy[a] for rows
         self.theta = self.theta[a]
         if self.drift:
             self.b = self.b[a]
@@ -283,21 +295,11 @@ class ContinuousFilter:
     def step(self, m: Measurement) -> Estimate:
         """One time step: prediction, weighting, resampling, estimation (section III, 1-4)."""
         self.predict(m.dx, m.bend, m.turn)
-        self.weigh(bool(m.z_node))
+        log_likelihood = self._weigh(bool(m.z_node))
         a = self.resample()
         self.last_parents = a
-        self.last_estimate = with_likelihood(self._estimate(a), self._log_likelihood(bool(m.z_node)))
+        self.last_estimate = self._estimate(a, log_likelihood)
         return self.last_estimate
-
-    def _log_likelihood(self, z_node: bool) -> float:
-        """log p(z_t | z_1..t-1) by the predicted particles: the mean of eq. 16's alpha, with its constant."""
-        lw = self.log_weights
-        top = float(np.max(lw))
-        if not np.isfinite(top):
-            return -math.inf
-        sigma = self.sigma_n if z_node else self.sigma_l
-        norm = -math.log(sigma * math.sqrt(2.0 * math.pi)) if sigma > 0 else 0.0
-        return top + math.log(float(np.mean(np.exp(lw - top)))) + norm
 
     # ------------------------------------------------------------ estimate
     def estimate(self) -> Estimate:
@@ -305,34 +307,31 @@ class ContinuousFilter:
         _, first, counts = np.unique(np.column_stack([self.xy, self.theta]), axis=0, return_index=True, return_counts=True)
         return self._estimate_from(first, counts)
 
-    def _estimate(self, ancestors: np.ndarray) -> Estimate:
+    def _estimate(self, ancestors: np.ndarray, log_likelihood: float | None = None) -> Estimate:
         # Copies of one ancestor are identical: the total distance runs over distinct ancestors with counts.
-        a = ancestors
-        if len(a) > 1 and np.all(a[1:] >= a[:-1]):
-            first = np.flatnonzero(np.concatenate([[True], a[1:] != a[:-1]]))
-            counts = np.diff(np.append(first, len(a)))
-        else:
+        a = np.ascontiguousarray(ancestors, dtype=np.int64)
+        first, counts = np.empty(len(a), dtype=np.int64), np.empty(len(a))
+        n = _runs(a, first, counts)
+        if n < 0:  # not sorted (multinomial resampling returns sorted ancestors)
             _, first, counts = np.unique(a, return_index=True, return_counts=True)
-        return self._estimate_from(first, counts)
+        else:
+            first, counts = first[:n], counts[:n]
+        return self._estimate_from(first, counts, log_likelihood)
 
-    def _estimate_from(self, first: np.ndarray, counts: np.ndarray) -> Estimate:
-        k = first[self._median(self.xy[first], counts)] if len(first) > 1 else first[0]
-        dist = np.hypot(self.xy[:, 0] - self.xy[k, 0], self.xy[:, 1] - self.xy[k, 1])
-        half = len(dist) // 2
-        if len(dist) % 2:
-            spread = float(np.partition(dist, half)[half])
-        else:  # the median of an even count: the mean of the two middle distances, as numpy.median
-            lo_hi = np.partition(dist, (half - 1, half))
-            spread = 0.5 * float(lo_hi[half - 1] + lo_hi[half])
-        return self._pose_estimate(self.xy[k, 0], self.xy[k, 1], self.theta[k], spread, share_within(dist, self.radius))
+    def _estimate_from(self, first: np.ndarray, counts: np.ndarray, log_likelihood: float | None = None) -> Estimate:
+        k = first[self._median(np.take(self.xy, first, axis=0), counts)] if len(first) > 1 else first[0]
+        spread, near = _spread_near(self.xy, int(k), self.radius)
+        return self._pose_estimate(self.xy[k, 0], self.xy[k, 1], self.theta[k], spread, near / len(self.xy),
+                                   log_likelihood)
 
-    def _pose_estimate(self, px, py, theta, spread, confidence) -> Estimate:
-        px, py, theta = float(px), float(py), float(wrap_angle(theta))
+    def _pose_estimate(self, px, py, theta, spread, confidence, log_likelihood=None) -> Estimate:
+        px, py = float(px), float(py)
+        theta = (float(theta) + math.pi) % TWO_PI - math.pi  # wrap_angle's operations, on a float
         link, x, _, seg = self._dist.locate_point(px, py)
         # d: the median particle's heading against the link's forward heading at the nearest point.
-        d = 1 if np.cos(theta - float(self.map.seg_heading[seg])) >= 0.0 else -1
+        d = 1 if math.cos(theta - float(self.map.seg_heading[seg])) >= 0.0 else -1
         return Estimate(is_node=False, index=link, x=x, d=d, gx=px, gy=py, theta=theta, spread=spread,
-                        confidence=confidence)
+                        confidence=confidence, log_likelihood=None if log_likelihood is None else float(log_likelihood))
 
     # ------------------------------------------------------------ smoothing
     def snapshot(self) -> tuple:
@@ -376,3 +375,65 @@ def _move(u, scale, dx, cos_half_bend, half_bend, heading_change, omega, sd_omeg
         t = theta[i] + heading_change
         t += sd_omega * omega[i]
         theta_out[i] = t - TWO_PI * np.rint(t * (1.0 / TWO_PI))
+
+
+@jit
+def _eq16(d2, sigma, logw, w):
+    """Eq. 16 on the log scale, ``logw = -zeta^2 / sigma^2`` (sigma = 0: 0 on the element, -inf off it), and
+    ``w = exp(logw - top)``; returns ``top`` (NaN if a log-weight is NaN) and the sum of ``w`` (numpy's
+    pairwise order), 0 when no particle is possible."""
+    n = len(d2)
+    scale = -1.0 / (sigma * sigma) if sigma > 0 else 0.0
+    top = -np.inf
+    for i in range(n):
+        if sigma > 0:
+            v = d2[i] * scale
+        else:
+            v = 0.0 if d2[i] == 0.0 else -np.inf
+        logw[i] = v
+        if v > top or v != v:
+            top = v
+    if not top > -np.inf:  # every particle impossible, or a NaN
+        return top, 0.0
+    for i in range(n):
+        w[i] = math.exp(logw[i] - top)
+    return top, pairwise_sum(w)
+
+
+@jit
+def _runs(a, first, counts):
+    """The runs of equal values of ``a``: the first index and length of each; -1 if ``a`` is not sorted."""
+    n = 0
+    for i in range(len(a)):
+        if i > 0 and a[i] < a[i - 1]:
+            return -1
+        if i == 0 or a[i] != a[i - 1]:
+            first[n] = i
+            counts[n] = 0.0
+            n += 1
+        counts[n - 1] += 1.0
+    return n
+
+
+@jit
+def _spread_near(xy, k, radius):
+    """The median distance of the particles to particle ``k`` (numpy.median: the mean of the middle two of
+    an even count), and how many are within ``radius`` of it. ``sqrt(dx^2 + dy^2)``: a quarter of the cost
+    of libm's hypot, which it matches within an ulp."""
+    m = len(xy)
+    dist = np.empty(m)
+    near = 0
+    x, y = xy[k, 0], xy[k, 1]
+    for i in range(m):
+        dx, dy = xy[i, 0] - x, xy[i, 1] - y
+        dist[i] = math.sqrt(dx * dx + dy * dy)
+    for i in range(m):
+        near += dist[i] <= radius
+    half = m // 2
+    mid = select(dist, half)  # then no distance before half is larger: the one below is their largest
+    if m % 2:
+        return mid, near
+    below = dist[0]
+    for i in range(1, half):
+        below = max(below, dist[i])
+    return 0.5 * (below + mid), near

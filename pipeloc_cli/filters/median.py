@@ -65,7 +65,9 @@ def median_particle(xy, counts=None, n_directions: int | None = None, brute_belo
         f(i) >= (1 / c_max) sum_k sum_j w_j |u_k . p_i - u_k . p_j|,
 
     and each inner sum is a 1-D total distance, computed for all points by
-    one sort and prefix sums. The bound is within a factor
+    one sort and prefix sums (the sort of integer keys that carry each
+    point's index, so values within a few hundred ulp may swap: a slack in
+    the bound covers it). The bound is within a factor
     ``1 / cos(pi / 2K)`` of f (2 % for K = 8, 0.5 % for K = 16; by default
     K = 8 below 3000 points and 16 from there, where fewer survivors repay
     the extra sorts). Branch and bound: points are taken in order of their
@@ -83,12 +85,11 @@ def median_particle(xy, counts=None, n_directions: int | None = None, brute_belo
 
 def _median_particle(xy, counts, n_directions, brute_below=None):
     """median_particle, and the number of points whose total distance was computed exactly."""
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
     n = len(xy)
     if n == 0:
         raise ValueError("no points")
-    w = np.ones(n) if counts is None else np.asarray(counts, dtype=np.float64).reshape(-1)
-    xy = xy - xy[0]  # small magnitudes: the prefix sums below lose nothing to cancellation
+    w = np.ones(n) if counts is None else np.ascontiguousarray(counts, dtype=np.float64).reshape(-1)
     if n_directions is None:
         n_directions = 8 if n < 3000 else 16
     if n_directions not in _DIRS:
@@ -96,38 +97,76 @@ def _median_particle(xy, counts, n_directions, brute_below=None):
     if n <= (BRUTE_BELOW if brute_below is None else brute_below):
         return int(_least_total(xy, w)), n
     u, c_max = _DIRS[n_directions]
-    proj = u @ xy.T  # (K, n) projections, one row per direction (contiguous sorts)
-    order = np.argsort(proj, axis=1)  # numpy's sort, not a compiled one (pipeloc_cli.jit)
-    i, n_exact = _bound_and_search(xy, w, proj, order, c_max)
+    # Each projection's order, by sorting keys: the projection's bits, made to sort as integers, with the
+    # point's index in place of the lowest ones. numpy sorts integers three times faster than it argsorts
+    # floats. Values within 2^b ulp may come out of order (b index bits): the bound's slack covers that.
+    b = max(int(n - 1).bit_length(), 1)
+    proj = np.empty((len(u), n))
+    keys = np.empty((len(u), n), dtype=np.uint64)
+    _project(xy, u, np.uint64(b), proj, keys)
+    keys.sort(axis=1)
+    i, n_exact = _bound_and_search(xy, w, proj, keys, np.uint64((1 << b) - 1), 2.0 ** (b - 52), c_max)
     return int(i), int(n_exact)
 
 
 @jit
-def _least_total(xy, w):
-    """The argmin of every point's exact total (the same rule for ties)."""
-    best, best_i = np.inf, -1
-    for i in range(len(xy)):
-        f = _total(xy, w, i)
-        if f < best * (1.0 - _TIE):
-            best, best_i = f, i
-        elif f < best:
-            best = f
-    return best_i
+def _project(xy, u, b, proj, keys):
+    """The projections on the directions ``u`` (from the first point: small magnitudes, so the prefix sums
+    lose nothing to cancellation), and keys that sort as they do: each float's bits made to sort as an
+    integer, the low ``b`` bits replaced by the point's index."""
+    sign = np.uint64(1) << np.uint64(63)
+    low = (np.uint64(1) << b) - np.uint64(1)
+    x0, y0 = xy[0, 0], xy[0, 1]
+    for k in range(len(u)):
+        for j in range(len(xy)):
+            s = u[k, 0] * (xy[j, 0] - x0) + u[k, 1] * (xy[j, 1] - y0)
+            proj[k, j] = s
+            v = np.float64(s).view(np.uint64)
+            v = ~v if v & sign else v | sign  # negative floats in reverse, below the positive ones
+            keys[k, j] = (v & ~low) | np.uint64(j)
 
 
 @jit
-def _bound_and_search(xy, w, proj, order, c_max):
+def _least_total(xy, w):
+    """The argmin of every point's exact total, ties as in _bound_and_search."""
+    n = len(xy)
+    f = np.empty(n)
+    for i in range(n):
+        f[i] = _total(xy, w, i)
+    return _first_least(f, np.arange(n), n)
+
+
+@jit
+def _first_least(f, rows, m):
+    """D22: of the first ``m`` totals ``f`` of points ``rows`` (in increasing order), the first within _TIE of
+    the least. Collinear particles (along a pipe) tie exactly where the weight splits evenly, and which of
+    them rounding makes smallest depends on the order of summation."""
+    least = np.inf
+    for q in range(m):
+        least = min(least, f[q])
+    for q in range(m):
+        if f[q] <= least * (1.0 + _TIE):
+            return rows[q]
+    return rows[0]  # all NaN
+
+
+@jit
+def _bound_and_search(xy, w, proj, keys, low, disorder, c_max):
     n = len(xy)
     K = len(proj)
     g = np.zeros(n)  # sum over the K directions of the 1-D total distances
-    big = 0.0
+    o = np.empty(n, dtype=np.int64)
     wtot = 0.0
+    for j in range(n):
+        wtot += w[j]
+    big = 0.0
     for k in range(K):
-        o = order[k]
-        wtot, stot = 0.0, 0.0
+        stot = 0.0
+        for j in range(n):
+            stot += w[j] * proj[k, j]
+            big = max(big, abs(proj[k, j]))
         for r in range(n):
-            wtot += w[o[r]]
-            stot += w[o[r]] * proj[k, o[r]]
+            o[r] = np.int64(keys[k, r] & low)
         cw, cs = 0.0, 0.0  # prefix weights and weighted projections
         for r in range(n):
             j = o[r]
@@ -136,26 +175,24 @@ def _bound_and_search(xy, w, proj, order, c_max):
             cs += w[j] * sj
             # 1-D total distance at sorted position r: s_r W_<=r - S_<=r + (S_total - S_<=r) - s_r (W_total - W_<=r).
             g[j] += sj * (2.0 * cw - wtot) - 2.0 * cs + stot
-        big = max(big, -proj[k, o[0]], proj[k, o[n - 1]])
-    # Rounding: the prefix sums carry an absolute error far below this slack.
-    # |S_<=r| <= W max|s|, so every term above is at most 3 W max|s| in magnitude.
-    slack = 1e-12 * 3.0 * wtot * big * K
+    # Slack for rounding and order. Every term above is at most 3 W max|s|, and the sums of n terms carry
+    # at most n ulp of that each. Two points out of order (values within ``disorder`` max|s|) change
+    # the totals of the points between them by at most 2 W disorder max|s|.
+    slack = ((4.0 * n + 8.0) * 2.220446049250313e-16 * 3.0 + 2.0 * disorder) * wtot * big * K
     first = 0
     for i in range(n):
         if g[i] < g[first]:
             first = i
-    # Every point whose bound is above the total of the one with the least bound is ruled out. D22: collinear
-    # particles (along a pipe) tie exactly where the weight splits evenly, and which of them rounding makes
-    # smallest depends on the order of summation: totals within _TIE of the best count as equal.
+    # A point whose bound is above (1 + _TIE) times a total found is neither the least nor tied with it.
     cap = _total(xy, w, first) * (1.0 + _TIE)
-    best, best_i, n_exact = np.inf, -1, 0
+    rows = np.empty(n, dtype=np.int64)
+    f = np.empty(n)
+    m = 0
     for i in range(n):
         if g[i] / c_max - slack > cap:
             continue
-        f = _total(xy, w, i)
-        n_exact += 1
-        if f < best * (1.0 - _TIE):
-            best, best_i = f, i
-        elif f < best:
-            best = f
-    return best_i, n_exact
+        rows[m] = i
+        f[m] = _total(xy, w, i)
+        cap = min(cap, f[m] * (1.0 + _TIE))
+        m += 1
+    return _first_least(f, rows, m), m

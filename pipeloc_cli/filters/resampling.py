@@ -51,9 +51,27 @@ def ess(W: np.ndarray) -> float:
 
 
 def _inverse_cdf(su: np.ndarray, W: np.ndarray) -> np.ndarray:
-    c = np.asarray(W, dtype=np.float64).cumsum()
-    c[-1] = 1.0  # guard against rounding: every uniform lands in range
-    return np.searchsorted(c, su, side="right").astype(np.int64, copy=False)
+    """The ancestor of each of the sorted uniforms ``su``: the first index whose cumulative weight exceeds it."""
+    out = np.empty(len(su), dtype=np.int64)
+    _walk(np.ascontiguousarray(su, dtype=np.float64), np.ascontiguousarray(W, dtype=np.float64), out)
+    return out
+
+
+@jit
+def _walk(su, W, out):
+    """``searchsorted(cumsum(W), su, side="right")`` for sorted ``su`` in one merge walk, the cumulative sum
+    taken in numpy's (sequential) order and its last entry set to 1: every uniform lands in range."""
+    n = len(W)
+    j = 0
+    run = W[0] if n else 0.0  # sum of W[0..j]
+    c = 1.0 if n == 1 else run  # the cumulative weight at j, the last one 1
+    for k in range(len(su)):
+        while j < n and c <= su[k]:
+            j += 1
+            if j < n:
+                run += W[j]
+                c = 1.0 if j == n - 1 else run
+        out[k] = j
 
 
 def multinomial(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:

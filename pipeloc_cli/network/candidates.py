@@ -21,8 +21,8 @@ diagonal. For a point ``p`` in the cell, ``|p - q| <= r``, so
 The cell's candidate list holds every element within ``D(q) + 2 r`` of its
 centre: a superset of the elements that can be nearest to any point of the
 cell. A query looks up each particle's cell (integer arithmetic) and takes
-the exact minimum over that cell's few candidates, all particles at once
-(one ragged gather, one ``minimum.at``): no tree walk, no Python loop
+the exact minimum over that cell's few candidates, in one compiled loop
+over the particles (:mod:`pipeloc_cli.jit`): no tree walk, no Python loop
 over particles, and the result equals brute force (``tests/test_spatial.py``
 checks it on random maps).
 
@@ -50,6 +50,7 @@ from every centroid may get a wrong zeta) and slower than the grid.
 
 from __future__ import annotations
 
+import math
 import weakref
 
 import numpy as np
@@ -167,15 +168,14 @@ class CandidateGrid:
         counts = np.concatenate(parts_count) if parts_count else np.zeros(0, dtype=np.int64)
         self.ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
 
-        # Elements as complex numbers (x + iy): a query then gathers three arrays and does few operations.
-        ca = a[:, 0] + 1j * a[:, 1]
-        cab = ab[:, 0] + 1j * ab[:, 1]
-        cabn = np.conj(cab) * inv_den  # Re((p - a) * cabn) = (p - a) . ab / |ab|^2
-        # Copied in candidate order when that fits (one gather per array), else gathered through cand.
+        # Each element as (a_x, a_y, ab_x, ab_y, n_x, n_y) with n = ab / |ab|^2, so (p - a) . n is the
+        # projection's parameter t (0 for a point). Copied in candidate order when that fits (the query reads
+        # its cell's rows in sequence), else read through cand.
+        seg = np.column_stack([a, ab, ab * inv_den[:, None]])
         self._direct = len(self.cand) <= _DIRECT_MAX
-        if self._direct:
-            ca, cab, cabn = ca[self.cand], cab[self.cand], cabn[self.cand]
-        self._ca, self._cab, self._cabn = ca, cab, cabn
+        self._seg = np.ascontiguousarray(seg[self.cand] if self._direct else seg)
+        self._frame = np.array([self.origin[0], self.origin[1], self._inv_cell])
+        self._one = np.empty((1, 2)), np.empty(1, dtype=np.int64), np.empty(1), np.empty(1)  # nearest_point's
 
     @staticmethod
     def _choose_cell(a, b, span, seg_len) -> float:
@@ -207,68 +207,44 @@ class CandidateGrid:
         """Row of each point's cell in the candidate lists, -1 off the grid or in a far cell."""
         xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
         out = np.empty(len(xy), dtype=np.int64)
-        _cell_rows(xy, float(self.origin[0]), float(self.origin[1]), self._inv_cell, self._nx, self._ny,
-                   self._cellmap, out)
+        _cell_rows(xy, self._frame, self._nx, self._ny, self._cellmap, out)
         return out
 
-    def _gather(self, cells):
-        """Ragged expansion of the points' cell candidates: (point row of each pair, index into the data)."""
-        rows, idx = _expand(cells, self.ptr)
-        return rows, (idx if self._direct else np.take(self.cand, idx))
+    def nearest(self, xy):
+        """(element, t along it, squared distance, number of points off the grid) of every point, exact.
+
+        Points off the grid or in a far cell (cell_of < 0) get element -1 and squared distance -1.
+        """
+        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        n = len(xy)
+        elem, t, d2 = np.empty(n, dtype=np.int64), np.empty(n), np.empty(n)
+        n_off = _nearest(xy, self._frame, self._nx, self._ny, self._cellmap, self.ptr, self.cand, self._direct,
+                         self._seg, elem, t, d2)
+        return elem, t, d2, n_off
 
     def distance_sq(self, xy):
         """Squared distance to the nearest element, for points in near cells of the grid (cell_of >= 0)."""
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        cells = self.cell_of(xy)
-        if np.any(cells < 0):
+        _, _, d2, n_off = self.nearest(xy)
+        if n_off:
             raise ValueError("point outside the grid")
-        return self._distance_sq_cells(xy, cells)
-
-    def _pairs(self, xy, cells):
-        rows, idx = self._gather(cells)
-        p = np.ascontiguousarray(xy, dtype=np.float64).view(np.complex128)[:, 0]
-        take = np.take
-        ap = take(p, rows) - take(self._ca, idx)
-        t = (ap * take(self._cabn, idx)).real
-        np.clip(t, 0.0, 1.0, out=t)
-        e = ap - t * take(self._cab, idx)
-        return rows, idx, t, e.real * e.real + e.imag * e.imag
-
-    def _distance_sq_cells(self, xy, cells):
-        rows, _, _, d2 = self._pairs(xy, cells)
-        return _row_min(rows, d2, len(cells))  # every cell has a candidate, so no inf survives
-
-    def nearest_cells(self, xy, cells):
-        """(element, t along it, distance) for points inside the grid, exact."""
-        rows, idx, t, d2 = self._pairs(xy, cells)
-        best = np.full(len(cells), np.inf)
-        np.minimum.at(best, rows, d2)
-        # First candidate reaching the minimum of its row.
-        hit = np.flatnonzero(d2 == best[rows])
-        first = hit[np.unique(rows[hit], return_index=True)[1]]
-        e = idx[first]
-        return (self.cand[e] if self._direct else e), t[first], np.sqrt(best)
+        return d2
 
     def nearest_point(self, x: float, y: float):
         """(element, t, distance) of one point inside the grid, or None outside, with little overhead."""
-        gx = (x - self.origin[0]) * self._inv_cell
-        gy = (y - self.origin[1]) * self._inv_cell
-        if not (0.0 <= gx < self._nx and 0.0 <= gy < self._ny):
+        one, e, t, d2 = self._one
+        one[0, 0], one[0, 1] = x, y
+        if _nearest(one, self._frame, self._nx, self._ny, self._cellmap, self.ptr, self.cand, self._direct,
+                    self._seg, e, t, d2):
             return None
-        c = int(self._cellmap[int(gy) * self._nx + int(gx)])
-        if c < 0:
-            return None
-        lo, hi = int(self.ptr[c]), int(self.ptr[c + 1])
-        idx = slice(lo, hi) if self._direct else self.cand[lo:hi]
-        ap = complex(x, y) - self._ca[idx]
-        t = np.clip((ap * self._cabn[idx]).real, 0.0, 1.0)
-        e = ap - t * self._cab[idx]
-        j = int(np.argmin(e.real * e.real + e.imag * e.imag))
-        return int(self.cand[lo + j]), float(t[j]), float(abs(e[j]))
+        return int(e[0]), float(t[0]), math.sqrt(float(d2[0]))
 
 
+# The loops below are written out in full: a kernel called per point with array arguments costs more than the
+# point's arithmetic (numba counts references to the arrays at every call).
 @jit
-def _cell_rows(xy, ox, oy, inv_cell, nx, ny, cellmap, out):
+def _cell_rows(xy, frame, nx, ny, cellmap, out):
+    """Each point's row in the candidate lists (``frame``: origin x, y and 1 / cell), -1 off the grid."""
+    ox, oy, inv_cell = frame[0], frame[1], frame[2]
     for i in range(len(xy)):
         gx = (xy[i, 0] - ox) * inv_cell
         gy = (xy[i, 1] - oy) * inv_cell
@@ -279,30 +255,37 @@ def _cell_rows(xy, ox, oy, inv_cell, nx, ny, cellmap, out):
 
 
 @jit
-def _expand(cells, ptr):
-    """(point of each pair, candidate slot of each pair): every point's cell's candidates, in order."""
-    n = 0
-    for c in cells:
-        n += ptr[c + 1] - ptr[c]
-    rows = np.empty(n, dtype=np.int64)
-    idx = np.empty(n, dtype=np.int64)
-    k = 0
-    for i in range(len(cells)):
-        for j in range(ptr[cells[i]], ptr[cells[i] + 1]):
-            rows[k] = i
-            idx[k] = j
-            k += 1
-    return rows, idx
+def _nearest(xy, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2):
+    """(element, t, squared distance) of each point's nearest candidate of its cell, (-1, 0, -1) off the grid;
+    returns how many are off.
 
-
-@jit
-def _row_min(rows, v, n):
-    """The least of v per row (numpy.minimum.at over an array of inf)."""
-    best = np.full(n, np.inf)
-    for k in range(len(rows)):
-        if v[k] < best[rows[k]] or v[k] != v[k]:  # a NaN wins, as in numpy.minimum
-            best[rows[k]] = v[k]
-    return best
+    The projection onto each segment, clipped to it (eq. 7); the first candidate reaching the minimum wins.
+    Plain multiplies and adds, no fused multiply-add: the same bits on every machine.
+    """
+    ox, oy, inv_cell = frame[0], frame[1], frame[2]
+    n_off = 0
+    for i in range(len(xy)):
+        x, y = xy[i, 0], xy[i, 1]
+        gx = (x - ox) * inv_cell
+        gy = (y - oy) * inv_cell
+        c = cellmap[np.int64(gy) * nx + np.int64(gx)] if 0.0 <= gx < nx and 0.0 <= gy < ny else -1
+        best, best_t, best_j = -1.0, 0.0, -1
+        if c >= 0:
+            for j in range(ptr[c], ptr[c + 1]):
+                r = j if direct else cand[j]
+                apx, apy = x - seg[r, 0], y - seg[r, 1]
+                tj = apx * seg[r, 4] + apy * seg[r, 5]
+                tj = min(max(tj, 0.0), 1.0)
+                ex, ey = apx - tj * seg[r, 2], apy - tj * seg[r, 3]
+                dj = ex * ex + ey * ey
+                if dj < best or dj != dj or best_j < 0:  # a NaN wins, as in numpy.minimum
+                    best, best_t, best_j = dj, tj, j
+        if best_j < 0:  # off the grid, in a far cell, or a cell without candidates
+            elem[i], t[i], d2[i] = -1, 0.0, -1.0
+            n_off += 1
+        else:
+            elem[i], t[i], d2[i] = cand[best_j], best_t, best
+    return n_off
 
 
 class MapDistance:
@@ -335,15 +318,12 @@ class MapDistance:
     def _query(grid, far, xy):
         if grid is None:
             raise ValueError("map has no elements of this kind")
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        cells = grid.cell_of(xy)
-        inside = cells >= 0
-        if np.all(inside):
-            return grid._distance_sq_cells(xy, cells)
-        out = np.empty(len(xy))
-        out[inside] = grid._distance_sq_cells(xy[inside], cells[inside])
-        out[~inside] = far(xy[~inside])
-        return out
+        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        _, _, d2, n_off = grid.nearest(xy)
+        if n_off:
+            off = d2 < 0
+            d2[off] = far(xy[off])
+        return d2
 
     def node_sq(self, xy):
         return self._query(self.nodes, self._far_node_sq, xy)
@@ -387,12 +367,11 @@ class MapDistance:
         if self.links is None:
             raise ValueError("map has no links")
         h = self.hmap
-        cells = self.links.cell_of(xy)
-        if len(xy) == 0 or np.any(cells < 0):
+        e, t, d2, n_off = self.links.nearest(xy)
+        if len(xy) == 0 or n_off:
             seg, t, dist = h.segment_index.nearest(xy)
         else:
-            e, t, dist = self.links.nearest_cells(xy, cells)
-            seg = self.seg_end[e]
+            seg, dist = self.seg_end[e], np.sqrt(d2)
         link, x = h.segment_position(seg, t)
         return link, x, dist, seg
 
