@@ -359,3 +359,34 @@ def test_corrupt_chunk_is_an_input_error():
     r = open_log(io.BytesIO(bytes(full)))
     with pytest.raises(InputError, match="corrupt log"):
         list(r.steps())
+
+
+_floats = st.floats(allow_nan=False, allow_infinity=False) | st.sampled_from([0.0, -0.0, 1e-310, 1e300, 0.1])
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(is_node=st.booleans(), index=st.integers(0, 2**40), d=st.sampled_from([-1, 0, 1]), vals=st.tuples(*[_floats] * 5),
+       confidence=st.none() | st.floats(0.0, 1.0),
+       ll=st.none() | st.floats(allow_nan=True, allow_infinity=True), step=st.integers(1, 2**40),
+       numpy_types=st.booleans())
+def test_estimate_json_template_is_the_encoders_text(is_node, index, d, vals, confidence, ll, step, numpy_types):
+    """Estimate.to_json, written by localize every step, is dumps(to_message()) character for character."""
+    from pipeloc_cli.filters.base import Estimate
+
+    x, gx, gy, theta, spread = (np.float64(v) for v in vals) if numpy_types else vals
+    e = Estimate(is_node, np.int64(index) if numpy_types else index, x, d, gx, gy, theta, spread, confidence, ll)
+    assert e.to_json(step) == S.dumps(e.to_message(step))
+
+
+@pytest.mark.parametrize("field", ["x", "gx", "gy", "theta", "spread", "confidence"])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_estimate_json_refuses_what_the_encoder_refuses(field, bad):
+    from dataclasses import replace
+
+    from pipeloc_cli.filters.base import Estimate
+
+    e = replace(Estimate(False, 3, 1.0, 1, 2.0, 3.0, 0.5, 4.0, 0.9, -1.0), **{field: bad})
+    with pytest.raises(ValueError):
+        S.dumps(e.to_message(1))
+    with pytest.raises(ValueError):
+        e.to_json(1)

@@ -105,11 +105,12 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
             w.copy_raw([r for r in step.raw if not r.topic.startswith(replaced)])
             t = step.step
             for fname, est in estimates.items():
-                w.write_estimate(fname, t, est.to_message(t), parts.get(fname))
+                w.write_estimate_json(fname, t, est.to_json(t), est.gx, est.gy, est.theta, parts.get(fname))
             for fname, kind, detail in events:
                 w.write_event(fname, t, kind, detail)
             for fname, kind in kinds:
-                w.write_estimate(f"{fname}.{kind}", t, smoothed[(fname, kind)].to_message(t))
+                e = smoothed[(fname, kind)]
+                w.write_estimate_json(f"{fname}.{kind}", t, e.to_json(t), e.gx, e.gy, e.theta)
 
         for step, estimates, ready in filtering.track_smoothed(runs, reader.steps(), step_measurement, smoothers):
             if step is not filtering.END:

@@ -250,11 +250,16 @@ class LogWriter:
 
         On a recording's clock the step must be the one written last (its time is that step's).
         """
+        self.write_estimate_json(filter_name, step, S.dumps(estimate_msg), estimate_msg["gx"], estimate_msg["gy"],
+                                 estimate_msg["theta"], particles_xyt)
+
+    def write_estimate_json(self, filter_name: str, step: int, text: str, gx: float, gy: float, theta: float,
+                            particles_xyt: np.ndarray | None = None) -> None:
+        """write_estimate of the message already encoded (``text``, Estimate.to_json) with its global pose."""
         ns = self._time_of(step, "estimate")
         stamp = ns if self._stamp else None
-        self._add(S.estimate_topic(filter_name), ns, S.dumps(estimate_msg).encode())
-        pose = pose_in_frame_json(step, estimate_msg["gx"], estimate_msg["gy"], estimate_msg["theta"], stamp)
-        self._add(S.estimate_pose_topic(filter_name), ns, pose.encode())
+        self._add(S.estimate_topic(filter_name), ns, text.encode())
+        self._add(S.estimate_pose_topic(filter_name), ns, pose_in_frame_json(step, gx, gy, theta, stamp).encode())
         if particles_xyt is not None:
             parts = poses_in_frame_json(step, particles_xyt, stamp)
             self._add(S.estimate_particles_topic(filter_name), ns, parts.encode())
