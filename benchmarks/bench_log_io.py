@@ -8,9 +8,10 @@ simulated to a file once. Then, in this process and in CPU time:
   difference per step is what the log costs on top of the filter;
 - ``read``: iterating the log's steps and building each Measurement;
 - ``encode``: the JSON of the estimate message and its Foxglove pose;
-- ``write``: the output log's messages per step (the input step's three
-  messages copied, the estimate and its pose) through the writer, encoding
-  included, with the filter and the reading left out.
+- ``write``: the output log's messages per step as localize writes them
+  (the input step's measurement and truth as the log holds them, the
+  truth's Foxglove pose, the estimate and its pose) through the writer,
+  encoding included, with the filter and the reading left out.
 
     python benchmarks/bench_log_io.py                      # writes benchmarks/results/log_io.json
     python benchmarks/bench_log_io.py --steps 2000 --repeat 1
@@ -35,9 +36,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from pipeloc_cli.filters.base import Estimate  # noqa: E402
 from pipeloc_cli.filters.hybrid import HybridFilter  # noqa: E402
 from pipeloc_cli.flows.localize import LocalizeSpec, localize_log, step_measurement  # noqa: E402
-from pipeloc_cli.logs import schema as S  # noqa: E402
 from pipeloc_cli.logs.foxglove import pose_in_frame_json  # noqa: E402
 from pipeloc_cli.logs.reader import open_log  # noqa: E402
 from pipeloc_cli.logs.writer import LogWriter  # noqa: E402
@@ -93,18 +94,18 @@ def time_write(path: Path, est_msg: dict) -> tuple[float, float]:
         steps = list(reader.steps())
         true_b, bel_b, meta = reader.true_map_bytes, reader.believed_map_bytes, dict(reader.metadata)
     meta = {k: v for k, v in meta.items() if k not in ("format", "format_version", "maps")}
+    est = Estimate(**est_msg)
     t = clock()
     with LogWriter(io.BytesIO(), meta, true_b, bel_b) as w:
-        for st in steps:
-            w.write_step(st.measurement, st.truth, st.time_ns)
+        for st in steps:  # as localize writes them
+            w.write_step(st.measurement, st.truth, st.time_ns, st.encoded)
             w.copy_raw(st.raw)
-            w.write_estimate("hybrid", st.step, dict(est_msg, step=st.step))
+            w.write_estimate_json("hybrid", st.step, est.to_json(st.step), est.gx, est.gy, est.theta)
     write = clock() - t
     t = clock()
     for st in steps:
-        m = dict(est_msg, step=st.step)
-        S.dumps(m).encode()
-        pose_in_frame_json(st.step, m["gx"], m["gy"], m["theta"], None).encode()
+        est.to_json(st.step).encode()
+        pose_in_frame_json(st.step, est.gx, est.gy, est.theta, None).encode()
     encode = clock() - t
     return write, encode
 
@@ -123,7 +124,7 @@ def main(argv=None):
         for _ in range(a.repeat):
             whole, filt, n = time_localize(path)
             read = time_read(path)
-            est = {"step": 0, "is_node": False, "index": 17, "x": 41.28307619738262, "d": 1, "gx": 1834.6125387113463,
+            est = {"is_node": False, "index": 17, "x": 41.28307619738262, "d": 1, "gx": 1834.6125387113463,
                    "gy": -2170.840392745711, "theta": 1.2011287347839216, "spread": 3.4851208541398797,
                    "confidence": 0.97, "log_likelihood": -0.05129329438755058}
             write, encode = time_write(path, est)

@@ -163,10 +163,9 @@ def test_every_mcap_chunk_compression_reads_back_record_for_record(compression):
     (in memory) and large (streamed), to exactly the messages written."""
     import io
 
-    from mcap.records import Message
     from mcap.writer import CompressionType, Writer
 
-    from pipeloc_cli.logs.records import IN_MEMORY, StrictSource, records
+    from pipeloc_cli.logs.records import IN_MEMORY, Msg, StrictSource, records
 
     payloads = [bytes([i % 251]) * (1 + (i * 7919) % 3000) for i in range(400)]
     payloads.append(b"x" * (IN_MEMORY + 1024))  # one chunk beyond the in-memory size: the streamed path
@@ -179,5 +178,27 @@ def test_every_mcap_chunk_compression_reads_back_record_for_record(compression):
         w.add_message(cid, log_time=i, data=p, publish_time=i)
     w.finish()
     buf.seek(0)
-    got = [r.data for r in records(StrictSource(buf)) if isinstance(r, Message)]
+    got = [r.data for r in records(StrictSource(buf)) if isinstance(r, Msg)]
     assert got == payloads
+
+
+def test_messages_outside_chunks_read_back_with_all_their_fields():
+    """MCAP allows messages outside chunks (another writer's log): they come as the chunked ones do."""
+    import io
+
+    from mcap.writer import Writer
+
+    from pipeloc_cli.logs.records import Msg, StrictSource, records
+
+    buf = io.BytesIO()
+    w = Writer(buf, use_chunking=False)
+    w.start()
+    cid = w.register_channel("/t", "json", w.register_schema("s", "jsonschema", b"{}"))
+    sent = [(cid, i, 10 * i, 10 * i + 1, bytes([i]) * i) for i in range(1, 30)]
+    for c, seq, t, pub, data in sent:
+        w.add_message(c, log_time=t, data=data, publish_time=pub, sequence=seq)
+    w.finish()
+    buf.seek(0)
+    got = [(r.channel_id, r.sequence, r.log_time, r.publish_time, r.data)
+           for r in records(StrictSource(buf)) if isinstance(r, Msg)]
+    assert got == sent

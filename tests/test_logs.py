@@ -390,3 +390,30 @@ def test_estimate_json_refuses_what_the_encoder_refuses(field, bad):
         S.dumps(e.to_message(1))
     with pytest.raises(ValueError):
         e.to_json(1)
+
+
+@pytest.mark.parametrize("text, good", [
+    (b'{"bend":0.0,"dx":5.0,"step":1,"turn":null,"z":"link"}', True),
+    (b' {"bend": 0.0, "dx": 5.0, "step": 1, "turn": null, "z": "link"}\n', True),  # whitespace, as json.loads takes
+    (b'{"z":"link","turn":null,"step":1,"dx":5.0,"bend":0.0}', True),  # another writer's key order
+    (b'{"bend":0.0,"dx":5.0,"step":1,"turn":null,"z":"link"}x', False),  # trailing bytes
+    (b'{"bend":0.0,"dx":5.0,"step":1,"turn":null,"z":"link"}{}', False),  # two documents
+    (b'\xff{"bend":0.0}', False),  # not UTF-8
+    (b"", False),
+])
+def test_messages_are_read_as_json_loads_reads_them_and_copied_as_they_are(text, good, tmp_path):
+    """The reader takes what json.loads takes; localize copies the measurement through byte for byte."""
+    hmap = HybridMap.from_parts([[0.0, 0.0], [10.0, 0.0]], [0], [1])
+    mb = map_to_bytes(hmap)
+    buf = io.BytesIO()
+    with LogWriter(buf, {"steps": 1}, mb, mb) as w:
+        w.write_step({"step": 1, "dx": 5.0, "bend": 0.0, "turn": None, "z": "link"}, encoded=(text, None))
+    buf.seek(0)
+    reader = open_log(buf, "x.mcap")
+    if not good:
+        with pytest.raises(InputError, match="not valid JSON"):
+            list(reader.steps())
+        return
+    (step,) = list(reader.steps())
+    assert step.measurement == json.loads(text)
+    assert step.encoded[0] == text

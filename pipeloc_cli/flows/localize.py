@@ -100,9 +100,11 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
             w.copy_raw([r for r in reader.preamble if not r.topic.startswith(replaced)])
 
         def write(step, estimates, parts, smoothed, events):
-            w.copy_raw(step.leading)  # a recording's own topics, logged since the step before
-            w.write_step(step.measurement, step.truth, step.time_ns)
-            w.copy_raw([r for r in step.raw if not r.topic.startswith(replaced)])
+            if step.leading:
+                w.copy_raw(step.leading)  # a recording's own topics, logged since the step before
+            w.write_step(step.measurement, step.truth, step.time_ns, step.encoded)
+            if step.raw:
+                w.copy_raw([r for r in step.raw if not r.topic.startswith(replaced)])
             t = step.step
             for fname, est in estimates.items():
                 w.write_estimate_json(fname, t, est.to_json(t), est.gx, est.gy, est.theta, parts.get(fname))
@@ -112,22 +114,35 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
                 e = smoothed[(fname, kind)]
                 w.write_estimate_json(f"{fname}.{kind}", t, e.to_json(t), e.gx, e.gy, e.theta)
 
-        for step, estimates, ready in filtering.track_smoothed(runs, reader.steps(), step_measurement, smoothers):
-            if step is not filtering.END:
+        def particles(estimates):
+            return {f: runs[f].particles_xyt(spec.particles_topic) for f in estimates} if spec.particles_topic else {}
+
+        def events_of(estimates):
+            return [(f, kind, detail) for f in estimates for kind, detail in runs[f].events]
+
+        if not smoothers:  # each step is written as soon as its estimates are made
+            for step, estimates in filtering.track(runs, reader.steps(), step_measurement):
                 if n_steps == 0:  # messages at time 0 are read with the first step
                     copy_preamble()
-                parts = {f: runs[f].particles_xyt(spec.particles_topic) for f in estimates} if spec.particles_topic else {}
-                events = [(f, kind, detail) for f in estimates for kind, detail in runs[f].events]
-                pending.append([n_steps, step, estimates, parts, {}, events])
+                write(step, estimates, particles(estimates), None, events_of(estimates))
                 n_steps += 1
-            first = pending[0][0] if pending else 0
-            for fname, kind, i, e in ready:
-                pending[i - first][4][(fname, kind)] = e
-            while pending and len(pending[0][4]) == len(kinds):
-                _, st, est, parts, smoothed, events = pending.popleft()
-                write(st, est, parts, smoothed, events)
-            if progress is not None and n_steps % 100 == 0 and step is not filtering.END:
-                progress(n_steps, total)
+                if progress is not None and n_steps % 100 == 0:
+                    progress(n_steps, total)
+        else:  # each step waits for its smoothed estimates
+            for step, estimates, ready in filtering.track_smoothed(runs, reader.steps(), step_measurement, smoothers):
+                if step is not filtering.END:
+                    if n_steps == 0:
+                        copy_preamble()
+                    pending.append([n_steps, step, estimates, particles(estimates), {}, events_of(estimates)])
+                    n_steps += 1
+                first = pending[0][0] if pending else 0
+                for fname, kind, i, e in ready:
+                    pending[i - first][4][(fname, kind)] = e
+                while pending and len(pending[0][4]) == len(kinds):
+                    _, st, est, parts, smoothed, events = pending.popleft()
+                    write(st, est, parts, smoothed, events)
+                if progress is not None and n_steps % 100 == 0 and step is not filtering.END:
+                    progress(n_steps, total)
         if n_steps == 0:
             copy_preamble()
         w.copy_raw(reader.trailer)

@@ -18,14 +18,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from mcap.exceptions import InvalidMagic
-from mcap.records import Channel, DataEnd, Footer, Message, Schema
+from mcap.records import Channel, DataEnd, Footer, Schema
 from mcap.stream_reader import CRCValidationError
 
 from ..errors import InputError
 from ..io import open_input
 from . import ros2
 from .reader import RawMessage
-from .records import Corrupt, ShortRead, StrictSource, TrailingData, records as mcap_records
+from .records import Corrupt, Msg, ShortRead, StrictSource, TrailingData, records as mcap_records
 from .segment import Recording, heading_from_rates, heading_from_yaw, odometry_distance
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -203,7 +203,7 @@ def _read_records(f, roles, factory, where):
         if rec is None:
             raise InputError(f"truncated bag: it ends after {n} messages without the MCAP footer (a recording "
                              "that was not closed; 'mcap recover' can rebuild a complete file)", where)
-        if isinstance(rec, Message):
+        if type(rec) is Msg:
             n += 1
             start_ns = rec.log_time if start_ns is None else min(start_ns, rec.log_time)
             ch = channels.get(rec.channel_id)

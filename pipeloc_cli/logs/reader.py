@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Iterator
 
 from mcap.exceptions import InvalidMagic, RecordLengthLimitExceeded
-from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Metadata, Schema
 from mcap.stream_reader import CRCValidationError
 
 from ..errors import InputError, TruncatedLogError
@@ -28,14 +28,17 @@ from ..io import open_input
 from ..network.mapfile import map_from_bytes, map_hash
 from ..network.model import HybridPose
 from . import schema as S
-from .records import RECORD_LIMIT, Corrupt, ShortRead, StrictSource, TrailingData, records
+from .records import RECORD_LIMIT, Corrupt, Msg, ShortRead, StrictSource, TrailingData, records
 
 MAX_CHANNELS = 10_000  # channels (topics) of one log
 MAX_MESSAGES_PER_STEP = 100_000  # messages of one step: a handful per filter in a pipeloc log
 
 
 def _finite(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    t = type(v)
+    if t is float:  # the common case first
+        return math.isfinite(v)
+    return isinstance(v, (int, float)) and t is not bool and math.isfinite(v)
 
 
 _MEAS_FIELDS = {
@@ -45,6 +48,7 @@ _MEAS_FIELDS = {
     "z": lambda v: v in ("node", "link"),
 }
 _POSE_FIELDS = {"gx": _finite, "gy": _finite, "theta": _finite}
+_JSON = json.JSONDecoder()
 
 
 @dataclass(frozen=True)
@@ -83,6 +87,7 @@ class Step:
     raw: list = field(default_factory=list)
     time_ns: int = 0  # the step's log_time
     leading: list = field(default_factory=list)  # on a recording's clock: messages logged since the step before
+    encoded: tuple = (None, None)  # the measurement's and the truth's messages as the log holds them (JSON bytes)
 
 
 _K_SKIP, _K_MEAS, _K_TRUTH, _K_EST, _K_RAW = range(5)
@@ -175,7 +180,7 @@ class LogReader:
             elif isinstance(rec, Attachment):
                 if rec.name in (S.TRUE_MAP_NAME, S.BELIEVED_MAP_NAME):
                     maps.setdefault(rec.name, rec.data)
-            elif isinstance(rec, (Schema, Channel, Message, Chunk, DataEnd, Footer)):
+            elif isinstance(rec, (Schema, Channel, Msg, Chunk, DataEnd, Footer)):
                 what = "pipeloc metadata" if meta is None else "map attachments"
                 raise InputError(f"not a pipeloc log (no {what} before the first message){hint}", self.path)
         self.metadata = meta
@@ -262,7 +267,7 @@ class LogReader:
         try:
             while True:
                 rec = self._next()
-                if isinstance(rec, Message):
+                if type(rec) is Msg:
                     ch = channels.get(rec.channel_id)
                     if ch is None:
                         raise InputError(f"corrupt log: message on unknown channel {rec.channel_id}", self.path)
@@ -308,6 +313,7 @@ class LogReader:
             raise InputError(f"corrupt log: step {cur.step} has more than {MAX_MESSAGES_PER_STEP} messages", self.path)
         if kind == _K_TRUTH:
             cur.truth = self._decode(rec, topic, cur.step, _POSE_FIELDS)
+            cur.encoded = (cur.encoded[0], rec.data)
         elif kind == _K_EST:
             cur.estimates[arg[1]] = self._decode(rec, topic, cur.step, _POSE_FIELDS)
             cur.raw.append(self._raw(arg[0], rec))
@@ -339,6 +345,7 @@ class LogReader:
             cur = self._cur = Step(t, time_ns=t * S.NS_PER_STEP)
         if kind == _K_MEAS:
             cur.measurement = self._decode(rec, topic, t, _MEAS_FIELDS)
+            cur.encoded = (rec.data, cur.encoded[1])
         else:
             self._add(cur, kind, topic, arg, rec)
         return done
@@ -362,7 +369,7 @@ class LogReader:
             if t != prev + 1:
                 follows = f"step {t} follows step {prev}" if prev else f"the first step is {t}"
                 raise InputError(f"step {prev + 1} is missing ({follows})", self.path)
-            self._cur = Step(t, measurement=doc, time_ns=T, leading=self._pending)
+            self._cur = Step(t, measurement=doc, time_ns=T, leading=self._pending, encoded=(rec.data, None))
             self._pending, self._last_ns, self._last_step_no = [], T, t
         elif cur is not None:  # at the step's own time
             self._add(cur, kind, topic, arg, rec)
@@ -399,14 +406,20 @@ class LogReader:
         return (_K_RAW, topic, chan)
 
     @staticmethod
-    def _raw(chan, rec: Message) -> RawMessage:
+    def _raw(chan, rec: Msg) -> RawMessage:
         topic, sname, senc, sdata, menc = chan
         return RawMessage(topic, sname, senc, sdata, menc, rec.log_time, rec.data)
 
-    def _decode(self, rec: Message, topic: str, t: int | None, fields: dict) -> dict:
+    def _decode(self, rec: Msg, topic: str, t: int | None, fields: dict) -> dict:
         """A message of step t (None: the step is the message's own ``step``), its key fields checked."""
         try:
-            doc = json.loads(rec.data)
+            text = rec.data.decode()  # UTF-8, which json.loads would guess among others
+            try:
+                doc, end = _JSON.raw_decode(text)
+            except ValueError:
+                end = -1
+            if end != len(text):  # whitespace around it (pipeloc writes none), or not JSON: json.loads's answer
+                doc = _JSON.decode(text)
         except (ValueError, RecursionError):  # JSONDecodeError and UnicodeDecodeError are ValueErrors
             raise InputError(f"step {t}: message on {topic} is not valid JSON", self.path) from None
         if t is None and isinstance(doc, dict):

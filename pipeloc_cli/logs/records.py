@@ -1,7 +1,9 @@
 """The MCAP records of a log (or a ROS 2 bag) in file order, every declared size checked before anything is allocated.
 
-mcap's :class:`~mcap.stream_reader.StreamReader` reads the top-level records;
-chunks are expanded here, not by it, because a chunk says how large it is
+mcap's :class:`~mcap.stream_reader.StreamReader` reads the top-level records
+(the bodies of message indexes skipped: a reader in file order has no use for
+them, and the library parses them field by field, two calls for every
+message of the log); chunks are expanded here, not by it, because a chunk says how large it is
 and a hostile one lies (a 150 KB "decompression bomb" that claims, or really
 holds, gigabytes of empty records):
 
@@ -19,7 +21,8 @@ holds, gigabytes of empty records):
   concatenated on one stream are refused, never read as the first alone.
 
 Every refusal is a :class:`Corrupt` (or :class:`ShortRead` for a source that
-ends early); :mod:`.reader` turns them into one-line errors.
+ends early); :mod:`.reader` turns them into one-line errors. Messages come as
+:class:`Msg`, the fields of mcap's Message at a quarter of its cost to make.
 """
 
 from __future__ import annotations
@@ -40,6 +43,30 @@ CHUNK_LIMIT = CHUNK_RECORD_LIMIT + 2**20  # a chunk's contents: pipeloc writes 5
 IN_MEMORY = 2**23  # chunks up to this size are decompressed whole; larger ones are streamed
 _PIECE = 2**20  # bytes read from the source, or decompressed, at a time
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
+
+
+class Msg:
+    """A message record (mcap's Message without the dataclass)."""
+
+    __slots__ = ("channel_id", "sequence", "log_time", "publish_time", "data")
+
+    def __init__(self, channel_id: int, sequence: int, log_time: int, publish_time: int, data: bytes):
+        self.channel_id, self.sequence, self.log_time, self.publish_time, self.data = (
+            channel_id, sequence, log_time, publish_time, data)
+
+
+class _TopLevel(StreamReader):
+    """StreamReader without parsing message indexes, and its messages as Msg."""
+
+    def _read_record(self, opcode: int, length: int):
+        if opcode == Opcode.MESSAGE_INDEX:
+            self._stream.read(length)  # its bytes still count in the data section's checksum
+            return None
+        rec = super()._read_record(opcode, length)
+        if type(rec) is Message:
+            return Msg(rec.channel_id, rec.sequence, rec.log_time, rec.publish_time, rec.data)
+        return rec
 
 
 class ShortRead(Exception):
@@ -91,7 +118,7 @@ class StrictSource:
 
 def records(source: StrictSource) -> Iterator:
     """Every record in file order, chunks expanded; TrailingData if bytes follow the closing magic."""
-    reader = StreamReader(source, emit_chunks=True, validate_crcs=True, record_size_limit=RECORD_LIMIT)
+    reader = _TopLevel(source, emit_chunks=True, validate_crcs=True, record_size_limit=RECORD_LIMIT)
     for rec in reader.records:
         if isinstance(rec, Chunk):
             yield from expand_chunk(rec)
@@ -179,14 +206,19 @@ def expand_chunk(chunk: Chunk) -> Iterator:
 def _in_memory(chunk: Chunk, data: bytes) -> Iterator:
     if chunk.uncompressed_crc:
         _check_crc(chunk, zlib.crc32(data))
+    data = bytes(data)
     view, pos, size = memoryview(data), 0, len(data)
+    head, message = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
     while pos < size:
         if size - pos < 9:
             raise Corrupt("a chunk ends inside a record")
-        opcode, length = data[pos], int.from_bytes(view[pos + 1 : pos + 9], "little")
+        opcode, length = head(data, pos)
         pos += 9
-        _check_length(opcode, length, size - pos)
-        yield _record(opcode, view[pos : pos + length])
+        if opcode == Opcode.MESSAGE and _MESSAGE_HEAD.size <= length <= min(size - pos, CHUNK_RECORD_LIMIT):
+            yield Msg(*message(data, pos), data[pos + _MESSAGE_HEAD.size : pos + length])  # the common case
+        else:
+            _check_length(opcode, length, size - pos)
+            yield _record(opcode, view[pos : pos + length])
         pos += length
 
 
@@ -208,9 +240,7 @@ def _record(opcode: int, body):
     if opcode == Opcode.MESSAGE:
         if len(body) < _MESSAGE_HEAD.size:
             raise Corrupt("a message record is too short")
-        channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(body)
-        return Message(channel_id=channel_id, sequence=sequence, log_time=log_time, publish_time=publish_time,
-                       data=bytes(body[_MESSAGE_HEAD.size :]))
+        return Msg(*_MESSAGE_HEAD.unpack_from(body), bytes(body[_MESSAGE_HEAD.size :]))
     stream = ReadDataStream(io.BytesIO(body))
     rec = Channel.read(stream) if opcode == Opcode.CHANNEL else Schema.read(stream)
     if stream.count > len(body):

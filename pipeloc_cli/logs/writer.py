@@ -61,32 +61,37 @@ class _Messages:
             self._stats = w._Writer__statistics
             self._chunk = w._Writer__chunk_builder
             self._finalize = w._Writer__maybe_finalize_chunk
-            ok = (self._chunk is not None and hasattr(self._chunk.record_writer, "_buffer")
-                  and isinstance(self._chunk.message_indices, dict) and hasattr(self._stats, "channel_message_counts"))
-        except AttributeError:
+            self._chunk_size = int(w._Writer__chunk_size)
+            ok = (isinstance(self._chunk.message_indices, dict) and hasattr(self._stats, "channel_message_counts")
+                  and self._chunk.count == self._chunk.record_writer._buffer.tell())
+        except (AttributeError, TypeError):
             ok = False
         self.fast = ok
 
     def add(self, cid: int, t: int, data: bytes, seq: int) -> None:
+        """add_message(channel_id=cid, log_time=t, publish_time=t, data=data, sequence=seq), for messages in
+        time order (LogWriter checks), so the start times are the first message's and the end times t."""
         if not self.fast:
             self._w.add_message(channel_id=cid, log_time=t, data=data, publish_time=t, sequence=seq)
             return
         st, cb = self._stats, self._chunk
-        st.message_start_time = t if st.message_count == 0 else min(t, st.message_start_time)
-        st.message_end_time = max(t, st.message_end_time)
+        buf = cb.record_writer._buffer  # a new one after each chunk
+        if st.message_count == 0:
+            st.message_start_time = t
+        st.message_end_time = t
         st.channel_message_counts[cid] += 1
         st.message_count += 1
-        cb.message_start_time = t if cb.num_messages == 0 else min(cb.message_start_time, t)
-        cb.message_end_time = max(cb.message_end_time, t)
-        buf = cb.record_writer._buffer
+        if cb.num_messages == 0:
+            cb.message_start_time = t
+        cb.message_end_time = t
         index = cb.message_indices.get(cid)
         if not index:
             index = cb.message_indices[cid] = _PackedIndex(channel_id=cid, records=[])
         index.records.append((t, buf.tell()))
         cb.num_messages += 1
-        buf.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(data), cid, seq, t, t))
-        buf.write(data)
-        self._finalize()
+        buf.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(data), cid, seq, t, t) + data)
+        if buf.tell() > self._chunk_size:  # the library's test, after every message
+            self._finalize()
 
 
 class _CountingSink:
@@ -175,6 +180,8 @@ class LogWriter:
                                    data=bytes(data))
         self._schemas: dict[tuple, int] = {}
         self._channels: dict[tuple, int] = {}
+        self._topics: dict[str, int] = {}  # the channel of each of pipeloc's own topics
+        self._estimate_topics: dict[str, tuple] = {}
         self._seq: dict[int, int] = {}
         self._last_time = 0
         self._last_step = 0
@@ -202,17 +209,22 @@ class LogWriter:
             raise ValueError(f"log_time {log_time} before {self._last_time}: messages must be written in time order")
         self._last_time = log_time
         if cid is None:
-            cid = self._channel(topic, S.topic_schema(topic))
+            cid = self._topics.get(topic)
+            if cid is None:
+                cid = self._topics[topic] = self._channel(topic, S.topic_schema(topic))
         seq = self._seq[cid]
         self._seq[cid] = seq + 1
         self._messages.add(cid, log_time, data, seq & 0xFFFFFFFF)
 
     # ------------------------------------------------------------- public
-    def write_step(self, measurement: dict, truth: dict | None = None, time_ns: int | None = None) -> None:
+    def write_step(self, measurement: dict, truth: dict | None = None, time_ns: int | None = None,
+                   encoded: tuple = (None, None)) -> None:
         """One time step: the measurement, and the ground truth (and its Foxglove pose) when known.
 
         ``time_ns`` is the step's time on a recording's clock (required
         there, increasing); on the step clock it is ``step * NS_PER_STEP``.
+        ``encoded``: the measurement's and the truth's messages as bytes, where
+        the caller has them (a log read, Step.encoded), written as they are.
         """
         t = int(measurement["step"])
         if t <= self._last_step:
@@ -229,11 +241,12 @@ class LogWriter:
                 raise ValueError(f"step {t} at {ns} ns: step times must increase from time_origin_ns")
         self._last_step, self._step_ns = t, ns
         stamp = ns if self._stamp else None
-        self._add(S.TOPIC_MEASUREMENT, ns, S.dumps(measurement).encode())
+        m_bytes, t_bytes = encoded
+        self._add(S.TOPIC_MEASUREMENT, ns, S.dumps(measurement).encode() if m_bytes is None else m_bytes)
         if truth is not None:
             if int(truth["step"]) != t:
                 raise ValueError(f"truth of step {truth['step']} written with measurement of step {t}")
-            self._add(S.TOPIC_TRUTH, ns, S.dumps(truth).encode())
+            self._add(S.TOPIC_TRUTH, ns, S.dumps(truth).encode() if t_bytes is None else t_bytes)
             pose = pose_in_frame_json(t, truth["gx"], truth["gy"], truth["theta"], stamp)
             self._add(S.TOPIC_TRUTH_POSE, ns, pose.encode())
 
@@ -258,8 +271,11 @@ class LogWriter:
         """write_estimate of the message already encoded (``text``, Estimate.to_json) with its global pose."""
         ns = self._time_of(step, "estimate")
         stamp = ns if self._stamp else None
-        self._add(S.estimate_topic(filter_name), ns, text.encode())
-        self._add(S.estimate_pose_topic(filter_name), ns, pose_in_frame_json(step, gx, gy, theta, stamp).encode())
+        topics = self._estimate_topics.get(filter_name)
+        if topics is None:  # the names checked once per filter
+            topics = self._estimate_topics[filter_name] = (S.estimate_topic(filter_name), S.estimate_pose_topic(filter_name))
+        self._add(topics[0], ns, text.encode())
+        self._add(topics[1], ns, pose_in_frame_json(step, gx, gy, theta, stamp).encode())
         if particles_xyt is not None:
             parts = poses_in_frame_json(step, particles_xyt, stamp)
             self._add(S.estimate_particles_topic(filter_name), ns, parts.encode())
