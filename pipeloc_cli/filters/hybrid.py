@@ -640,14 +640,14 @@ def _missed_nodes(passed, w_passed, w_stayed, prev, share, w_reg, w):
 
 
 @jit
-def _other_row(node, arr, u, deg, ptr):
-    """Incidence row of ``node`` chosen by the uniform ``u`` among those other than ``arr`` (itself at a dead
-    end; ``arr`` -1: among all)."""
-    k = deg[node]
+def _other_row(first, k, arr, u):
+    """Incidence row of a node of degree ``k`` whose rows begin at ``first``, chosen by the uniform ``u`` among
+    those other than ``arr`` (itself at a dead end; ``arr`` -1: among all). Scalars only: it is called per
+    particle, and array arguments cost more than its arithmetic (pipeloc_cli.jit)."""
     if arr >= 0 and k == 1:
         return arr
     skip = 1 if arr >= 0 else 0
-    row = ptr[node] + np.int64(u * (k - skip))
+    row = first + np.int64(u * (k - skip))
     if skip and row >= arr:
         row += 1
     return row
@@ -656,7 +656,7 @@ def _other_row(node, arr, u, deg, ptr):
 @jit
 def _other_rows(node, arr, u, deg, ptr, out):
     for i in range(len(node)):
-        out[i] = _other_row(node[i], arr[i], u[i], deg, ptr)
+        out[i] = _other_row(ptr[node[i]], deg[node[i]], arr[i], u[i])
 
 
 @jit
@@ -670,7 +670,8 @@ def _pass_nodes(j, u, idx, d, x, over, passed, arr_row, rows, slot, u_node, v_no
         l = idx[i]
         fwd = d[i] > 0
         a = slot[l, 1 if fwd else 0]  # incidence by which the particle arrives
-        row = _other_row(v_node[l] if fwd else u_node[l], a, u[q], deg, ptr)
+        node = v_node[l] if fwd else u_node[l]
+        row = _other_row(ptr[node], deg[node], a, u[q])
         nl = alink[row]
         start = aend[row] == 0
         rem = over[i]
