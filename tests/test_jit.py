@@ -118,3 +118,15 @@ def test_commands_that_run_no_filter_do_not_import_numba(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip() == "False"
+
+
+def test_the_demo_is_the_same_whichever_filter_a_job_compiles_first(tmp_path, monkeypatch):
+    """Each demo job runs its filters on a small map first, in an order of its own (a fresh install's
+    workers then compile different kernels at once): the logs it writes are the same bytes without it."""
+    from pipeloc_cli.flows import demo
+
+    warm = demo.run_demo(tmp_path / "warm", trajectories=2, steps=60, seed=3, workers=1)
+    monkeypatch.setattr(demo, "_compile_first", lambda ctx, j: None)
+    cold = demo.run_demo(tmp_path / "cold", trajectories=2, steps=60, seed=3, workers=1)
+    for a, b in zip(warm["estimates"], cold["estimates"]):
+        assert a.read_bytes() == b.read_bytes()

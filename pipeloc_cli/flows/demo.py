@@ -41,8 +41,41 @@ def _paths(out_dir: Path, j: int) -> tuple[Path, Path]:
     return out_dir / "logs" / name, out_dir / "estimates" / name
 
 
+def _compile_first(ctx: _Context, j: int) -> None:
+    """Run the filters for a few steps on a small map, job j's filter first, the others after.
+
+    The filters' compiled kernels (:mod:`pipeloc_cli.jit`) are cached on disk. On a fresh install
+    every worker would compile the same kernels at the same moment, each for itself; started on
+    different filters, the workers compile different kernels at once and load the rest from the cache
+    as the other worker writes them. Each filter has a generator of its own here: the demo's results
+    do not depend on this.
+    """
+    import numpy as np
+
+    from ..filters import run as filtering
+    from ..network.model import HybridMap
+    from ..scenario import filter_params
+    from .simulate import simulate_in_memory
+
+    if "warm" in ctx.cache:
+        return
+    ctx.cache["warm"] = True
+    # A 3 x 3 block grid of 40 m links with a dead end: junctions, corners and a turn back.
+    xy = [(40.0 * i, 40.0 * k) for k in range(3) for i in range(3)] + [(120.0, 0.0)]
+    links = [(a, a + 1) for a in range(9) if a % 3 < 2] + [(a, a + 3) for a in range(6)] + [(2, 9)]
+    hmap = HybridMap.from_parts(xy, [u for u, _ in links], [v for _, v in links])
+    start, meas, _ = simulate_in_memory(hmap, ctx.scenario, np.random.default_rng(j), 60)
+    names = ctx.spec.filters[j % len(ctx.spec.filters):] + ctx.spec.filters[: j % len(ctx.spec.filters)]
+    for name in names:
+        f = filtering.start(filtering.make(name, hmap, filter_params(ctx.scenario, name), np.random.default_rng(j)),
+                            "known", start)
+        for m in meas:
+            f.step(m)
+
+
 def _demo_job(ctx: _Context, j: int) -> Path:
     """Simulate trajectory j and localize it: one log with truth and estimates."""
+    _compile_first(ctx, j)
     raw, est = _paths(ctx.out_dir, j)
     with atomic_output(raw, force=True) as f:
         write_trajectory(f, ctx.world(), j)
