@@ -344,7 +344,7 @@ class ContinuousFilter:
         xy = np.column_stack([x, y])
         w = np.asarray(counts, dtype=np.float64)
         k = self._median(xy, w) if len(xy) > 1 else 0
-        dist = np.hypot(x - x[k], y - y[k])
+        dist = np.sqrt(np.square(x - x[k]) + np.square(y - y[k]))  # as the step's spread (_spread_near)
         order = np.argsort(dist)
         cw = np.cumsum(w[order])
         spread = float(dist[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(cw) - 1)])

@@ -175,7 +175,8 @@ class CandidateGrid:
         self._direct = len(self.cand) <= _DIRECT_MAX
         self._seg = np.ascontiguousarray(seg[self.cand] if self._direct else seg)
         self._frame = np.array([self.origin[0], self.origin[1], self._inv_cell])
-        self._one = np.empty((1, 2)), np.empty(1, dtype=np.int64), np.empty(1), np.empty(1)  # nearest_point's
+        self._one = (np.empty((1, 2)), np.empty(1, dtype=np.int64), np.empty(1), np.empty(1),
+                     np.empty(1, dtype=np.int64))  # nearest_point's buffers
 
     @staticmethod
     def _choose_cell(a, b, span, seg_len) -> float:
@@ -205,22 +206,22 @@ class CandidateGrid:
 
     def cell_of(self, xy):
         """Row of each point's cell in the candidate lists, -1 off the grid or in a far cell."""
-        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
-        out = np.empty(len(xy), dtype=np.int64)
-        _cell_rows(xy, self._frame, self._nx, self._ny, self._cellmap, out)
-        return out
+        return self._query(xy)[4]
 
     def nearest(self, xy):
         """(element, t along it, squared distance, number of points off the grid) of every point, exact.
 
         Points off the grid or in a far cell (cell_of < 0) get element -1 and squared distance -1.
         """
+        return self._query(xy)[:4]
+
+    def _query(self, xy):
         xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
         n = len(xy)
-        elem, t, d2 = np.empty(n, dtype=np.int64), np.empty(n), np.empty(n)
+        elem, t, d2, cell = np.empty(n, dtype=np.int64), np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
         n_off = _nearest(xy, self._frame, self._nx, self._ny, self._cellmap, self.ptr, self.cand, self._direct,
-                         self._seg, elem, t, d2)
-        return elem, t, d2, n_off
+                         self._seg, elem, t, d2, cell)
+        return elem, t, d2, n_off, cell
 
     def distance_sq(self, xy):
         """Squared distance to the nearest element, for points in near cells of the grid (cell_of >= 0)."""
@@ -231,36 +232,24 @@ class CandidateGrid:
 
     def nearest_point(self, x: float, y: float):
         """(element, t, distance) of one point inside the grid, or None outside, with little overhead."""
-        one, e, t, d2 = self._one
+        one, e, t, d2, cell = self._one
         one[0, 0], one[0, 1] = x, y
         if _nearest(one, self._frame, self._nx, self._ny, self._cellmap, self.ptr, self.cand, self._direct,
-                    self._seg, e, t, d2):
+                    self._seg, e, t, d2, cell):
             return None
         return int(e[0]), float(t[0]), math.sqrt(float(d2[0]))
 
 
-# The loops below are written out in full: a kernel called per point with array arguments costs more than the
-# point's arithmetic (numba counts references to the arrays at every call).
 @jit
-def _cell_rows(xy, frame, nx, ny, cellmap, out):
-    """Each point's row in the candidate lists (``frame``: origin x, y and 1 / cell), -1 off the grid."""
-    ox, oy, inv_cell = frame[0], frame[1], frame[2]
-    for i in range(len(xy)):
-        gx = (xy[i, 0] - ox) * inv_cell
-        gy = (xy[i, 1] - oy) * inv_cell
-        if 0.0 <= gx < nx and 0.0 <= gy < ny:
-            out[i] = cellmap[np.int64(gy) * nx + np.int64(gx)]  # truncation = floor inside the grid
-        else:
-            out[i] = -1
-
-
-@jit
-def _nearest(xy, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2):
-    """(element, t, squared distance) of each point's nearest candidate of its cell, (-1, 0, -1) off the grid;
+def _nearest(xy, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell):
+    """(element, t, squared distance) of each point's nearest candidate of its cell, (-1, 0, -1) off the grid,
+    and the cell's row in the lists (``frame``: origin x, y and 1 / cell; -1 off the grid or in a far cell);
     returns how many are off.
 
     The projection onto each segment, clipped to it (eq. 7); the first candidate reaching the minimum wins.
-    Plain multiplies and adds, no fused multiply-add: the same bits on every machine.
+    Plain multiplies and adds, no fused multiply-add: the same bits on every machine. One loop with the
+    lookup written in: a kernel called per point with array arguments costs more than the point's
+    arithmetic (numba counts references to the arrays at every call).
     """
     ox, oy, inv_cell = frame[0], frame[1], frame[2]
     n_off = 0
@@ -268,7 +257,9 @@ def _nearest(xy, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2):
         x, y = xy[i, 0], xy[i, 1]
         gx = (x - ox) * inv_cell
         gy = (y - oy) * inv_cell
+        # truncation = floor inside the grid
         c = cellmap[np.int64(gy) * nx + np.int64(gx)] if 0.0 <= gx < nx and 0.0 <= gy < ny else -1
+        cell[i] = c
         best, best_t, best_j = -1.0, 0.0, -1
         if c >= 0:
             for j in range(ptr[c], ptr[c + 1]):
