@@ -1,6 +1,5 @@
 """Confidence and its calibration in score; the lost detector, recovery and KLD sampling of the hybrid filter."""
 
-import dataclasses
 import json
 import math
 

@@ -1,6 +1,5 @@
 """The grid filter: the exact filter of the hybrid model (eq. 18-23) on cells of the network."""
 
-import dataclasses
 import math
 
 import numpy as np

@@ -46,11 +46,11 @@ def summarize_log(source) -> dict:
     filters: set[str] = set()
     events_seen: dict[str, int] = {}  # "filter.event" -> count
     first_step = last_step = None
-    first_ns = last_ns = None
+    last_ns = None
     for st in reader.steps():
         n += 1
         if first_step is None:
-            first_step, first_ns = st.step, st.time_ns
+            first_step = st.step
         last_step, last_ns = st.step, st.time_ns
         m = st.measurement
         odometry += float(m.get("dx", 0.0))
