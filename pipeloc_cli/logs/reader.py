@@ -78,6 +78,10 @@ class Step:
     ``time_ns`` is the step's log time; on a recording's clock, ``leading``
     holds the other messages logged after the step before and up to this
     step's time (a recording's own topics), to be written before the step.
+    ``encoded`` holds the measurement's and the truth's messages as the log
+    holds them, for a writer to copy through (``LogWriter.write_step``)
+    instead of encoding the dicts again; it does not follow changes made to
+    the dicts.
     """
 
     step: int
