@@ -402,7 +402,8 @@ def test_estimate_json_refuses_what_the_encoder_refuses(field, bad):
     (b"", False),
 ])
 def test_messages_are_read_as_json_loads_reads_them_and_copied_as_they_are(text, good, tmp_path):
-    """The reader takes what json.loads takes; localize copies the measurement through byte for byte."""
+    """The reader takes what json.loads takes of UTF-8 (the encoding of MCAP's json messages); localize copies
+    the measurement through byte for byte."""
     hmap = HybridMap.from_parts([[0.0, 0.0], [10.0, 0.0]], [0], [1])
     mb = map_to_bytes(hmap)
     buf = io.BytesIO()

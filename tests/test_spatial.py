@@ -185,3 +185,21 @@ def test_single_point_map_and_empty_queries():
     assert md.link(np.zeros((0, 2))).shape == (0,)
     assert md.node([[5.0, 0.0]])[0] == pytest.approx(5.0)
     assert md.link([[5.0, 2.0]])[0] == pytest.approx(2.0)
+
+
+def test_points_located_from_several_threads_at_once_are_located_right():
+    """locate_point's kernel drops the GIL: threads sharing a map's index each get their own point's answer."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(11)
+    ij = np.array([(i, j) for i in range(12) for j in range(12)], dtype=float) * 25.0
+    idx = {tuple(p): k for k, p in enumerate(ij.tolist())}
+    u = [idx[(a, b)] for (a, b) in idx if (a + 25.0, b) in idx]
+    v = [idx[(a + 25.0, b)] for (a, b) in idx if (a + 25.0, b) in idx]
+    hmap = HybridMap.from_parts(ij, u, v)
+    md = MapDistance(hmap)
+    pts = rng.uniform(0, 275, (4, 2000, 2))
+    expected = [[md.locate_point(float(x), float(y)) for x, y in p] for p in pts]
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(lambda p: [md.locate_point(float(x), float(y)) for x, y in p], pts))
+    assert got == expected

@@ -51,6 +51,7 @@ from every centroid may get a wrong zeta) and slower than the grid.
 from __future__ import annotations
 
 import math
+import threading
 import weakref
 
 import numpy as np
@@ -175,8 +176,7 @@ class CandidateGrid:
         self._direct = len(self.cand) <= _DIRECT_MAX
         self._seg = np.ascontiguousarray(seg[self.cand] if self._direct else seg)
         self._frame = np.array([self.origin[0], self.origin[1], self._inv_cell])
-        self._one = (np.empty((1, 2)), np.empty(1, dtype=np.int64), np.empty(1), np.empty(1),
-                     np.empty(1, dtype=np.int64))  # nearest_point's buffers
+        self._local = threading.local()  # nearest_point's buffers, one set per thread (the kernel drops the GIL)
 
     @staticmethod
     def _choose_cell(a, b, span, seg_len) -> float:
@@ -232,7 +232,11 @@ class CandidateGrid:
 
     def nearest_point(self, x: float, y: float):
         """(element, t, distance) of one point inside the grid, or None outside, with little overhead."""
-        one, e, t, d2, cell = self._one
+        bufs = getattr(self._local, "bufs", None)
+        if bufs is None:
+            bufs = self._local.bufs = (np.empty((1, 2)), np.empty(1, dtype=np.int64), np.empty(1), np.empty(1),
+                                       np.empty(1, dtype=np.int64))
+        one, e, t, d2, cell = bufs
         one[0, 0], one[0, 1] = x, y
         if _nearest(one, self._frame, self._nx, self._ny, self._cellmap, self.ptr, self.cand, self._direct,
                     self._seg, e, t, d2, cell):
