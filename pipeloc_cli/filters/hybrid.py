@@ -66,7 +66,7 @@ import numpy as np
 
 from .. import noise
 from ..jit import jit, pairwise_sum
-from ..network.model import HybridMap, HybridPose, wrap_angle
+from ..network.model import TWO_PI, HybridMap, HybridPose
 from ..values import Flag, Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within
 from .groups import dense_unique, group_sum, ragged_arange
@@ -319,25 +319,16 @@ class HybridFilter:
         if turn is None:
             return np.ones(len(arr_row)), self._other_link(self._row_node[arr_row], arr_row)
         rows_u, inv = dense_unique(arr_row)
-        n = self._row_node[rows_u]
-        deg = self._deg[n]
         K = max(self._maxdeg, 1)
-        cols = np.arange(K)
-        rows = self._ptr[n][:, None] + cols
-        valid = (cols < deg[:, None]) & ((rows != rows_u[:, None]) | (deg[:, None] == 1))
-        rows = np.where(valid, rows, 0)
-        theta_pred = self._hout[rows_u] + np.pi + turn  # eq. 22: arrival heading + measured turn
-        delta = wrap_angle(self._hout[rows] - theta_pred[:, None])
-        lik = np.where(valid, np.exp(-0.5 * np.square(delta / self.turn_kernel_std(turn))), 0.0)
-        tot = lik.sum(axis=1)
-        alpha = tot / valid.sum(axis=1)
-        # Draw a column with probability lik / tot (uniform among valid where all underflow).
-        pick = np.where(tot[:, None] > 0, lik, valid.astype(float))
-        cum = np.cumsum(pick, axis=1)
-        cum /= cum[:, -1:]
+        rows, valid = np.empty((len(rows_u), K), dtype=np.int64), np.empty((len(rows_u), K), dtype=np.bool_)
+        arg = np.empty((len(rows_u), K))
+        _turn_exponents(rows_u, float(turn), self.turn_kernel_std(turn), self._row_node, self._deg, self._ptr,
+                        self._hout, rows, valid, arg)
+        lik = np.exp(arg)  # numpy's exp, outside the kernels (pipeloc_cli.jit)
         u = self.rng.random(len(arr_row))
-        col = np.minimum((cum[inv] <= u[:, None]).sum(axis=1), K - 1)
-        return alpha[inv], rows[inv, col]
+        alpha, leave = np.empty(len(arr_row)), np.empty(len(arr_row), dtype=np.int64)
+        _turn_draws(lik, valid, rows, inv, u, alpha, leave)
+        return alpha, leave
 
     # -------------------------------------------------------------------- step
     def step(self, m: Measurement) -> Estimate:
@@ -657,6 +648,60 @@ def _other_row(first, k, arr, u):
 def _other_rows(node, arr, u, deg, ptr, out):
     for i in range(len(node)):
         out[i] = _other_row(ptr[node[i]], deg[node[i]], arr[i], u[i])
+
+
+@jit
+def _turn_exponents(rows_u, turn, rho, row_node, deg, ptr, hout, rows, valid, arg):
+    """Eq. 22-23 for each arrival row: its node's other rows (``valid``; itself at a dead end) and the
+    exponent ``-0.5 (delta / rho)^2`` of the kernel of leaving by each, delta the wrapped difference
+    between the row's heading and the arrival heading plus the measured turn (eq. 22)."""
+    K = rows.shape[1]
+    for r in range(len(rows_u)):
+        arr = rows_u[r]
+        n = row_node[arr]
+        k = deg[n]
+        theta_pred = hout[arr] + np.pi + turn
+        for c in range(K):
+            row = ptr[n] + c
+            ok = c < k and (row != arr or k == 1)
+            valid[r, c] = ok
+            rows[r, c] = row if ok else 0
+            delta = ((hout[rows[r, c]] - theta_pred) + np.pi) % TWO_PI - np.pi  # wrap_angle
+            q = delta / rho
+            arg[r, c] = -0.5 * (q * q)
+
+
+@jit
+def _turn_draws(lik, valid, rows, inv, u, alpha, leave):
+    """Each arrival's eq. 23 weight, the kernel's mean over the valid exits (D11), and the exit drawn by the
+    uniform ``u`` in proportion to the kernel (uniform among the valid ones where every kernel underflows)."""
+    n_u, K = lik.shape
+    cum = np.empty((n_u, K))
+    mean = np.empty(n_u)
+    for r in range(n_u):
+        n_valid = 0
+        for c in range(K):
+            if not valid[r, c]:
+                lik[r, c] = 0.0
+            else:
+                n_valid += 1
+        tot = pairwise_sum(lik[r])
+        mean[r] = tot / n_valid
+        run = 0.0
+        for c in range(K):
+            run += (lik[r, c] if tot > 0 else (1.0 if valid[r, c] else 0.0))
+            cum[r, c] = run
+        last = cum[r, K - 1]
+        for c in range(K):
+            cum[r, c] /= last
+    for i in range(len(inv)):
+        r = inv[i]
+        c = 0
+        for k in range(K):
+            c += cum[r, k] <= u[i]
+        c = min(c, K - 1)
+        alpha[i] = mean[r]
+        leave[i] = rows[r, c]
 
 
 @jit
