@@ -48,3 +48,28 @@ def test_counting_by_sort_and_by_table_agree(keys):
         groups._COUNT_SORT_MAX = saved
     for u, v in zip(a, b):
         assert u.dtype == v.dtype and np.array_equal(u, v)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(keys_st, st.sampled_from([np.int64, np.int32]))
+def test_dense_unique_is_numpys_unique_with_inverse(keys, dtype):
+    """On both of its paths (a table over a small span, a sort over a wide one), dtypes kept."""
+    from pipeloc_cli.filters.groups import dense_unique
+
+    k = np.array(keys, dtype=np.int64)
+    if dtype is np.int32:
+        k = (k % 2**31).astype(np.int32)
+    u, inv = dense_unique(k)
+    eu, einv = np.unique(k, return_inverse=True)
+    assert u.dtype == eu.dtype
+    np.testing.assert_array_equal(u, eu)
+    np.testing.assert_array_equal(inv, einv)
+
+
+@settings(max_examples=100, deadline=None, derandomize=True)
+@given(st.lists(st.integers(0, 12), max_size=50))
+def test_ragged_arange_counts_up_within_each_group(counts):
+    from pipeloc_cli.filters.groups import ragged_arange
+
+    got = ragged_arange(np.array(counts, dtype=np.int64))
+    assert got.tolist() == [j for c in counts for j in range(c)]

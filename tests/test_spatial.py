@@ -203,3 +203,25 @@ def test_points_located_from_several_threads_at_once_are_located_right():
     with ThreadPoolExecutor(4) as pool:
         got = list(pool.map(lambda p: [md.locate_point(float(x), float(y)) for x, y in p], pts))
     assert got == expected
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(maps_and_points(), st.integers(0, 2**31))
+def test_pose_at_is_eq_2_of_to_global_bit_for_bit(case, seed):
+    """The scalar fast path for one pose gives to_global's numbers: at every node for every direction index
+    (invalid ones give heading 0) bit for bit, and along links in both directions within rounding (its
+    reversed heading adds 2 pi where to_global adds pi twice)."""
+    hmap = case[0]
+    rng = np.random.default_rng(seed)
+    for n in range(hmap.n_nodes):
+        deg = int(hmap.degree[n])
+        for d in range(-deg - 1, deg + 2):
+            g = hmap.to_global(np.array([True]), np.array([n]), np.array([0.0]), np.array([d]))[0]
+            assert hmap.pose_at(True, n, 0.0, d) == tuple(g)
+    link = rng.integers(0, hmap.n_links, 30)
+    x = rng.random(30) * hmap.link_length[link]
+    x[:3] = 0.0, hmap.link_length[link[1]], hmap.link_length[link[2]] * 2  # the ends, and beyond (clipped)
+    d = rng.choice([-1, 1], 30)
+    g = hmap.to_global(np.zeros(30, dtype=bool), link, x, d)
+    for i in range(30):
+        np.testing.assert_allclose(hmap.pose_at(False, link[i], x[i], d[i]), g[i], rtol=1e-15, atol=1e-12)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..jit import jit, stable_order
+
 _DENSE_FACTOR = 16  # a table over 16 keys per particle costs about what sorting them does
 _DENSE_MIN = 1024  # below this a table is cheaper than any sort's overhead
 _COUNT_SORT_MAX = 1024  # up to this many keys, counting by sort beats the table (measured, docs/benchmarks.md)
@@ -16,9 +18,21 @@ _COUNT_SORT_MAX = 1024  # up to this many keys, counting by sort beats the table
 
 def ragged_arange(counts: np.ndarray) -> np.ndarray:
     """[0..c0-1, 0..c1-1, ...] for counts c."""
-    total = int(counts.sum())
-    starts = np.repeat(np.cumsum(counts) - counts, counts)
-    return np.arange(total) - starts
+    return _ragged_arange(np.ascontiguousarray(counts, dtype=np.int64))
+
+
+@jit
+def _ragged_arange(counts):
+    total = 0
+    for c in counts:
+        total += c
+    out = np.empty(total, dtype=np.int64)
+    k = 0
+    for c in counts:
+        for j in range(c):
+            out[k] = j
+            k += 1
+    return out
 
 
 def _key_span(keys: np.ndarray):
@@ -30,25 +44,66 @@ def _key_span(keys: np.ndarray):
     """
     if len(keys) == 0:
         return None
-    lo, hi = int(keys.min()), int(keys.max())
+    lo, hi = _min_max(np.ascontiguousarray(keys))
     if hi - lo < _DENSE_FACTOR * len(keys) + _DENSE_MIN:
-        return lo, hi - lo + 1
+        return int(lo), int(hi - lo + 1)
     return None
 
 
+@jit
+def _min_max(keys):
+    lo, hi = keys[0], keys[0]
+    for k in keys:
+        lo, hi = min(lo, k), max(hi, k)
+    return lo, hi
+
+
 def dense_unique(keys: np.ndarray):
-    """(sorted distinct keys, inverse): by a mark table when the key span is small, else by sorting."""
-    span = _key_span(keys)
-    if span is None:
+    """(sorted distinct keys, inverse), as numpy.unique(keys, return_inverse=True): by a mark table when the
+    key span is small, else by sorting."""
+    keys = np.asarray(keys)
+    if len(keys) == 0 or keys.dtype.kind not in "iu":
         return np.unique(keys, return_inverse=True)
-    lo, width = span
-    k = keys - lo if lo else keys
-    mark = np.zeros(width, dtype=bool)
-    mark[k] = True
-    u = mark.nonzero()[0]
-    pos = np.empty(width, dtype=np.int64)
-    pos[u] = np.arange(len(u))
-    return u + lo, pos[k]
+    u, inv = _dense_unique(np.ascontiguousarray(keys, dtype=np.int64), _DENSE_FACTOR, _DENSE_MIN)
+    return u.astype(keys.dtype, copy=False), inv
+
+
+@jit
+def _dense_unique(keys, factor, minimum):
+    n = len(keys)
+    lo, hi = _min_max(keys)
+    inv = np.empty(n, dtype=np.int64)
+    if hi - lo < factor * n + minimum:
+        width = hi - lo + 1
+        pos = np.full(width, -1, dtype=np.int64)
+        for k in keys:
+            pos[k - lo] = 0
+        m = 0
+        for j in range(width):
+            if pos[j] == 0:
+                pos[j] = m
+                m += 1
+        u = np.empty(m, dtype=np.int64)
+        for j in range(width):
+            if pos[j] >= 0:
+                u[pos[j]] = j + lo
+        for i in range(n):
+            inv[i] = pos[keys[i] - lo]
+        return u, inv
+    order = stable_order(keys)
+    m = 0
+    for q in range(n):
+        if q == 0 or keys[order[q]] != keys[order[q - 1]]:
+            m += 1
+    u = np.empty(m, dtype=np.int64)
+    r = -1
+    for q in range(n):
+        i = order[q]
+        if q == 0 or keys[i] != keys[order[q - 1]]:
+            r += 1
+            u[r] = keys[i]
+        inv[i] = r
+    return u, inv
 
 
 def group_sum(keys: np.ndarray, weights):

@@ -363,9 +363,16 @@ class HybridMap:
     def pose_at(self, is_node: bool, index: int, x: float, d: int) -> tuple[float, float, float]:
         """Eq. 2 for one pose, in Python scalars: the fast path for a single estimate."""
         index = int(index)
-        if is_node:
-            gx, gy = self.node_xy[index]
-            return float(gx), float(gy), float(self.node_heading(np.array([index]), np.array([int(d)]))[0])
+        if is_node:  # node_heading's operations, on scalars
+            L = self.lists
+            d = int(d)
+            first, k = L.adj_ptr[index], abs(d)
+            h = 0.0
+            if 1 <= k <= L.adj_ptr[index + 1] - first:
+                h = L.adj_heading_out[first + k - 1]
+                if d < 0:  # arriving by incidence k is travelling opposite to leaving by it
+                    h = (h + np.pi + np.pi) % TWO_PI - np.pi  # wrap_angle(h + pi)
+            return L.node_x[index], L.node_y[index], h
         ptr, length_l, poly_l, gs, gx, gy, hd = self._scalar_tables
         a, b = ptr[index], ptr[index + 1]
         length, poly = length_l[index], poly_l[index]
