@@ -51,9 +51,11 @@ def test_counting_by_sort_and_by_table_agree(keys):
 
 
 @settings(max_examples=200, deadline=None, derandomize=True)
-@given(keys_st, st.sampled_from([np.int64, np.int32]))
+@given(st.one_of(keys_st, st.lists(st.integers(0, 3000), min_size=257, max_size=1500)),
+       st.sampled_from([np.int64, np.int32]))
 def test_dense_unique_is_numpys_unique_with_inverse(keys, dtype):
-    """On both of its paths (a table over a small span, a sort over a wide one), dtypes kept."""
+    """On each of its paths (a compiled table for few keys, numpy's for more, a sort over a wide span), dtypes
+    kept."""
     from pipeloc_cli.filters.groups import dense_unique
 
     k = np.array(keys, dtype=np.int64)

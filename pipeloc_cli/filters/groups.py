@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..jit import jit, stable_order
+from ..jit import jit
 
 _DENSE_FACTOR = 16  # a table over 16 keys per particle costs about what sorting them does
 _DENSE_MIN = 1024  # below this a table is cheaper than any sort's overhead
 _COUNT_SORT_MAX = 1024  # up to this many keys, counting by sort beats the table (measured, docs/benchmarks.md)
+_SMALL = 256  # dense_unique of up to this many keys in a compiled table (one call, not ten)
 
 
 def ragged_arange(counts: np.ndarray) -> np.ndarray:
@@ -60,49 +61,44 @@ def _min_max(keys):
 
 def dense_unique(keys: np.ndarray):
     """(sorted distinct keys, inverse), as numpy.unique(keys, return_inverse=True): by a mark table when the
-    key span is small, else by sorting."""
+    key span is small, else by sorting.
+
+    A few hundred keys (a detection's arrivals) go through a compiled table in one call; more (the grid
+    filter's cells) through numpy's, whose passes over a wide table are vectorized."""
     keys = np.asarray(keys)
-    if len(keys) == 0 or keys.dtype.kind not in "iu":
+    span = _key_span(keys) if keys.dtype.kind in "iu" else None
+    if span is None:
         return np.unique(keys, return_inverse=True)
-    u, inv = _dense_unique(np.ascontiguousarray(keys, dtype=np.int64), _DENSE_FACTOR, _DENSE_MIN)
-    return u.astype(keys.dtype, copy=False), inv
+    lo, width = span
+    if len(keys) <= _SMALL:
+        u, inv = _table_unique(np.ascontiguousarray(keys, dtype=np.int64), lo, width)
+        return u.astype(keys.dtype, copy=False), inv
+    k = keys - lo if lo else keys
+    mark = np.zeros(width, dtype=bool)
+    mark[k] = True
+    u = mark.nonzero()[0]
+    pos = np.empty(width, dtype=np.int64)
+    pos[u] = np.arange(len(u))
+    return (u + lo).astype(keys.dtype, copy=False), pos[k]
 
 
 @jit
-def _dense_unique(keys, factor, minimum):
-    n = len(keys)
-    lo, hi = _min_max(keys)
-    inv = np.empty(n, dtype=np.int64)
-    if hi - lo < factor * n + minimum:
-        width = hi - lo + 1
-        pos = np.full(width, -1, dtype=np.int64)
-        for k in keys:
-            pos[k - lo] = 0
-        m = 0
-        for j in range(width):
-            if pos[j] == 0:
-                pos[j] = m
-                m += 1
-        u = np.empty(m, dtype=np.int64)
-        for j in range(width):
-            if pos[j] >= 0:
-                u[pos[j]] = j + lo
-        for i in range(n):
-            inv[i] = pos[keys[i] - lo]
-        return u, inv
-    order = stable_order(keys)
+def _table_unique(keys, lo, width):
+    pos = np.full(width, -1, dtype=np.int64)
+    for k in keys:
+        pos[k - lo] = 0
     m = 0
-    for q in range(n):
-        if q == 0 or keys[order[q]] != keys[order[q - 1]]:
+    for j in range(width):
+        if pos[j] == 0:
+            pos[j] = m
             m += 1
     u = np.empty(m, dtype=np.int64)
-    r = -1
-    for q in range(n):
-        i = order[q]
-        if q == 0 or keys[i] != keys[order[q - 1]]:
-            r += 1
-            u[r] = keys[i]
-        inv[i] = r
+    for j in range(width):
+        if pos[j] >= 0:
+            u[pos[j]] = j + lo
+    inv = np.empty(len(keys), dtype=np.int64)
+    for i in range(len(keys)):
+        inv[i] = pos[keys[i] - lo]
     return u, inv
 
 
