@@ -33,7 +33,7 @@ import numba
 t1 = time.perf_counter()
 import numpy as np
 from pipeloc_cli.jit import pairwise_sum
-from pipeloc_cli.filters import mode, hybrid, median, resampling
+from pipeloc_cli.filters import mode, hybridstep, median, resampling
 t2 = time.perf_counter()
 out = {"import_numba_s": t1 - t0, "import_pipeloc_s": t2 - t1}
 rng = np.random.default_rng(0)
@@ -48,7 +48,7 @@ calls = {
     "mode._cells": lambda: mode._cells(nodes, idx, x, True, tab, x, tab, n, np.empty(n, dtype=np.int64)),
     "mode.cell_mode (counts)": lambda: mode.cell_mode(cell, x, d, None, flags, tab, tab, tab, n + 1, 1),
     "mode.cell_mode (weights, wide)": lambda: mode.cell_mode(cell * 100, x, d, w, flags, tab, tab, tab, 100 * n + 1, 1),
-    "hybrid._advance": lambda: hybrid._advance(x.copy(), 1.0, 5.0, x.copy(), d, idx, x, np.empty(n),
+    "hybridstep.advance": lambda: hybridstep.advance(x.copy(), 1.0, 5.0, x.copy(), d, idx, x, np.empty(n),
                                                np.empty(n, dtype=np.int64)),
     "resampling.stratified_systematic": lambda: resampling.stratified_systematic(w / w.sum(), n, rng),
     "mode._spread": lambda: mode._spread(nodes, idx, x, True, tab, x, tab, n, xy, 0.0, 0.0, 25.0),

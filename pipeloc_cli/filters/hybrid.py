@@ -65,11 +65,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import noise
-from ..jit import jit, pairwise_sum
-from ..network.model import TWO_PI, HybridMap, HybridPose
+from ..network.model import HybridMap, HybridPose
 from ..values import Flag, Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within
 from .groups import dense_unique, group_sum, ragged_arange
+from . import hybridstep
 from .mode import _NO_WEIGHTS, mode_cells
 from .recovery import LostDetector, informed_nodes
 from .resampling import ess, resample
@@ -242,7 +242,7 @@ class HybridFilter:
         ``arr_row`` -1 means no arrival: any incidence, uniformly.
         """
         out = np.empty(len(node), dtype=np.int64)
-        _other_rows(node, arr_row, self.rng.random(len(node)), self._deg, self._ptr, out)
+        hybridstep.other_rows(node, arr_row, self.rng.random(len(node)), self._deg, self._ptr, out)
         return out
 
     def _leave_nodes(self) -> None:
@@ -283,7 +283,7 @@ class HybridFilter:
         x, idx, d = self.x, self.idx, self.d
         over = np.empty(M)
         j = np.empty(M, dtype=np.int64)  # the particles beyond the end ahead, in order
-        n_over = _advance(u, scale, dx, x, d, idx, self._L, over, j)
+        n_over = hybridstep.advance(u, scale, dx, x, d, idx, self._L, over, j)
         if n_over == 0:
             return None, None
         j = j[:n_over]
@@ -294,8 +294,8 @@ class HybridFilter:
                 break
             # Into another link at the node ahead, uniformly (eq. 19's transition); those still beyond its far
             # end pass the next node too.
-            k = _pass_nodes(j, self.rng.random(len(j)), idx, d, x, over, passed, arr_row, rows, self._slot, self._u,
-                            self._v, self._deg, self._ptr, self._alink, self._aend, self._L)
+            k = hybridstep.pass_nodes(j, self.rng.random(len(j)), idx, d, x, over, passed, arr_row, rows, self._slot,
+                                      self._u, self._v, self._deg, self._ptr, self._alink, self._aend, self._L)
             j = j[:k]
         else:  # pragma: no cover - only a cycle of zero-length links gets here
             x[j] = np.clip(x[j], 0.0, self._L[idx[j]])
@@ -322,12 +322,12 @@ class HybridFilter:
         K = max(self._maxdeg, 1)
         rows, valid = np.empty((len(rows_u), K), dtype=np.int64), np.empty((len(rows_u), K), dtype=np.bool_)
         arg = np.empty((len(rows_u), K))
-        _turn_exponents(rows_u, float(turn), self.turn_kernel_std(turn), self._row_node, self._deg, self._ptr,
+        hybridstep.turn_exponents(rows_u, float(turn), self.turn_kernel_std(turn), self._row_node, self._deg, self._ptr,
                         self._hout, rows, valid, arg)
         lik = np.exp(arg)  # numpy's exp, outside the kernels (pipeloc_cli.jit)
         u = self.rng.random(len(arr_row))
         alpha, leave = np.empty(len(arr_row)), np.empty(len(arr_row), dtype=np.int64)
-        _turn_draws(lik, valid, rows, inv, u, alpha, leave)
+        hybridstep.turn_draws(lik, valid, rows, inv, u, alpha, leave)
         return alpha, leave
 
     # -------------------------------------------------------------------- step
@@ -366,7 +366,7 @@ class HybridFilter:
         else:
             # Eq. 21: a particle that passed a node the robot did not detect disagrees.
             w_reg, w = np.empty(M), np.empty(M)
-            mean_w = _missed_nodes(passed, self.beta_n + self.epsilon_alpha, 1.0 - self.beta_n,
+            mean_w = hybridstep.missed_nodes(passed, self.beta_n + self.epsilon_alpha, 1.0 - self.beta_n,
                                    _NO_WEIGHTS if self.w is None else self.w, 1.0 / M, w_reg, w)
             self.last_w_reg = w_reg
             prop = None
@@ -599,139 +599,6 @@ class HybridFilter:
         """Global poses (x, y, theta) of the particles, or of a strided subsample of at most n."""
         s = self._subsample(n) if n else slice(None)
         return self.map.to_global(self.is_node[s], self.idx[s], self.x[s], self.d[s])
-
-
-@jit
-def _advance(u, scale, dx, x, d, idx, L, over, beyond):
-    """Eq. 18's move ``s = max(dx + scale u, 0)`` (D5: no turning round in a pipe) along each particle's
-    direction; ``over`` gets the distance beyond the end ahead, ``beyond`` the particles with some. Returns
-    how many there are."""
-    n_over = 0
-    for i in range(len(x)):
-        s = u[i] * scale + dx
-        if s < 0.0:
-            s = 0.0
-        x[i] += s * d[i]
-        o = d[i] * x[i] - (L[idx[i]] if d[i] > 0 else 0.0)
-        over[i] = o
-        if o > 0:
-            beyond[n_over] = i
-            n_over += 1
-    return n_over
-
-
-@jit
-def _missed_nodes(passed, w_passed, w_stayed, prev, share, w_reg, w):
-    """Eq. 21 without a detection: ``w_reg`` is w_passed for a particle past a node, w_stayed otherwise; ``w``
-    that times the particle's share (``prev``, or ``share`` each when empty). Returns sum(w), as numpy's."""
-    for i in range(len(passed)):
-        w_reg[i] = w_passed if passed[i] > 0 else w_stayed
-        w[i] = w_reg[i] * (prev[i] if len(prev) else share)
-    return pairwise_sum(w)
-
-
-@jit
-def _other_row(first, k, arr, u):
-    """Incidence row of a node of degree ``k`` whose rows begin at ``first``, chosen by the uniform ``u`` among
-    those other than ``arr`` (itself at a dead end; ``arr`` -1: among all). Scalars only: it is called per
-    particle, and array arguments cost more than its arithmetic (pipeloc_cli.jit)."""
-    if arr >= 0 and k == 1:
-        return arr
-    skip = 1 if arr >= 0 else 0
-    row = first + np.int64(u * (k - skip))
-    if skip and row >= arr:
-        row += 1
-    return row
-
-
-@jit
-def _other_rows(node, arr, u, deg, ptr, out):
-    for i in range(len(node)):
-        out[i] = _other_row(ptr[node[i]], deg[node[i]], arr[i], u[i])
-
-
-@jit
-def _turn_exponents(rows_u, turn, rho, row_node, deg, ptr, hout, rows, valid, arg):
-    """Eq. 22-23 for each arrival row: its node's other rows (``valid``; itself at a dead end) and the
-    exponent ``-0.5 (delta / rho)^2`` of the kernel of leaving by each, delta the wrapped difference
-    between the row's heading and the arrival heading plus the measured turn (eq. 22)."""
-    K = rows.shape[1]
-    for r in range(len(rows_u)):
-        arr = rows_u[r]
-        n = row_node[arr]
-        k = deg[n]
-        theta_pred = hout[arr] + np.pi + turn
-        for c in range(K):
-            row = ptr[n] + c
-            ok = c < k and (row != arr or k == 1)
-            valid[r, c] = ok
-            rows[r, c] = row if ok else 0
-            delta = ((hout[rows[r, c]] - theta_pred) + np.pi) % TWO_PI - np.pi  # wrap_angle
-            q = delta / rho
-            arg[r, c] = -0.5 * (q * q)
-
-
-@jit
-def _turn_draws(lik, valid, rows, inv, u, alpha, leave):
-    """Each arrival's eq. 23 weight, the kernel's mean over the valid exits (D11), and the exit drawn by the
-    uniform ``u`` in proportion to the kernel (uniform among the valid ones where every kernel underflows)."""
-    n_u, K = lik.shape
-    cum = np.empty((n_u, K))
-    mean = np.empty(n_u)
-    for r in range(n_u):
-        n_valid = 0
-        for c in range(K):
-            if not valid[r, c]:
-                lik[r, c] = 0.0
-            else:
-                n_valid += 1
-        tot = pairwise_sum(lik[r])
-        mean[r] = tot / n_valid
-        run = 0.0
-        for c in range(K):
-            run += (lik[r, c] if tot > 0 else (1.0 if valid[r, c] else 0.0))
-            cum[r, c] = run
-        last = cum[r, K - 1]
-        for c in range(K):
-            cum[r, c] /= last
-    for i in range(len(inv)):
-        r = inv[i]
-        c = 0
-        for k in range(K):
-            c += cum[r, k] <= u[i]
-        c = min(c, K - 1)
-        alpha[i] = mean[r]
-        leave[i] = rows[r, c]
-
-
-@jit
-def _pass_nodes(j, u, idx, d, x, over, passed, arr_row, rows, slot, u_node, v_node, deg, ptr, alink, aend, L):
-    """Particles ``j`` beyond the end ahead take another link at that node (by the uniforms ``u``) and carry
-    the rest of their move into it; ``j`` is compacted in place to those beyond its far end too, and their
-    number returned. ``arr_row`` gets each one's arrival incidence when ``rows``."""
-    k = 0
-    for q in range(len(j)):
-        i = j[q]
-        l = idx[i]
-        fwd = d[i] > 0
-        a = slot[l, 1 if fwd else 0]  # incidence by which the particle arrives
-        node = v_node[l] if fwd else u_node[l]
-        row = _other_row(ptr[node], deg[node], a, u[q])
-        nl = alink[row]
-        start = aend[row] == 0
-        rem = over[i]
-        idx[i] = nl
-        d[i] = 1 if start else -1
-        x[i] = rem if start else L[nl] - rem
-        passed[i] += 1
-        if rows:
-            arr_row[i] = a
-        o = rem - L[nl]  # what remains beyond the new link's far end
-        over[i] = o
-        if o > 0:
-            j[k] = i
-            k += 1
-    return k
 
 
 def _kld_size(k: np.ndarray, epsilon: float, delta: float) -> np.ndarray:
