@@ -177,3 +177,24 @@ def test_output_with_a_trailing_slash_is_a_directory(log, tmp_path):
     assert (out / log.name).is_file()
     r = cli("simulate", "--map", TINY, "--steps", 5, "-o", f"{tmp_path / 'new'}/")
     assert r.exit_code == 2 and "directory" in r.output and not (tmp_path / "new").exists()
+
+
+def test_localize_copies_each_steps_measurement_and_truth_as_the_log_holds_them(log, tmp_path):
+    """Another writer's JSON (spaces, its own key order) comes out of localize byte for byte, with the same
+    estimates as the canonical log's."""
+    import json
+
+    other = tmp_path / "other.mcap"
+    r = open_log(log)
+    with open(other, "wb") as f, LogWriter(f, r.metadata, r.true_map_bytes, r.believed_map_bytes) as w:
+        for s in r.steps():
+            enc = tuple(json.dumps(dict(reversed(list(d.items()))), indent=1).encode() for d in (s.measurement, s.truth))
+            w.write_step(s.measurement, s.truth, encoded=enc)
+    for src in (log, other):
+        with open(src, "rb") as f, open(tmp_path / f"{src.stem}.est.mcap", "wb") as out:
+            localize_log(f, out, LocalizeSpec(filters=("hybrid",)))
+    src_steps = list(open_log(other).steps())
+    out_steps = list(open_log(tmp_path / "other.est.mcap").steps())
+    assert [s.encoded for s in out_steps] == [s.encoded for s in src_steps]
+    assert b" " in out_steps[0].encoded[0] and b" " in out_steps[0].encoded[1]
+    assert estimates(tmp_path / "other.est.mcap") == estimates(tmp_path / "run.est.mcap")
