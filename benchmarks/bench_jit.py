@@ -34,6 +34,7 @@ t1 = time.perf_counter()
 import numpy as np
 from pipeloc_cli.jit import pairwise_sum
 from pipeloc_cli.filters import mode, hybridstep, median, resampling
+from pipeloc_cli import draws
 t2 = time.perf_counter()
 out = {"import_numba_s": t1 - t0, "import_pipeloc_s": t2 - t1}
 rng = np.random.default_rng(0)
@@ -42,16 +43,17 @@ x, w = rng.random(n), rng.random(n)
 idx = np.zeros(n, dtype=np.int64); d = np.ones(n, dtype=np.int64); nodes = np.zeros(n, dtype=np.bool_)
 cell = np.arange(n, dtype=np.int64)
 tab = np.arange(100 * n + 2, dtype=np.int64); flags = np.ones(100 * n + 2, dtype=np.bool_)
-xy = rng.random((n, 2)); u = np.array([[1.0, 0.0], [0.0, 1.0]])
+xy = rng.random((n, 2)); u = np.array([[1.0, 0.0], [0.0, 1.0]]); gen = draws.handle(rng)
 calls = {
     "pairwise_sum": lambda: pairwise_sum(x),
     "mode._cells": lambda: mode._cells(nodes, idx, x, True, tab, x, tab, n, np.empty(n, dtype=np.int64)),
     "mode.cell_mode (counts)": lambda: mode.cell_mode(cell, x, d, None, flags, tab, tab, tab, n + 1, 1),
     "mode.cell_mode (weights, wide)": lambda: mode.cell_mode(cell * 100, x, d, w, flags, tab, tab, tab, 100 * n + 1, 1),
-    "hybridstep.advance": lambda: hybridstep.advance(x.copy(), 1.0, 5.0, x.copy(), d, idx, x, np.empty(n),
+    "hybridstep.advance": lambda: hybridstep.advance(gen, x.copy(), 1.0, 5.0, x.copy(), d, idx, x, np.empty(n),
                                                np.empty(n, dtype=np.int64)),
+    "draws.fill_normal": lambda: draws.fill_normal(gen, np.empty(n)),
     "resampling.stratified_systematic": lambda: resampling.stratified_systematic(w / w.sum(), n, rng),
-    "mode._spread": lambda: mode._spread(nodes, idx, x, True, tab, x, tab, n, xy, 0.0, 0.0, 25.0),
+    "mode._spread": lambda: mode._spread(nodes, idx, x, True, tab, x, tab, n, x, x, 0.0, 0.0, 25.0),
     "mode._pose_mode": lambda: mode._pose_mode(nodes, idx, x, d, mode._NO_WEIGHTS, False, True, tab, x, tab, n,
                                                flags, tab, 1),
     "median.median_particle": lambda: median.median_particle(xy, w),

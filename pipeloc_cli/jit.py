@@ -37,7 +37,14 @@ from __future__ import annotations
 import numpy as np
 
 
-class _Kernel:
+class Lazy:
+    """A name kernels call that becomes numba's when the first of them is compiled (:meth:`compiled`)."""
+
+    def compiled(self):  # pragma: no cover - every subclass has its own
+        raise NotImplementedError
+
+
+class _Kernel(Lazy):
     """A kernel compiled with numba on first use: commands that run no filter (simulate, score, plot, ...)
     import neither numba nor LLVM (0.3 s and 56 MB a process).
 
@@ -56,7 +63,7 @@ class _Kernel:
 
             g = self.fn.__globals__
             for name in self.fn.__code__.co_names:  # the kernels it calls must be numba's before it is typed
-                if isinstance(g.get(name), _Kernel):
+                if isinstance(g.get(name), Lazy):
                     g[name] = g[name].compiled()
             try:
                 self.dispatcher = numba.njit(cache=True, nogil=True)(self.fn)
@@ -75,6 +82,21 @@ def jit(fn):
     compiled at first use; where there is nowhere to cache (a read-only install without a writable home)
     compiled in every process, rather than failing."""
     return _Kernel(fn)
+
+
+def pack(tables, dtype) -> np.ndarray:
+    """The 1-D tables in one array, for one kernel argument instead of many (numba unboxes each array argument
+    at every call, a tenth of a microsecond): a header of k + 1 offsets for k tables, then the tables in
+    turn, each converted to ``dtype``. :func:`part` reads table i back as a view."""
+    sizes = [len(t) for t in tables]
+    off = np.cumsum([len(tables) + 1] + sizes)
+    return np.concatenate([off.astype(dtype)] + [np.asarray(t).astype(dtype) for t in tables])
+
+
+@jit
+def part(packed, i):
+    """Table ``i`` of a :func:`pack`: a view."""
+    return packed[np.int64(packed[i]) : np.int64(packed[i + 1])]
 
 
 @jit

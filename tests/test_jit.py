@@ -94,6 +94,10 @@ def test_compiled_kernels_load_from_their_cache(tmp_path):
         assert pairwise_sum(a) == a.sum()
         xy = np.random.default_rng(1).normal(size=(300, 2))
         print(median_particle(xy))
+        from pipeloc_cli import draws  # a kernel calling the bit generator's C functions loads too
+        out = np.empty(100)
+        draws.fill_normal(draws.handle(np.random.default_rng(5)), out)
+        assert np.array_equal(out, np.random.default_rng(5).standard_normal(100))
     """)
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
     runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True) for _ in range(2)]

@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 from pipeloc_cli.network import candidates as spatial
 from pipeloc_cli.network.candidates import CandidateGrid, MapDistance, nearest_link_distance, nearest_node_distance
 from pipeloc_cli.network.model import HybridMap
+from pipeloc_cli.filters.mode import _pose_on as _compiled_pose_on
 
 
 def brute_segments(p, a, b):
@@ -210,14 +211,16 @@ def test_points_located_from_several_threads_at_once_are_located_right():
 def test_pose_at_is_eq_2_of_to_global_bit_for_bit(case, seed):
     """The scalar fast path for one pose gives to_global's numbers: at every node for every direction index
     (invalid ones give heading 0) bit for bit, and along links in both directions within rounding (its
-    reversed heading adds 2 pi where to_global adds pi twice)."""
+    reversed heading adds 2 pi where to_global adds pi twice). The same code compiled on the map's arrays
+    (the hybrid filter's estimate kernel) gives pose_at's numbers bit for bit."""
     hmap = case[0]
     rng = np.random.default_rng(seed)
+    tables = hmap.pose_tables()
     for n in range(hmap.n_nodes):
         deg = int(hmap.degree[n])
         for d in range(-deg - 1, deg + 2):
             g = hmap.to_global(np.array([True]), np.array([n]), np.array([0.0]), np.array([d]))[0]
-            assert hmap.pose_at(True, n, 0.0, d) == tuple(g)
+            assert hmap.pose_at(True, n, 0.0, d) == tuple(g) == _compiled_pose_on(*tables, True, n, 0.0, d)
     link = rng.integers(0, hmap.n_links, 30)
     x = rng.random(30) * hmap.link_length[link]
     x[:3] = 0.0, hmap.link_length[link[1]], hmap.link_length[link[2]] * 2  # the ends, and beyond (clipped)
@@ -225,3 +228,5 @@ def test_pose_at_is_eq_2_of_to_global_bit_for_bit(case, seed):
     g = hmap.to_global(np.zeros(30, dtype=bool), link, x, d)
     for i in range(30):
         np.testing.assert_allclose(hmap.pose_at(False, link[i], x[i], d[i]), g[i], rtol=1e-15, atol=1e-12)
+        assert hmap.pose_at(False, link[i], x[i], d[i]) == _compiled_pose_on(*tables, False, int(link[i]),
+                                                                             float(x[i]), int(d[i]))

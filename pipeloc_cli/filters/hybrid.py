@@ -64,13 +64,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import noise
+from .. import draws, noise
 from ..network.model import HybridMap, HybridPose
 from ..values import Flag, Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within
 from .groups import dense_unique, group_sum, ragged_arange
 from . import hybridstep
-from .mode import _NO_WEIGHTS, mode_cells
+from .mode import _NO_WEIGHTS, PoseSpread, mode_cells
 from .recovery import LostDetector, informed_nodes
 from .resampling import ess, resample
 
@@ -151,6 +151,7 @@ class HybridFilter:
         self.map = hmap
         self.params = p
         self.rng = rng
+        self._gen = draws.Handles()  # the kernels' handle on self.rng (pipeloc_cli.draws)
         self.n_particles = M = int(p.particles)
         self.sigma_psi = float(p.sigma_psi)
         self.sigma_n = float(p.sigma_n)
@@ -201,11 +202,15 @@ class HybridFilter:
         self._aend = m.adj_end
         self._hout = m.adj_heading_out
         self._maxdeg = int(self._deg.max()) if m.n_nodes else 0
+        self._net = hybridstep.pack_net(m)
+        self._passed = self._arr_row = _NO_ROWS
         # Node of each incidence row, and the row's index k (1-based) at its node.
         self._row_node = np.repeat(np.arange(m.n_nodes), self._deg)
         self._row_k = np.arange(len(self._alink)) - self._ptr[self._row_node] + 1
         self._cells_of = mode_cells(m, self.cell_length)  # cells of the mode estimate (D13)
         self._fine = mode_cells(m, 1.0)  # 1 m cells: the particles' positions for the confidence, to half a metre
+        self._pose_spread = PoseSpread(m, self._cells_of, self._fine)
+        self._spread_rows = (0, _NO_ROWS)  # (M, the <= 1024 particles the spread reads; empty: all of them)
         self.radius = float(p.radius)
         self._link_p = self._L / self._L.sum() if self._L.sum() > 0 else np.full(m.n_links, 1.0 / m.n_links)
 
@@ -274,31 +279,18 @@ class HybridFilter:
         (None, None) when no particle reached the end of its link. With
         ``rows`` False the rows are None: only a node detection reads them.
         """
-        M = self.n_particles
         if self.drift:  # eq. 4 per particle; the bias of a full step, scaled to this step's odometry
-            self.b = noise.drift_step(self.b, self.k_psi, self.u_psi, self.rng.random(M))
+            self.b = noise.drift_step(self.b, self.k_psi, self.u_psi, self.rng.random(self.n_particles))
             u, scale = self.b, dx / self.step_dx
-        else:  # eq. 18
-            u, scale = self.rng.standard_normal(M), noise.std(self.sigma_psi, abs(dx), self.std_reading)
-        x, idx, d = self.x, self.idx, self.d
-        over = np.empty(M)
-        j = np.empty(M, dtype=np.int64)  # the particles beyond the end ahead, in order
-        n_over = hybridstep.advance(u, scale, dx, x, d, idx, self._L, over, j)
-        if n_over == 0:
+        else:  # eq. 18, its standard normals drawn in the kernel
+            u, scale = _NO_WEIGHTS, noise.std(self.sigma_psi, abs(dx), self.std_reading)
+        M = self.n_particles
+        if len(self._passed) != M:
+            self._passed, self._arr_row = np.empty(M, dtype=np.int64), np.empty(M, dtype=np.int64)
+        passed, arr_row = self._passed, self._arr_row  # scratch: read only within the step
+        if hybridstep.predict(self._gen.of(self.rng), u, scale, dx, self.x, self.d, self.idx, rows, self._net, self._L,
+                              passed, arr_row, _MAX_PASSES) == 0:
             return None, None
-        j = j[:n_over]
-        passed = np.zeros(M, dtype=np.int64)
-        arr_row = _filled(M, -1, np.int64) if rows else _NO_ROWS
-        for _ in range(_MAX_PASSES):
-            if len(j) == 0:
-                break
-            # Into another link at the node ahead, uniformly (eq. 19's transition); those still beyond its far
-            # end pass the next node too.
-            k = hybridstep.pass_nodes(j, self.rng.random(len(j)), idx, d, x, over, passed, arr_row, rows, self._slot,
-                                      self._u, self._v, self._deg, self._ptr, self._alink, self._aend, self._L)
-            j = j[:k]
-        else:  # pragma: no cover - only a cycle of zero-length links gets here
-            x[j] = np.clip(x[j], 0.0, self._L[idx[j]])
         return passed, (arr_row if rows else None)
 
     def turn_kernel_std(self, turn: float) -> float:
@@ -363,11 +355,13 @@ class HybridFilter:
             # Equal shares multiply as the scalar 1/M: the same products as by an array of it, without building one.
             w = w_reg * (1.0 / M) if self.w is None else w_reg * self.w
             mean_w = float(w.sum())  # the predicted particles' weighted mean weight: P(z_t | z_1..t-1) but for the turn's scale
+            normalised = False
         else:
             # Eq. 21: a particle that passed a node the robot did not detect disagrees.
             w_reg, w = np.empty(M), np.empty(M)
             mean_w = hybridstep.missed_nodes(passed, self.beta_n + self.epsilon_alpha, 1.0 - self.beta_n,
-                                   _NO_WEIGHTS if self.w is None else self.w, 1.0 / M, w_reg, w)
+                                             _NO_WEIGHTS if self.w is None else self.w, 1.0 / M, w_reg, w)
+            normalised = True  # w is w / mean_w, where that is finite and positive
             self.last_w_reg = w_reg
             prop = None
         ll = self._log_likelihood(mean_w, turn if z_node else None)
@@ -382,12 +376,12 @@ class HybridFilter:
             if self.track_parents:
                 parents = np.concatenate([parents, p_parent])
         tot = mean_w if prop is None else w.sum()
-        if not np.isfinite(tot) or tot <= 0:
+        if not math.isfinite(tot) or tot <= 0:
             # Every hypothesis was ruled out: keep them all, equally weighted.
             self.n_recoveries += 1
             W = np.full(len(w), 1.0 / len(w))
         else:
-            W = w / tot
+            W = w if normalised else w / tot
         inject = self._watch(mean_w, m)
         if prop is None and self.resample_ess and ess(W) >= self.ess_threshold * M and inject == 0.0:
             self.w = W  # enough effective particles: carry the weights, no resampling
@@ -402,6 +396,13 @@ class HybridFilter:
             self._inject(inject, turn)
         return self._estimate_step(ll)
 
+    def _sub(self, m: int) -> np.ndarray:
+        """_strided(m, 1024) as indices, empty for all; kept while M is."""
+        if self._spread_rows[0] != m:
+            s = _strided(m, 1024)
+            self._spread_rows = (m, _NO_ROWS if isinstance(s, slice) else s)
+        return self._spread_rows[1]
+
     def _estimate_step(self, ll: float) -> Estimate:
         # The likelihood goes into the one Estimate built: dataclasses.replace on a frozen record costs as
         # much as a numpy pass over 100 particles.
@@ -412,7 +413,7 @@ class HybridFilter:
     def _draw(self, W, idx, is_node) -> np.ndarray:
         """Ancestors of the next population: M of them, or as many as KLD sampling needs (Fox, 2003)."""
         if not self.kld:
-            return resample(self.resampling, W, self.n_particles, self.rng)
+            return resample(self.resampling, W, self.n_particles, self.rng, self._gen.of(self.rng))
         top = int(self.params.particles_max)
         a = self.rng.permutation(resample(self.resampling, W, top, self.rng))  # random order: every prefix a sample
         bins = np.where(is_node[a], -1 - idx[a], idx[a])  # one bin per link and per node
@@ -428,8 +429,10 @@ class HybridFilter:
 
     def _take(self, state, a, z_node) -> None:
         is_node, idx, x, d, b = state
-        self.is_node = is_node[a] if (z_node or self._any_node) else np.zeros(len(a), dtype=bool)
-        self.idx, self.x, self.d = idx[a], x[a], d[a]
+        n = len(a)
+        self.is_node, self.idx, self.x, self.d = (np.empty(n, dtype=bool), np.empty(n, dtype=np.int64), np.empty(n),
+                                                  np.empty(n, dtype=np.int64))
+        hybridstep.take(a, is_node, idx, x, d, bool(z_node or self._any_node), self.is_node, self.idx, self.x, self.d)
         if self.drift:
             self.b = b[a]
         elif len(self.b) != len(a):
@@ -566,14 +569,14 @@ class HybridFilter:
         is_node, idx, x, d = particles
         mc, fc = self._cells_of, self._fine
         w = None if counts is None else np.asarray(counts, dtype=np.float64)
-        est = mc.pose_mode(is_node, idx, x, d, w, any_node)
-        est = est + self.map.pose_at(*est)
         # Spread and confidence: the (weighted) median distance of (at most 1024) particles to the estimate and
         # their share within the radius, each particle at the centre of its 1 m cell.
-        s = _strided(len(idx), 1024)
         if w is None:
-            spread, confidence = fc.spread(is_node[s], idx[s], x[s], any_node, est[4], est[5], self.radius)
-            return Estimate(*est, spread=spread, confidence=confidence, log_likelihood=log_likelihood)
+            return Estimate(*self._pose_spread(is_node, idx, x, d, bool(any_node), self._sub(len(idx)), self.radius),
+                            log_likelihood=log_likelihood)
+        est = mc.pose_mode(is_node, idx, x, d, w, any_node)
+        est = est + self.map.pose_at(*est)
+        s = _strided(len(idx), 1024)
         c1 = fc.cells(is_node[s], idx[s], x[s], any_node)
         dist = np.hypot(fc.cx[c1] - est[4], fc.cy[c1] - est[5])
         ws = w[s]

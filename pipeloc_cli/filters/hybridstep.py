@@ -2,25 +2,69 @@
 nodes (eq. 19's transition), eq. 21's weights without a detection and eq. 22-23's turn kernel.
 
 Each loop does numpy's operations in numpy's order, so the filter's seeded numbers are the numpy
-code's; ``exp`` and the random numbers stay in numpy, in :mod:`.hybrid`, which calls these.
+code's; ``exp`` stays in numpy, in :mod:`.hybrid`, which calls these. The random numbers are the
+filter's generator's, drawn here (:mod:`pipeloc_cli.draws`) in the order the numpy code drew them.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..jit import jit, pairwise_sum
+from ..draws import normal, uniform
+from ..jit import jit, pack, pairwise_sum, part
 from ..network.model import TWO_PI
 
 
+# The map's integer tables a step reads, packed in this order into one array (pipeloc_cli.jit.pack): the
+# incidence of each link at its start and end node (link_end_slot, flattened), each link's end nodes, and the
+# CSR adjacency's degree, row pointer, link and end of each row.
+NET = ("slot", "u", "v", "deg", "ptr", "alink", "aend")
+
+
+def pack_net(hmap) -> np.ndarray:
+    return pack([hmap.link_end_slot.ravel(), hmap.link_u, hmap.link_v, hmap.degree, hmap.adj_ptr, hmap.adj_link,
+                 hmap.adj_end], np.int64)
+
+
 @jit
-def advance(u, scale, dx, x, d, idx, L, over, beyond):
+def predict(gen, u, scale, dx, x, d, idx, rows, net, L, passed, arr_row, max_passes):
+    """Eq. 18 and the passage through nodes, in place: returns how many particles reached a node. Where some
+    did, ``passed`` gets the nodes each particle passed and ``arr_row`` (with ``rows``) the row of its last
+    arrival (-1: none); both are left as they were where none did.
+
+    ``u``: each particle's eq. 4 drift, or empty for eq. 18's standard normals, drawn here as
+    ``rng.standard_normal(M)`` would; then each pass draws its uniforms as ``rng.random(len(j))``."""
+    M = len(x)
+    over = np.empty(M)
+    j = np.empty(M, dtype=np.int64)
+    n = advance(gen, u, scale, dx, x, d, idx, L, over, j)
+    n_first = n
+    if n == 0:
+        return 0
+    passed[:] = 0
+    if rows:
+        arr_row[:] = -1
+    for _ in range(max_passes):
+        if n == 0:
+            break
+        # Into another link at the node ahead, uniformly (eq. 19's transition); those still beyond its far
+        # end pass the next node too.
+        n = pass_nodes(gen, j[:n], idx, d, x, over, passed, arr_row, rows, net, L)
+    for q in range(n):  # only a cycle of zero-length links gets here
+        i = j[q]
+        x[i] = min(max(x[i], 0.0), L[idx[i]])
+    return n_first
+
+
+@jit
+def advance(gen, u, scale, dx, x, d, idx, L, over, beyond):
     """Eq. 18's move ``s = max(dx + scale u, 0)`` (D5: no turning round in a pipe) along each particle's
     direction; ``over`` gets the distance beyond the end ahead, ``beyond`` the particles with some. Returns
-    how many there are."""
+    how many there are. ``u`` empty: standard normals drawn from ``gen``."""
     n_over = 0
+    draw = len(u) == 0
     for i in range(len(x)):
-        s = u[i] * scale + dx
+        s = (normal(gen) if draw else u[i]) * scale + dx
         if s < 0.0:
             s = 0.0
         x[i] += s * d[i]
@@ -35,11 +79,16 @@ def advance(u, scale, dx, x, d, idx, L, over, beyond):
 @jit
 def missed_nodes(passed, w_passed, w_stayed, prev, share, w_reg, w):
     """Eq. 21 without a detection: ``w_reg`` is w_passed for a particle past a node, w_stayed otherwise; ``w``
-    that times the particle's share (``prev``, or ``share`` each when empty). Returns sum(w), as numpy's."""
+    that times the particle's share (``prev``, or ``share`` each when empty). Returns sum(w), as numpy's,
+    and divides ``w`` by it (``w / sum``) where it is finite and positive."""
     for i in range(len(passed)):
         w_reg[i] = w_passed if passed[i] > 0 else w_stayed
         w[i] = w_reg[i] * (prev[i] if len(prev) else share)
-    return pairwise_sum(w)
+    tot = pairwise_sum(w)
+    if 0.0 < tot < np.inf:
+        for i in range(len(w)):
+            w[i] /= tot
+    return tot
 
 
 @jit
@@ -117,16 +166,22 @@ def turn_draws(lik, valid, rows, inv, u, alpha, leave):
 
 
 @jit
-def pass_nodes(j, u, idx, d, x, over, passed, arr_row, rows, slot, u_node, v_node, deg, ptr, alink, aend, L):
-    """Particles ``j`` beyond the end ahead take another link at that node (by the uniforms ``u``) and carry
-    the rest of their move into it; ``j`` is compacted in place to those beyond its far end too, and their
-    number returned. ``arr_row`` gets each one's arrival incidence when ``rows``."""
+def pass_nodes(gen, j, idx, d, x, over, passed, arr_row, rows, net, L):
+    """Particles ``j`` beyond the end ahead take another link at that node (by uniforms drawn in order, as
+    ``rng.random(len(j))``) and carry the rest of their move into it; ``j`` is compacted in place to those
+    beyond its far end too, and their number returned. ``arr_row`` gets each one's arrival incidence when
+    ``rows``. ``net``: :func:`pack_net`."""
+    slot, u_node, v_node, deg = part(net, 0), part(net, 1), part(net, 2), part(net, 3)
+    ptr, alink, aend = part(net, 4), part(net, 5), part(net, 6)
+    u = np.empty(len(j))
+    for q in range(len(j)):
+        u[q] = uniform(gen)
     k = 0
     for q in range(len(j)):
         i = j[q]
         l = idx[i]
         fwd = d[i] > 0
-        a = slot[l, 1 if fwd else 0]  # incidence by which the particle arrives
+        a = slot[2 * l + (1 if fwd else 0)]  # incidence by which the particle arrives
         node = v_node[l] if fwd else u_node[l]
         row = _other_row(ptr[node], deg[node], a, u[q])
         nl = alink[row]
@@ -144,3 +199,14 @@ def pass_nodes(j, u, idx, d, x, over, passed, arr_row, rows, slot, u_node, v_nod
             j[k] = i
             k += 1
     return k
+
+
+@jit
+def take(a, is_node, idx, x, d, node_too, n_is, n_idx, n_x, n_d):
+    """The particles ``a`` (resampling's survivors) gathered into ``n_is``, ``n_idx``, ``n_x``, ``n_d``;
+    ``n_is`` all False unless ``node_too``. (Arrays made by numpy and passed in cost half of arrays a kernel
+    makes and returns.)"""
+    for k in range(len(a)):
+        i = a[k]
+        n_is[k] = is_node[i] if node_too else False
+        n_idx[k], n_x[k], n_d[k] = idx[i], x[i], d[i]

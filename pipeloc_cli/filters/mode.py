@@ -18,8 +18,8 @@ import weakref
 
 import numpy as np
 
-from ..jit import jit, kth_smallest, pairwise_sum, stable_order
-from ..network.model import HybridMap
+from ..jit import jit, kth_smallest, pack, pairwise_sum, part, stable_order
+from ..network.model import HybridMap, pose_on
 from .groups import _DENSE_FACTOR, _DENSE_MIN
 
 _NO_WEIGHTS = np.empty(0)
@@ -47,7 +47,6 @@ class ModeCells:
         cxy, _ = hmap.point_on_link(self.link, (ci + 0.5) * self.h[self.link])
         cell_xy = np.concatenate([cxy.reshape(-1, 2), hmap.node_xy])
         self.cx, self.cy = cell_xy[:, 0].copy(), cell_xy[:, 1].copy()
-        self.cxy = np.ascontiguousarray(cell_xy, dtype=np.float64)  # both coordinates in one gather
         self._maxdeg = int(hmap.degree.max()) if hmap.n_nodes else 0
 
     def cells(self, is_node, idx, x, any_node: bool = True) -> np.ndarray:
@@ -64,8 +63,8 @@ class ModeCells:
 
     def spread(self, is_node, idx, x, any_node: bool, ex: float, ey: float, radius: float) -> tuple:
         """(median distance, share within ``radius``) of the poses, each at its cell's centre, to (ex, ey)."""
-        return _spread(is_node, idx, x, bool(any_node), self.off, self.inv_h, self.last, self.n_link_cells, self.cxy,
-                       ex, ey, radius)
+        return _spread(is_node, idx, x, bool(any_node), self.off, self.inv_h, self.last, self.n_link_cells, self.cx,
+                       self.cy, ex, ey, radius)
 
     def mode(self, cell, x, d, weights=None) -> tuple:
         """(is_node, index, x, d) of the mode of poses in ``cell`` with distances ``x``, directions ``d``."""
@@ -99,14 +98,14 @@ def _pose_mode(is_node, idx, x, d, w, weighted, any_node, off, inv_h, last, n_li
 
 
 @jit
-def _spread(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, cxy, ex, ey, radius):
+def _spread(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, cx, cy, ex, ey, radius):
     n = len(idx)
     cell = np.empty(n, dtype=np.int64)
     _cells(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, cell)
     dist = np.empty(n)
     near = 0
     for i in range(n):
-        dist[i] = math.hypot(cxy[cell[i], 0] - ex, cxy[cell[i], 1] - ey)
+        dist[i] = math.hypot(cx[cell[i]] - ex, cy[cell[i]] - ey)
         near += dist[i] <= radius
     return kth_smallest(dist, n // 2), near / n
 
@@ -248,6 +247,48 @@ def _mode(cell, x, d, w, weighted, has_next, cell_link, off, last, n_link_cells,
         xm = pairwise_sum(xs[:k]) / k
         dd = 1 if dsum >= 0 else -1
     return False, link, xm, np.int64(dd)
+
+
+class PoseSpread:
+    """The hybrid filter's whole estimate of equally weighted particles in one kernel call: the mode (cells of
+    ``mode``), its global pose (eq. 2, :func:`pose_on`) and the particles' spread and share within a radius
+    about it, each particle at the centre of its ``fine`` cell. The tables of the three go packed
+    (:func:`pipeloc_cli.jit.pack`): one call of the separate kernels and ``pose_at`` costs three."""
+
+    def __init__(self, hmap: HybridMap, mode: ModeCells, fine: ModeCells):
+        self.ints = pack([mode.off, mode.last, mode.has_next, mode.link, fine.off, fine.last, hmap.geom_ptr,
+                          hmap.adj_ptr], np.int64)
+        pt = hmap.pose_tables()
+        self.floats = pack([mode.inv_h, fine.inv_h, fine.cx, fine.cy, pt[1], pt[2], pt[3], pt[4], pt[5], pt[6],
+                            pt[8], pt[9], pt[10]], np.float64)
+        self.sizes = np.array([mode.n_link_cells, fine.n_link_cells, mode._maxdeg], dtype=np.int64)
+
+    def __call__(self, is_node, idx, x, d, any_node: bool, sub, radius: float) -> tuple:
+        """(is_node, index, x, d, gx, gy, theta, spread, share within ``radius``); the spread of the particles
+        ``sub`` (empty: all)."""
+        return _pose_spread(is_node, idx, x, d, any_node, sub, self.ints, self.floats, self.sizes, radius)
+
+
+_pose_on = jit(pose_on)  # the map's own eq. 2, compiled
+
+
+@jit
+def _pose_spread(is_node, idx, x, d, any_node, sub, ints, floats, sizes, radius):
+    m_off, m_last, m_next, m_link = part(ints, 0), part(ints, 1), part(ints, 2), part(ints, 3)
+    f_off, f_last, geom_ptr, adj_ptr = part(ints, 4), part(ints, 5), part(ints, 6), part(ints, 7)
+    m_inv_h, f_inv_h, f_cx, f_cy = part(floats, 0), part(floats, 1), part(floats, 2), part(floats, 3)
+    est = _pose_mode(is_node, idx, x, d, _NO_WEIGHTS, False, any_node, m_off, m_inv_h, m_last, sizes[0], m_next,
+                     m_link, sizes[2])
+    gx, gy, h = _pose_on(geom_ptr, part(floats, 4), part(floats, 5), part(floats, 6), part(floats, 7),
+                        part(floats, 8), part(floats, 9), adj_ptr, part(floats, 10), part(floats, 11),
+                        part(floats, 12), est[0], est[1], est[2], est[3])
+    if len(sub):
+        spread, share = _spread(is_node[sub], idx[sub], x[sub], any_node, f_off, f_inv_h, f_last, sizes[1], f_cx,
+                                f_cy, gx, gy, radius)
+    else:
+        spread, share = _spread(is_node, idx, x, any_node, f_off, f_inv_h, f_last, sizes[1], f_cx, f_cy, gx, gy,
+                                radius)
+    return est[0], est[1], est[2], est[3], gx, gy, h, spread, share
 
 
 _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import draws
+from ..draws import fill_uniform
 from ..jit import jit, pairwise_sum
 
 
@@ -88,20 +90,38 @@ def systematic(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
     return _inverse_cdf((np.arange(M) + rng.random()) / M, W)
 
 
-def stratified_systematic(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
-    """Deterministic floor(M W) copies, then stratified draws on the residual weights."""
+def stratified_systematic(W: np.ndarray, M: int, rng: np.random.Generator, gen=None) -> np.ndarray:
+    """Deterministic floor(M W) copies, then stratified draws on the residual weights.
+
+    ``gen``: ``rng``'s kernel handle (:func:`pipeloc_cli.draws.handle`), where the caller keeps one."""
     W = np.ascontiguousarray(W, dtype=np.float64)
+    a = _stratified_systematic(draws.handle(rng) if gen is None else gen, W, M)
+    if len(a) == M:
+        return a
+    # Rounding left the floors short of M with no residual weight to draw on, or over M: put it right.
+    counts = np.empty(len(W), dtype=np.int64)
+    rest, _ = _floor_counts(W, M, counts, np.empty(len(W)))
+    if rest > 0:  # give the copies left over to the largest weights
+        counts += np.bincount(np.argsort(-(M * W), kind="stable")[:rest], minlength=len(counts))
+    else:  # cannot happen for normalised W; guard against rounding
+        counts[np.argsort(-counts, kind="stable")[: -rest]] -= 1
+    return _repeat_indices(counts)
+
+
+@jit
+def _stratified_systematic(gen, W, M):
+    """The ancestors, in order, each repeated by its count: floor(M W), plus the residual draws with the
+    uniforms of ``rng.random(rest)``. Empty where the rounding needs the caller's repair (the rest is < 0,
+    or > 0 with no residual weight)."""
     counts = np.empty(len(W), dtype=np.int64)
     r = np.empty(len(W))
     rest, r_sum = _floor_counts(W, M, counts, r)  # counts = floor(M W), r = M W - counts
+    if rest < 0 or (rest > 0 and r_sum <= 0):
+        return np.empty(0, dtype=np.int64)
     if rest > 0:
-        if r_sum <= 0:  # rounding left copies over: give them to the largest weights
-            counts += np.bincount(np.argsort(-(M * W), kind="stable")[:rest], minlength=len(counts))
-        else:
-            _residual_draws(rng.random(rest), r, r_sum, counts)
-    elif rest < 0:  # cannot happen for normalised W; guard against rounding
-        counts[np.argsort(-counts, kind="stable")[: -rest]] -= 1
-    # Ancestors in order, each repeated by its count: sorted without a sort.
+        U = np.empty(rest)
+        fill_uniform(gen, U)
+        _residual_draws(U, r, r_sum, counts)
     return _repeat_indices(counts)
 
 
@@ -156,9 +176,10 @@ SCHEMES = {
 }
 
 
-def resample(scheme: str, W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
+def resample(scheme: str, W: np.ndarray, M: int, rng: np.random.Generator, gen=None) -> np.ndarray:
+    """``scheme(W, M, rng)``; ``gen``, ``rng``'s kernel handle, for the scheme that draws in a kernel."""
     try:
         fn = SCHEMES[scheme]
     except KeyError:
         raise ValueError(f"unknown resampling scheme {scheme!r}; one of {', '.join(SCHEMES)}") from None
-    return fn(W, M, rng)
+    return fn(W, M, rng, gen) if fn is stratified_systematic else fn(W, M, rng)

@@ -25,8 +25,6 @@ tangents of the polyline at its ends (docs/decisions.md, D9).
 
 from __future__ import annotations
 
-import bisect
-
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -362,35 +360,19 @@ class HybridMap:
 
     def pose_at(self, is_node: bool, index: int, x: float, d: int) -> tuple[float, float, float]:
         """Eq. 2 for one pose, in Python scalars: the fast path for a single estimate."""
-        index = int(index)
-        if is_node:  # node_heading's operations, on scalars
-            L = self.lists
-            d = int(d)
-            first, k = L.adj_ptr[index], abs(d)
-            h = 0.0
-            if 1 <= k <= L.adj_ptr[index + 1] - first:
-                h = L.adj_heading_out[first + k - 1]
-                if d < 0:  # arriving by incidence k is travelling opposite to leaving by it
-                    h = (h + np.pi + np.pi) % TWO_PI - np.pi  # wrap_angle(h + pi)
-            return L.node_x[index], L.node_y[index], h
-        ptr, length_l, poly_l, gs, gx, gy, hd = self._scalar_tables
-        a, b = ptr[index], ptr[index + 1]
-        length, poly = length_l[index], poly_l[index]
-        s = min(max(float(x), 0.0), length) * (poly / length if length > 0 else 1.0)
-        v = bisect.bisect_right(gs, s, a + 1, b - 1) if b - a > 2 else a + 1
-        v = min(max(v, a + 1), b - 1)
-        s0, s1 = gs[v - 1], gs[v]
-        f = (s - s0) / (s1 - s0) if s1 > s0 else 0.0
-        f = min(max(f, 0.0), 1.0)
-        h = hd[v]
-        if d < 0:
-            h = (h + 2.0 * np.pi) % TWO_PI - np.pi  # wrap_angle(h + pi)
-        return gx[v - 1] + (gx[v] - gx[v - 1]) * f, gy[v - 1] + (gy[v] - gy[v - 1]) * f, h
+        return pose_on(*self._scalar_tables, bool(is_node), int(index), float(x), int(d))
 
     @cached_property
     def _scalar_tables(self):
         L = self.lists
-        return L.geom_ptr, L.link_length, L.poly_length, L.geom_s, L.geom_x, L.geom_y, L.seg_heading
+        return (L.geom_ptr, L.link_length, L.poly_length, L.geom_s, L.geom_x, L.geom_y, L.seg_heading, L.adj_ptr,
+                L.adj_heading_out, L.node_x, L.node_y)
+
+    def pose_tables(self) -> tuple:
+        """:func:`pose_on`'s tables as arrays, for a compiled kernel."""
+        return (self.geom_ptr, self.link_length, self.poly_length, self.geom_s, self.geom_xy[:, 0].copy(),
+                self.geom_xy[:, 1].copy(), self.seg_heading, self.adj_ptr, self.adj_heading_out,
+                self.node_xy[:, 0].copy(), self.node_xy[:, 1].copy())
 
     @cached_property
     def lists(self) -> "MapLists":
@@ -487,3 +469,38 @@ class HybridMap:
             return (0.0, 0.0, 0.0, 0.0)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+
+def pose_on(geom_ptr, link_length, poly_length, geom_s, geom_x, geom_y, seg_heading, adj_ptr, adj_heading_out,
+            node_x, node_y, is_node, index, x, d):
+    """Eq. 2 for one pose ``(index, x, d)`` on a map's tables (:meth:`HybridMap.pose_at`): its (x, y, heading).
+
+    Plain scalar code on indexable tables: :meth:`HybridMap.pose_at` runs it on Python lists, and the
+    hybrid filter's estimate kernel (pipeloc_cli.filters.mode) compiles the same code on arrays.
+    """
+    if is_node:  # node_heading's operations, on scalars
+        first, k = adj_ptr[index], abs(d)
+        h = 0.0
+        if 1 <= k <= adj_ptr[index + 1] - first:
+            h = adj_heading_out[first + k - 1]
+            if d < 0:  # arriving by incidence k is travelling opposite to leaving by it
+                h = (h + np.pi + np.pi) % TWO_PI - np.pi  # wrap_angle(h + pi)
+        return node_x[index], node_y[index], h
+    a, b = geom_ptr[index], geom_ptr[index + 1]
+    length, poly = link_length[index], poly_length[index]
+    s = min(max(x, 0.0), length) * (poly / length if length > 0 else 1.0)
+    lo, hi = a + 1, b - 1  # bisect_right(geom_s, s, a + 1, b - 1): the segment holding s
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if s < geom_s[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    v = min(max(lo, a + 1), b - 1)
+    s0, s1 = geom_s[v - 1], geom_s[v]
+    f = (s - s0) / (s1 - s0) if s1 > s0 else 0.0
+    f = min(max(f, 0.0), 1.0)
+    h = seg_heading[v]
+    if d < 0:
+        h = (h + 2.0 * np.pi) % TWO_PI - np.pi  # wrap_angle(h + pi)
+    return geom_x[v - 1] + (geom_x[v] - geom_x[v - 1]) * f, geom_y[v - 1] + (geom_y[v] - geom_y[v - 1]) * f, h
