@@ -578,7 +578,8 @@ class HybridFilter:
         est = est + self.map.pose_at(*est)
         s = _strided(len(idx), 1024)
         c1 = fc.cells(is_node[s], idx[s], x[s], any_node)
-        dist = np.hypot(fc.cx[c1] - est[4], fc.cy[c1] - est[5])
+        dx, dy = fc.cx[c1] - est[4], fc.cy[c1] - est[5]
+        dist = np.sqrt(dx * dx + dy * dy)  # as the kernel's (D24)
         ws = w[s]
         order = np.argsort(dist)
         cw = np.cumsum(ws[order])

@@ -61,11 +61,6 @@ class ModeCells:
         return _pose_mode(is_node, idx, x, d, w, weights is not None, bool(any_node), self.off, self.inv_h, self.last,
                           self.n_link_cells, self.has_next, self.link, self._maxdeg)
 
-    def spread(self, is_node, idx, x, any_node: bool, ex: float, ey: float, radius: float) -> tuple:
-        """(median distance, share within ``radius``) of the poses, each at its cell's centre, to (ex, ey)."""
-        return _spread(is_node, idx, x, bool(any_node), self.off, self.inv_h, self.last, self.n_link_cells, self.cx,
-                       self.cy, ex, ey, radius)
-
     def mode(self, cell, x, d, weights=None) -> tuple:
         """(is_node, index, x, d) of the mode of poses in ``cell`` with distances ``x``, directions ``d``."""
         return cell_mode(cell, x, d, weights, self.has_next, self.link, self.off, self.last, self.n_link_cells,
@@ -105,7 +100,8 @@ def _spread(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, cx, cy, e
     dist = np.empty(n)
     near = 0
     for i in range(n):
-        dist[i] = math.hypot(cx[cell[i]] - ex, cy[cell[i]] - ey)
+        dx, dy = cx[cell[i]] - ex, cy[cell[i]] - ey
+        dist[i] = math.sqrt(dx * dx + dy * dy)  # not libm's hypot, 20 times the cost, within an ulp of it (D24)
         near += dist[i] <= radius
     return kth_smallest(dist, n // 2), near / n
 
