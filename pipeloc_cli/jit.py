@@ -14,11 +14,16 @@ expressions it replaced, so seeded results do not change
   the last bit (``exp``, ``sin``, ``cos`` have SIMD versions in numpy) stay in
   numpy, outside the kernels; the continuous filter's distances and ``exp``
   are its kernels' since decision D23 (docs/decisions.md);
-- the random numbers are drawn by numpy's generator, outside the kernels.
+- the random numbers are numpy's generator's: drawn by numpy, or in a kernel
+  by the generator's own C functions in the order numpy drew them
+  (:mod:`pipeloc_cli.draws`).
 
 A kernel called once per element of a loop should take no arrays: numba
 counts references to each array argument at every call, which costs more
-than a few multiplies.
+than a few multiplies. At the filter's level, each array argument costs a
+tenth of a microsecond a call and each array a kernel returns half a
+microsecond: a step passes a map's tables packed in one array
+(:func:`pack`) and gathers into arrays numpy made.
 
 A kernel is compiled at its first use (so a command that runs no filter never
 imports numba) and the compiled code is cached on disk (``cache=True``:
