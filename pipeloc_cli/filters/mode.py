@@ -252,8 +252,8 @@ class PoseSpread:
     (:func:`pipeloc_cli.jit.pack`): one call of the separate kernels and ``pose_at`` costs three."""
 
     def __init__(self, hmap: HybridMap, mode: ModeCells, fine: ModeCells):
-        self.ints = pack([mode.off, mode.last, mode.has_next, mode.link, fine.off, fine.last, hmap.geom_ptr,
-                          hmap.adj_ptr], np.int64)
+        self.ints = pack([mode.off, mode.last, mode.link, fine.off, fine.last, hmap.geom_ptr, hmap.adj_ptr], np.int64)
+        self.has_next = mode.has_next  # its own bool argument: _mode compiles once, for every caller
         pt = hmap.pose_tables()
         self.floats = pack([mode.inv_h, fine.inv_h, fine.cx, fine.cy, pt[1], pt[2], pt[3], pt[4], pt[5], pt[6],
                             pt[8], pt[9], pt[10]], np.float64)
@@ -262,16 +262,17 @@ class PoseSpread:
     def __call__(self, is_node, idx, x, d, any_node: bool, sub, radius: float) -> tuple:
         """(is_node, index, x, d, gx, gy, theta, spread, share within ``radius``); the spread of the particles
         ``sub`` (empty: all)."""
-        return _pose_spread(is_node, idx, x, d, any_node, sub, self.ints, self.floats, self.sizes, radius)
+        return _pose_spread(is_node, idx, x, d, any_node, sub, self.ints, self.floats, self.has_next, self.sizes,
+                            radius)
 
 
 _pose_on = jit(pose_on)  # the map's own eq. 2, compiled
 
 
 @jit
-def _pose_spread(is_node, idx, x, d, any_node, sub, ints, floats, sizes, radius):
-    m_off, m_last, m_next, m_link = part(ints, 0), part(ints, 1), part(ints, 2), part(ints, 3)
-    f_off, f_last, geom_ptr, adj_ptr = part(ints, 4), part(ints, 5), part(ints, 6), part(ints, 7)
+def _pose_spread(is_node, idx, x, d, any_node, sub, ints, floats, m_next, sizes, radius):
+    m_off, m_last, m_link = part(ints, 0), part(ints, 1), part(ints, 2)
+    f_off, f_last, geom_ptr, adj_ptr = part(ints, 3), part(ints, 4), part(ints, 5), part(ints, 6)
     m_inv_h, f_inv_h, f_cx, f_cy = part(floats, 0), part(floats, 1), part(floats, 2), part(floats, 3)
     est = _pose_mode(is_node, idx, x, d, _NO_WEIGHTS, False, any_node, m_off, m_inv_h, m_last, sizes[0], m_next,
                      m_link, sizes[2])
