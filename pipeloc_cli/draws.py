@@ -113,13 +113,13 @@ _KI, _WI, _FI = _z.KI, _z.WI, _z.FI
 _NOR_R, _NOR_INV_R = _z.ZIGGURAT_NOR_R, _z.ZIGGURAT_NOR_INV_R
 
 
-@jit
+@jit(inline=True)
 def uniform(gen):
     """``rng.random()``: the bit generator's next double in [0, 1)."""
     return next_double(gen[1], gen[2])
 
 
-@jit
+@jit(inline=True)
 def normal(gen):
     """``rng.standard_normal()``: numpy's ziggurat, operation for operation."""
     while True:
@@ -143,7 +143,7 @@ def normal(gen):
             return x
 
 
-@jit
+@jit(inline=True)
 def fill_uniform(gen, out):
     """``out[:] = rng.random(len(out))``."""
     for i in range(len(out)):

@@ -57,8 +57,8 @@ class _Kernel(Lazy):
     cache) and the name in its module is rebound to numba's dispatcher, so later calls go straight to it.
     """
 
-    def __init__(self, fn):
-        self.fn = fn
+    def __init__(self, fn, options=None):
+        self.fn, self.options = fn, options or {}
         self.dispatcher = None
         self.__doc__, self.__name__, self.__wrapped__ = fn.__doc__, fn.__name__, fn
 
@@ -71,9 +71,9 @@ class _Kernel(Lazy):
                 if isinstance(g.get(name), Lazy):
                     g[name] = g[name].compiled()
             try:
-                self.dispatcher = numba.njit(cache=True, nogil=True)(self.fn)
+                self.dispatcher = numba.njit(cache=True, nogil=True, **self.options)(self.fn)
             except RuntimeError:  # "cannot cache function ...: no locator available": compile in every process
-                self.dispatcher = numba.njit(nogil=True)(self.fn)
+                self.dispatcher = numba.njit(nogil=True, **self.options)(self.fn)
             if g.get(self.fn.__name__) is self:
                 g[self.fn.__name__] = self.dispatcher
         return self.dispatcher
@@ -82,11 +82,18 @@ class _Kernel(Lazy):
         return self.compiled()(*args)
 
 
-def jit(fn):
+def jit(fn=None, *, inline: bool = False):
     """Make ``fn`` a compiled kernel (:class:`_Kernel`): ``numba.njit`` with its code cached on disk,
     compiled at first use; where there is nowhere to cache (a read-only install without a writable home)
-    compiled in every process, rather than failing."""
-    return _Kernel(fn)
+    compiled in every process, rather than failing.
+
+    ``inline``: a small helper inlined into the kernels that call it (numba's ``inline="always"``). It also
+    spares a compilation for each constant a caller passes it: numba types a constant argument as a
+    literal and compiles a plain kernel once per literal value.
+    """
+    if fn is None:
+        return lambda f: jit(f, inline=inline)
+    return _Kernel(fn, {"inline": "always"} if inline else None)
 
 
 def pack(tables, dtype) -> np.ndarray:
@@ -98,7 +105,7 @@ def pack(tables, dtype) -> np.ndarray:
     return np.concatenate([off.astype(dtype)] + [np.asarray(t).astype(dtype) for t in tables])
 
 
-@jit
+@jit(inline=True)
 def part(packed, i):
     """Table ``i`` of a :func:`pack`: a view."""
     return packed[np.int64(packed[i]) : np.int64(packed[i + 1])]

@@ -56,7 +56,7 @@ def predict(gen, u, scale, dx, x, d, idx, rows, net, L, passed, arr_row, max_pas
     return n_first
 
 
-@jit
+@jit(inline=True)
 def advance(gen, u, scale, dx, x, d, idx, L, over, beyond):
     """Eq. 18's move ``s = max(dx + scale u, 0)`` (D5: no turning round in a pipe) along each particle's
     direction; ``over`` gets the distance beyond the end ahead, ``beyond`` the particles with some. Returns
@@ -91,7 +91,7 @@ def missed_nodes(passed, w_passed, w_stayed, prev, share, w_reg, w):
     return tot
 
 
-@jit
+@jit(inline=True)
 def _other_row(first, k, arr, u):
     """Incidence row of a node of degree ``k`` whose rows begin at ``first``, chosen by the uniform ``u`` among
     those other than ``arr`` (itself at a dead end; ``arr`` -1: among all). Scalars only: it is called per
@@ -165,7 +165,7 @@ def turn_draws(lik, valid, rows, inv, u, alpha, leave):
         leave[i] = rows[r, c]
 
 
-@jit
+@jit(inline=True)
 def pass_nodes(gen, j, idx, d, x, over, passed, arr_row, rows, net, L):
     """Particles ``j`` beyond the end ahead take another link at that node (by uniforms drawn in order, as
     ``rng.random(len(j))``) and carry the rest of their move into it; ``j`` is compacted in place to those

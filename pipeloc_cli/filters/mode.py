@@ -274,8 +274,12 @@ def _pose_spread(is_node, idx, x, d, any_node, sub, ints, floats, m_next, sizes,
     m_off, m_last, m_link = part(ints, 0), part(ints, 1), part(ints, 2)
     f_off, f_last, geom_ptr, adj_ptr = part(ints, 3), part(ints, 4), part(ints, 5), part(ints, 6)
     m_inv_h, f_inv_h, f_cx, f_cy = part(floats, 0), part(floats, 1), part(floats, 2), part(floats, 3)
-    est = _pose_mode(is_node, idx, x, d, _NO_WEIGHTS, False, any_node, m_off, m_inv_h, m_last, sizes[0], m_next,
-                     m_link, sizes[2])
+    # No weights as a fresh array and a run-time False: a global array and a literal False would each make numba
+    # compile the mode kernel once more, for this caller alone (seconds on a fresh install).
+    none = np.empty(0)
+    cell = np.empty(len(idx), dtype=np.int64)
+    _cells(is_node, idx, x, any_node, m_off, m_inv_h, m_last, sizes[0], cell)
+    est = _mode(cell, x, d, none, len(none) > 0, m_next, m_link, m_off, m_last, sizes[0], sizes[2])
     gx, gy, h = _pose_on(geom_ptr, part(floats, 4), part(floats, 5), part(floats, 6), part(floats, 7),
                         part(floats, 8), part(floats, 9), adj_ptr, part(floats, 10), part(floats, 11),
                         part(floats, 12), est[0], est[1], est[2], est[3])

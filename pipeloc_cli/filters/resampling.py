@@ -125,7 +125,7 @@ def _stratified_systematic(gen, W, M):
     return _repeat_indices(counts)
 
 
-@jit
+@jit(inline=True)
 def _floor_counts(W, M, counts, r):
     total = 0
     for i in range(len(W)):
@@ -136,7 +136,7 @@ def _floor_counts(W, M, counts, r):
     return M - total, pairwise_sum(r)
 
 
-@jit
+@jit(inline=True)
 def _residual_draws(U, r, r_sum, counts):
     """counts += the stratified draws (m + U_m) / rest, m < rest, on the cumulative residual weights r / r_sum."""
     n, rest = len(r), len(U)
@@ -154,7 +154,7 @@ def _residual_draws(U, r, r_sum, counts):
         counts[i] += 1
 
 
-@jit
+@jit(inline=True)
 def _repeat_indices(counts):
     total = 0
     for i in range(len(counts)):

@@ -42,7 +42,7 @@ def _paths(out_dir: Path, j: int) -> tuple[Path, Path]:
 
 
 def _compile_first(ctx: _Context, j: int) -> None:
-    """Run the filters for a few steps on a small map, job j's filter first, the others after.
+    """Run the filters for a few steps on a small map, job j's filter's estimate first.
 
     The filters' compiled kernels (:mod:`pipeloc_cli.jit`) are cached on disk. On a fresh install
     every worker would compile the same kernels at the same moment, each for itself; started on
@@ -66,9 +66,17 @@ def _compile_first(ctx: _Context, j: int) -> None:
     hmap = HybridMap.from_parts(xy, [u for u, _ in links], [v for _, v in links])
     start, meas, _ = simulate_in_memory(hmap, ctx.scenario, np.random.default_rng(j), 60)
     names = ctx.spec.filters[j % len(ctx.spec.filters):] + ctx.spec.filters[: j % len(ctx.spec.filters)]
-    for name in names:
-        f = filtering.start(filtering.make(name, hmap, filter_params(ctx.scenario, name), np.random.default_rng(j)),
-                            "known", start)
+
+    def started(name):
+        return filtering.start(filtering.make(name, hmap, filter_params(ctx.scenario, name), np.random.default_rng(j)),
+                               "known", start)
+
+    # Job j's filter's estimate first (the hybrid filter's is its largest kernel, which every step needs), then
+    # every filter's steps from the next one on: while one worker compiles an estimate, the other compiles
+    # another filter's step.
+    started(names[0]).estimate()
+    for name in names[1:] + names[:1]:
+        f = started(name)
         for m in meas:
             f.step(m)
 
