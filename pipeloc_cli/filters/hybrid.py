@@ -172,6 +172,9 @@ class HybridFilter:
         self.last_n_proposals = 0  # eq. 24 proposals of the last node detection
         self.last_w_reg = None  # eq. 20-23 weights of the last step's predicted particles (None: all equal)
         self.resample_ess = p.resample == "ess"
+        # Every step resampled by the default scheme: the step without a detection can be one kernel call.
+        self._resample_each_step = (not self.resample_ess and p.adaptive != "kld"
+                                    and self.resampling == "stratified_systematic")
         self.ess_threshold = float(p.ess_threshold)
         self.recovery_max = float(p.recovery_max)
         self.kld = p.adaptive == "kld"
@@ -345,6 +348,22 @@ class HybridFilter:
             ll = math.log(1.0 - self.beta_n) if self.beta_n < 1 else -math.inf
             self._watch(1.0 - self.beta_n, m)
             return self._estimate_step(ll)
+        if not z_node and self._resample_each_step and not self.track_parents:
+            # Some particle passed a node: eq. 21, resampling and the survivors in one kernel call.
+            w_reg, n_b = np.empty(M), (np.empty(M) if self.drift else _NO_WEIGHTS)
+            new = np.empty(M, dtype=bool), np.empty(M, dtype=np.int64), np.empty(M), np.empty(M, dtype=np.int64)
+            mean_w, done = hybridstep.missed_resample(self._gen.of(self.rng), passed, self.beta_n + self.epsilon_alpha,
+                                                      1.0 - self.beta_n, self.is_node, self.idx, self.x, self.d, self.b,
+                                                      self._any_node, w_reg, *new, n_b)
+            if done:
+                self.last_w_reg = w_reg
+                self.n_recoveries += not 0.0 < mean_w < math.inf
+                self.is_node, self.idx, self.x, self.d = new
+                if self.drift:
+                    self.b = n_b
+                self._any_node = False
+                self._watch(mean_w, m)
+                return self._estimate_step(self._log_likelihood(mean_w, None))
         if passed is None:
             passed = np.zeros(M, dtype=np.int64)
             cross_arr = _filled(M, -1, np.int64)

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..draws import normal, uniform
 from ..jit import jit, pack, pairwise_sum, part
+from .resampling import _stratified_systematic
 from ..network.model import TWO_PI
 
 
@@ -210,3 +211,25 @@ def take(a, is_node, idx, x, d, node_too, n_is, n_idx, n_x, n_d):
         i = a[k]
         n_is[k] = is_node[i] if node_too else False
         n_idx[k], n_x[k], n_d[k] = idx[i], x[i], d[i]
+
+
+@jit
+def missed_resample(gen, passed, w_passed, w_stayed, is_node, idx, x, d, b, node_too, w_reg, n_is, n_idx, n_x, n_d,
+                    n_b):
+    """A step without a detection where some particle passed a node, after the move: eq. 21's weights
+    (:func:`missed_nodes`, equal shares; equal weights where they all vanish), stratified_systematic
+    resampling of as many particles, and the survivors taken (:func:`take`; ``b`` into ``n_b`` unless it
+    is empty). One call where the step made four. Returns (the weights' sum, whether it resampled: False
+    where the rounding needs resampling's repair, nothing drawn)."""
+    M = len(passed)
+    w = np.empty(M)
+    tot = missed_nodes(passed, w_passed, w_stayed, np.empty(0), 1.0 / M, w_reg, w)
+    if not 0.0 < tot < np.inf:  # every hypothesis ruled out: keep them all, equally weighted
+        w[:] = 1.0 / M
+    a = _stratified_systematic(gen, w, M)
+    if len(a) != M:
+        return tot, False
+    take(a, is_node, idx, x, d, node_too, n_is, n_idx, n_x, n_d)
+    for k in range(len(n_b)):
+        n_b[k] = b[a[k]]
+    return tot, True
