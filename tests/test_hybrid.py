@@ -378,3 +378,31 @@ def test_estimate_of_particles_on_links_takes_the_same_arithmetic_either_way(M):
     parts = (f.is_node, f.idx, x, f.d)
     fast, general = f.estimate_of(parts, None, any_node=False), f.estimate_of(parts, None, any_node=True)
     assert fast == general
+
+
+@pytest.mark.parametrize("motion", ["gaussian", "drift"])
+def test_the_one_call_step_without_a_detection_is_the_general_steps(motion):
+    """Where some particle passed a node and none was detected, the step is one kernel call
+    (hybridstep.missed_resample) when every step resamples; the general path composes the same equations:
+    the two give the same particles, weights and estimates, bit for bit, from the same seed."""
+    grid_xy = [(60.0 * i, 45.0 * k) for k in range(4) for i in range(4)]
+    u = [a for a in range(16) if a % 4 < 3] + list(range(12))
+    v = [a + 1 for a in range(16) if a % 4 < 3] + [a + 4 for a in range(12)]
+    hmap = HybridMap.from_parts(grid_xy, u, v)
+    rng = np.random.default_rng(5)
+    meas = [Measurement(dx=float(rng.uniform(2.0, 9.0)), turn=float(rng.normal(0, 1.5)) if z else None, z_node=z)
+            for z in rng.random(300) < 0.1]
+    runs = []
+    for fused in (True, False):
+        f = filt(hmap, M=200, seed=3, sigma_psi=0.05, beta_n=0.1, beta_p=0.05, motion=motion, u_psi=0.5, k_psi=0.5)
+        f.init_global()
+        f._resample_each_step = fused
+        runs.append([(f.step(m), f.idx.copy(), f.x.copy(), f.d.copy(), f.b.copy(), f.last_w_reg) for m in meas])
+    passed_steps = 0
+    for a, b in zip(*runs):
+        assert a[0] == b[0]
+        for p, q in zip(a[1:5], b[1:5]):
+            assert np.array_equal(p, q)
+        assert (a[5] is None) == (b[5] is None) and (a[5] is None or np.array_equal(a[5], b[5]))
+        passed_steps += a[5] is not None
+    assert passed_steps > 100  # the one-call path ran, many times
