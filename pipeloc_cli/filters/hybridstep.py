@@ -12,7 +12,7 @@ import numpy as np
 
 from ..draws import normal, uniform
 from ..jit import jit, pack, pairwise_sum, part
-from .resampling import _stratified_systematic
+from .resampling import stratified_counts
 from ..network.model import TWO_PI
 
 
@@ -226,10 +226,16 @@ def missed_resample(gen, passed, w_passed, w_stayed, is_node, idx, x, d, b, node
     tot = missed_nodes(passed, w_passed, w_stayed, np.empty(0), 1.0 / M, w_reg, w)
     if not 0.0 < tot < np.inf:  # every hypothesis ruled out: keep them all, equally weighted
         w[:] = 1.0 / M
-    a = _stratified_systematic(gen, w, M)
-    if len(a) != M:
+    counts = np.empty(M, dtype=np.int64)
+    if not stratified_counts(gen, w, M, counts):
         return tot, False
-    take(a, is_node, idx, x, d, node_too, n_is, n_idx, n_x, n_d)
-    for k in range(len(n_b)):
-        n_b[k] = b[a[k]]
+    k = 0  # take(a, ...) for the ancestors a, in order, each repeated by its count, without making a
+    with_b = len(n_b) > 0
+    for i in range(M):
+        for _ in range(counts[i]):
+            n_is[k] = is_node[i] if node_too else False
+            n_idx[k], n_x[k], n_d[k] = idx[i], x[i], d[i]
+            if with_b:
+                n_b[k] = b[i]
+            k += 1
     return tot, True

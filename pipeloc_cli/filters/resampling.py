@@ -110,19 +110,28 @@ def stratified_systematic(W: np.ndarray, M: int, rng: np.random.Generator, gen=N
 
 @jit
 def _stratified_systematic(gen, W, M):
-    """The ancestors, in order, each repeated by its count: floor(M W), plus the residual draws with the
-    uniforms of ``rng.random(rest)``. Empty where the rounding needs the caller's repair (the rest is < 0,
-    or > 0 with no residual weight)."""
+    """The ancestors, in order, each repeated by its count (:func:`stratified_counts`); empty where the
+    rounding needs the caller's repair."""
     counts = np.empty(len(W), dtype=np.int64)
+    if not stratified_counts(gen, W, M, counts):
+        return np.empty(0, dtype=np.int64)
+    return _repeat_indices(counts)
+
+
+@jit
+def stratified_counts(gen, W, M, counts):
+    """Each particle's number of copies: floor(M W), plus the residual draws with the uniforms of
+    ``rng.random(rest)``. False, with nothing drawn, where the rounding needs the caller's repair (the
+    rest is < 0, or > 0 with no residual weight)."""
     r = np.empty(len(W))
     rest, r_sum = _floor_counts(W, M, counts, r)  # counts = floor(M W), r = M W - counts
     if rest < 0 or (rest > 0 and r_sum <= 0):
-        return np.empty(0, dtype=np.int64)
+        return False
     if rest > 0:
         U = np.empty(rest)
         fill_uniform(gen, U)
         _residual_draws(U, r, r_sum, counts)
-    return _repeat_indices(counts)
+    return True
 
 
 @jit(inline=True)
