@@ -248,41 +248,43 @@ def _mode(cell, x, d, w, weighted, has_next, cell_link, off, last, n_link_cells,
 class PoseSpread:
     """The hybrid filter's whole estimate of equally weighted particles in one kernel call: the mode (cells of
     ``mode``), its global pose (eq. 2, :func:`pose_on`) and the particles' spread and share within a radius
-    about it, each particle at the centre of its ``fine`` cell. The tables of the three go packed
-    (:func:`pipeloc_cli.jit.pack`): one call of the separate kernels and ``pose_at`` costs three."""
+    about it, each particle at the centre of its ``fine`` cell. The per-link and per-vertex tables go packed
+    (:func:`pipeloc_cli.jit.pack`), the fine cells' centres as they are (a metre's cells outnumber the links
+    a hundred times: not copied): one call of the separate kernels and ``pose_at`` costs three."""
 
     def __init__(self, hmap: HybridMap, mode: ModeCells, fine: ModeCells):
         self.ints = pack([mode.off, mode.last, mode.link, fine.off, fine.last, hmap.geom_ptr, hmap.adj_ptr], np.int64)
         self.has_next = mode.has_next  # its own bool argument: _mode compiles once, for every caller
         pt = hmap.pose_tables()
-        self.floats = pack([mode.inv_h, fine.inv_h, fine.cx, fine.cy, pt[1], pt[2], pt[3], pt[4], pt[5], pt[6],
-                            pt[8], pt[9], pt[10]], np.float64)
+        self.floats = pack([mode.inv_h, fine.inv_h, pt[1], pt[2], pt[3], pt[4], pt[5], pt[6], pt[8], pt[9], pt[10]],
+                           np.float64)
+        self.cx, self.cy = fine.cx, fine.cy
         self.sizes = np.array([mode.n_link_cells, fine.n_link_cells, mode._maxdeg], dtype=np.int64)
 
     def __call__(self, is_node, idx, x, d, any_node: bool, sub, radius: float) -> tuple:
         """(is_node, index, x, d, gx, gy, theta, spread, share within ``radius``); the spread of the particles
         ``sub`` (empty: all)."""
-        return _pose_spread(is_node, idx, x, d, any_node, sub, self.ints, self.floats, self.has_next, self.sizes,
-                            radius)
+        return _pose_spread(is_node, idx, x, d, any_node, sub, self.ints, self.floats, self.has_next, self.cx, self.cy,
+                            self.sizes, radius)
 
 
 _pose_on = jit(pose_on)  # the map's own eq. 2, compiled
 
 
 @jit
-def _pose_spread(is_node, idx, x, d, any_node, sub, ints, floats, m_next, sizes, radius):
+def _pose_spread(is_node, idx, x, d, any_node, sub, ints, floats, m_next, f_cx, f_cy, sizes, radius):
     m_off, m_last, m_link = part(ints, 0), part(ints, 1), part(ints, 2)
     f_off, f_last, geom_ptr, adj_ptr = part(ints, 3), part(ints, 4), part(ints, 5), part(ints, 6)
-    m_inv_h, f_inv_h, f_cx, f_cy = part(floats, 0), part(floats, 1), part(floats, 2), part(floats, 3)
+    m_inv_h, f_inv_h = part(floats, 0), part(floats, 1)
     # No weights as a fresh array and a run-time False: a global array and a literal False would each make numba
     # compile the mode kernel once more, for this caller alone (seconds on a fresh install).
     none = np.empty(0)
     cell = np.empty(len(idx), dtype=np.int64)
     _cells(is_node, idx, x, any_node, m_off, m_inv_h, m_last, sizes[0], cell)
     est = _mode(cell, x, d, none, len(none) > 0, m_next, m_link, m_off, m_last, sizes[0], sizes[2])
-    gx, gy, h = _pose_on(geom_ptr, part(floats, 4), part(floats, 5), part(floats, 6), part(floats, 7),
-                        part(floats, 8), part(floats, 9), adj_ptr, part(floats, 10), part(floats, 11),
-                        part(floats, 12), est[0], est[1], est[2], est[3])
+    gx, gy, h = _pose_on(geom_ptr, part(floats, 2), part(floats, 3), part(floats, 4), part(floats, 5),
+                         part(floats, 6), part(floats, 7), adj_ptr, part(floats, 8), part(floats, 9),
+                         part(floats, 10), est[0], est[1], est[2], est[3])
     if len(sub):
         spread, share = _spread(is_node[sub], idx[sub], x[sub], any_node, f_off, f_inv_h, f_last, sizes[1], f_cx,
                                 f_cy, gx, gy, radius)
