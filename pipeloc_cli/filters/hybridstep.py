@@ -208,9 +208,14 @@ def take(a, is_node, idx, x, d, node_too, n_is, n_idx, n_x, n_d):
     ``n_is`` all False unless ``node_too``. (Arrays made by numpy and passed in cost half of arrays a kernel
     makes and returns.)"""
     for k in range(len(a)):
-        i = a[k]
-        n_is[k] = is_node[i] if node_too else False
-        n_idx[k], n_x[k], n_d[k] = idx[i], x[i], d[i]
+        _copy(k, a[k], is_node, idx, x, d, node_too, n_is, n_idx, n_x, n_d)
+
+
+@jit(inline=True)
+def _copy(k, i, is_node, idx, x, d, node_too, n_is, n_idx, n_x, n_d):
+    """Particle i into place k of the new arrays (inlined: a call per particle with arrays would cost more)."""
+    n_is[k] = is_node[i] if node_too else False
+    n_idx[k], n_x[k], n_d[k] = idx[i], x[i], d[i]
 
 
 @jit
@@ -233,8 +238,7 @@ def missed_resample(gen, passed, w_passed, w_stayed, is_node, idx, x, d, b, node
     with_b = len(n_b) > 0
     for i in range(M):
         for _ in range(counts[i]):
-            n_is[k] = is_node[i] if node_too else False
-            n_idx[k], n_x[k], n_d[k] = idx[i], x[i], d[i]
+            _copy(k, i, is_node, idx, x, d, node_too, n_is, n_idx, n_x, n_d)
             if with_b:
                 n_b[k] = b[i]
             k += 1
