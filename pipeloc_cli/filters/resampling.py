@@ -149,17 +149,16 @@ def _floor_counts(W, M, counts, r):
 def _residual_draws(U, r, r_sum, counts):
     """counts += the stratified draws (m + U_m) / rest, m < rest, on the cumulative residual weights r / r_sum."""
     n, rest = len(r), len(U)
-    c = np.empty(n)
-    acc = 0.0
-    for i in range(n):
-        acc += r[i] / r_sum
-        c[i] = acc
-    c[n - 1] = 1.0  # guard against rounding: every uniform lands in range
-    i = 0  # the uniforms increase with m: one merge over c (numpy's searchsorted, side right, finds the same i)
+    # The uniforms increase with m: one merge along the cumulative weights c_i = sum(r[:i + 1]) / r_sum, each
+    # summed as it is reached (numpy's searchsorted, side right, on cumsum finds the same i). The last, c_{n-1},
+    # is taken as 1 against rounding: su < 1, so the walk stops there without reading it.
+    i = 0
+    c = 0.0 + r[0] / r_sum
     for m in range(rest):
         su = (m + U[m]) / rest
-        while i < n - 1 and c[i] <= su:  # su < 1 = c[n - 1]: the last index but for rounding
+        while i < n - 1 and c <= su:
             i += 1
+            c += r[i] / r_sum
         counts[i] += 1
 
 
