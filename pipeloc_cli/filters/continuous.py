@@ -84,7 +84,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import noise
+from .. import draws, noise
 from ..jit import jit, pairwise_sum, select
 from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
 from ..values import Integer, Number, OneOf, bounded
@@ -151,6 +151,7 @@ class ContinuousFilter:
         self.map = hmap
         self.params = p
         self.rng = rng
+        self._gen = draws.Handles()  # the kernels' handle on self.rng (pipeloc_cli.draws)
         self.n_particles = int(p.particles)
         self.sigma_psi = float(p.sigma_psi)
         self.sigma_omega = float(p.sigma_omega)
@@ -236,7 +237,10 @@ class ContinuousFilter:
         dx = float(dx)
         sd_omega = noise.heading_std(self.sigma_omega, self.sigma_omega_min, (bend, turn), self.std_reading)
         # Always draw both, so the random stream does not depend on the parameter values.
-        psi, omega = self.rng.standard_normal((2, m))
+        # rng.standard_normal((2, m)), drawn by a kernel (pipeloc_cli.draws): the same numbers at half the cost.
+        normals = np.empty((2, m))
+        draws.fill_normal(self._gen.of(self.rng), normals.reshape(-1))
+        psi, omega = normals
         if self.drift:  # eq. 4 per particle, the bias of a full step scaled to this step's odometry (D17)
             self.b = noise.drift_step(self.b, self.k_psi, self.u_psi, self.rng.random(m))
             u, scale = self.b, dx / self.step_dx
