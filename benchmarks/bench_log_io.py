@@ -104,8 +104,8 @@ def time_write(path: Path, est_msg: dict) -> tuple[float, float]:
     write = clock() - t
     t = clock()
     for st in steps:
-        est.to_json(st.step).encode()
-        pose_in_frame_json(st.step, est.gx, est.gy, est.theta, None).encode()
+        est.to_json(st.step)
+        pose_in_frame_json(st.step, est.gx, est.gy, est.theta, None)
     encode = clock() - t
     return write, encode
 

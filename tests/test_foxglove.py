@@ -96,16 +96,21 @@ def test_scene_update_valid_and_draws_every_segment():
     assert np.abs(pts - np.round(pts, 3)).max() == 0 and len(pts) == len(np.unique(pts, axis=0))
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.floats(-10, 10), st.floats(allow_nan=False, allow_infinity=False), st.floats(allow_nan=False, allow_infinity=False),
-       st.integers(1, 10**6))
-def test_pose_in_frame_valid_and_rotates_by_theta(theta, x, y, step):
-    text = pose_in_frame_json(step, x, y, theta)
-    assert text == S.dumps(pose_in_frame(step, x, y, theta))  # the template writes what the encoder writes
-    assert pose_in_frame_json(np.int64(step), np.float64(x), np.float64(y), np.float64(theta)) == text
+_small = st.sampled_from([5e-5, -2e-7, 1e-310, 0.0, -0.0])  # where orjson's text of a float is not repr's
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(-10, 10) | _small, st.floats(allow_nan=False, allow_infinity=False) | _small,
+       st.floats(allow_nan=False, allow_infinity=False) | _small, st.integers(1, 10**6),
+       st.none() | st.integers(0, 2**63 - 1))
+def test_pose_in_frame_valid_and_rotates_by_theta(theta, x, y, step, stamp):
+    text = pose_in_frame_json(step, x, y, theta, stamp)
+    assert text == S.dumps(pose_in_frame(step, x, y, theta, stamp)).encode()  # the encoder's bytes
+    assert pose_in_frame_json(np.int64(step), np.float64(x), np.float64(y), np.float64(theta), stamp) == text
     msg = json.loads(text)
     validator("foxglove.PoseInFrame").validate(msg)
-    assert msg["timestamp"] == {"sec": step, "nsec": 0} and msg["frame_id"] == "map"
+    want = {"sec": step, "nsec": 0} if stamp is None else {"sec": stamp // 10**9, "nsec": stamp % 10**9}
+    assert msg["timestamp"] == want and msg["frame_id"] == "map"
     q = msg["pose"]["orientation"]
     assert q["x"] == 0.0 and q["y"] == 0.0
     assert math.isclose(q["z"] ** 2 + q["w"] ** 2, 1.0, rel_tol=1e-12)
@@ -114,14 +119,18 @@ def test_pose_in_frame_valid_and_rotates_by_theta(theta, x, y, step):
     assert math.isclose(ex[0], math.cos(theta), abs_tol=1e-12) and math.isclose(ex[1], math.sin(theta), abs_tol=1e-12)
 
 
-def test_poses_in_frame_valid():
+@pytest.mark.parametrize("small", [False, True])  # True: a particle where orjson's text of a float is not repr's
+def test_poses_in_frame_valid(small):
     xyt = np.random.default_rng(0).normal(size=(50, 3)) * [100, 100, 3]
-    msg = json.loads(poses_in_frame_json(9, xyt))
+    if small:
+        xyt[7] = [3e-5, -1e-9, 2e-6]
+    data = poses_in_frame_json(9, xyt)
+    msg = json.loads(data)
     validator("foxglove.PosesInFrame").validate(msg)
     assert msg["timestamp"] == {"sec": 9, "nsec": 0} and len(msg["poses"]) == 50
-    # The template writes what the dict encoder would write for the same message.
+    # The bytes the dict encoder writes for the same message.
     poses = [pose_in_frame(9, x, y, t)["pose"] for x, y, t in xyt]
-    assert json.loads(S.dumps({"timestamp": {"sec": 9, "nsec": 0}, "frame_id": "map", "poses": poses})) == msg
+    assert S.dumps({"timestamp": {"sec": 9, "nsec": 0}, "frame_id": "map", "poses": poses}).encode() == data
     with pytest.raises(ValueError):
         poses_in_frame_json(1, np.array([[0.0, np.nan, 0.0]]))
     with pytest.raises(ValueError):

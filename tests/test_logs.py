@@ -361,7 +361,8 @@ def test_corrupt_chunk_is_an_input_error():
         list(r.steps())
 
 
-_floats = st.floats(allow_nan=False, allow_infinity=False) | st.sampled_from([0.0, -0.0, 1e-310, 1e300, 0.1])
+# Tiny floats are where orjson's text is not repr's (pipeloc_cli/jsonio.py): both paths are exercised.
+_floats = st.floats(allow_nan=False, allow_infinity=False) | st.sampled_from([0.0, -0.0, 1e-310, 1e300, 0.1, 5e-5, -3e-7])
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)
@@ -370,12 +371,12 @@ _floats = st.floats(allow_nan=False, allow_infinity=False) | st.sampled_from([0.
        ll=st.none() | st.floats(allow_nan=True, allow_infinity=True), step=st.integers(1, 2**40),
        numpy_types=st.booleans())
 def test_estimate_json_template_is_the_encoders_text(is_node, index, d, vals, confidence, ll, step, numpy_types):
-    """Estimate.to_json, written by localize every step, is dumps(to_message()) character for character."""
+    """Estimate.to_json, written by localize every step, is dumps(to_message()) byte for byte."""
     from pipeloc_cli.filters.base import Estimate
 
     x, gx, gy, theta, spread = (np.float64(v) for v in vals) if numpy_types else vals
     e = Estimate(is_node, np.int64(index) if numpy_types else index, x, d, gx, gy, theta, spread, confidence, ll)
-    assert e.to_json(step) == S.dumps(e.to_message(step))
+    assert e.to_json(step) == S.dumps(e.to_message(step)).encode()
 
 
 @pytest.mark.parametrize("field", ["x", "gx", "gy", "theta", "spread", "confidence"])

@@ -29,8 +29,12 @@ from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from .. import jsonio
 from ..network.model import HybridMap, HybridPose
 from ..values import Check
+
+
+_INF = math.inf
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,19 +89,30 @@ class Estimate:
             msg["log_likelihood"] = float(self.log_likelihood)
         return msg
 
-    def to_json(self, step: int) -> str:
-        """The JSON of :meth:`to_message`, as the log writes it (sorted keys, floats by repr, no NaN), by a
-        template: the same text in a fifth of the time, for the message localize writes every step."""
+    def to_json(self, step: int) -> bytes:
+        """The JSON of :meth:`to_message` as the log writes it: the bytes of ``dumps`` (sorted keys, floats
+        by repr, no NaN), several times faster, for the message localize writes every step."""
         x, gx, gy, theta, spread = float(self.x), float(self.gx), float(self.gy), float(self.theta), float(self.spread)
-        c = self.confidence
-        head = "{" if c is None else f'{{"confidence":{float(c)!r},'
-        if not (math.isfinite(x) and math.isfinite(gx) and math.isfinite(gy) and math.isfinite(theta)
-                and math.isfinite(spread) and (c is None or math.isfinite(c))):
-            raise ValueError(f"Out of range float values are not JSON compliant: {self!r}")
-        ll = self.log_likelihood
-        like = f'"log_likelihood":{float(ll)!r},' if ll is not None and math.isfinite(ll) else ""
-        return (f'{head}"d":{int(self.d)},"element":"{"node" if self.is_node else "link"}","gx":{gx!r},"gy":{gy!r},'
-                f'"index":{int(self.index)},{like}"spread":{spread!r},"step":{int(step)},"theta":{theta!r},"x":{x!r}}}')
+        c, ll = self.confidence, self.log_likelihood
+        if c is not None:
+            c = float(c)
+        if ll is not None and not math.isfinite(ll):
+            ll = None  # to_message leaves it out
+        msg = {} if c is None else {"confidence": c}  # the keys in sorted order, as dumps writes them
+        msg["d"], msg["element"], msg["gx"], msg["gy"], msg["index"] = (
+            int(self.d), "node" if self.is_node else "link", gx, gy, int(self.index))
+        if ll is not None:
+            msg["log_likelihood"] = ll = float(ll)
+        msg["spread"], msg["step"], msg["theta"], msg["x"] = spread, int(step), theta, x
+        # orjson where every float is jsonio.repr_like (written out: this runs every step).
+        if ((1e-4 <= abs(x) < _INF or x == 0.0) and (1e-4 <= abs(gx) < _INF or gx == 0.0)
+                and (1e-4 <= abs(gy) < _INF or gy == 0.0) and (1e-4 <= abs(theta) < _INF or theta == 0.0)
+                and (1e-4 <= abs(spread) < _INF or spread == 0.0)
+                and (c is None or 1e-4 <= abs(c) < _INF or c == 0.0) and (ll is None or 1e-4 <= abs(ll) or ll == 0.0)):
+            b = jsonio.dumps_sorted(msg)
+            if b is not None:
+                return b
+        return jsonio.dumps(msg).encode()  # raises ValueError for NaN and infinities, as dumps(to_message()) does
 
 
 def with_likelihood(e: Estimate, log_likelihood: float) -> Estimate:

@@ -2,9 +2,10 @@
 
 JSON encodings of ``foxglove.PoseInFrame``, ``foxglove.PosesInFrame`` and
 ``foxglove.SceneUpdate`` (schemas in package data, from Foxglove's own
-repository). The pose encoders are templates giving the same bytes as
-:func:`pipeloc_cli.logs.schema.dumps` of the dicts, a quarter of the time:
-they are written with every truth and estimate.
+repository). The pose encoders give the bytes of
+:func:`pipeloc_cli.logs.schema.dumps` of the dicts, by orjson where its
+text is dumps' (:mod:`.jsonio`), else by a template: they are written with
+every truth and estimate.
 """
 
 from __future__ import annotations
@@ -15,7 +16,10 @@ from functools import lru_cache
 import numpy as np
 
 from ..network.mapfile import map_from_bytes, map_hash
+from .. import jsonio
 from . import schema as S
+
+_INF = math.inf
 
 
 def _stamp(step: int, stamp_ns: int | None = None) -> dict:
@@ -41,38 +45,58 @@ def pose_in_frame(step: int, gx: float, gy: float, theta: float, stamp_ns: int |
     }
 
 
-def pose_in_frame_json(step: int, gx: float, gy: float, theta: float, stamp_ns: int | None = None) -> str:
-    """pose_in_frame encoded by a template: the same bytes as dumps(), a quarter of the time.
-
-    Written with every truth and estimate, it is the hottest message of a log.
-    """
+def pose_in_frame_json(step: int, gx: float, gy: float, theta: float, stamp_ns: int | None = None) -> bytes:
+    """pose_in_frame's JSON: the bytes of dumps(), several times faster (written with every truth and
+    estimate, it is the hottest message of a log)."""
     x, y, h = float(gx), float(gy), 0.5 * float(theta)
+    if stamp_ns is None:
+        sec, nsec = int(step), 0
+    else:
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    # orjson where each float is jsonio.repr_like (written out: this runs twice a step).
+    if (1e-4 <= abs(x) < _INF or x == 0.0) and (1e-4 <= abs(y) < _INF or y == 0.0) and abs(h) < _INF:
+        w, z = math.cos(h), math.sin(h)
+        if (1e-4 <= abs(w) or w == 0.0) and (1e-4 <= abs(z) or z == 0.0):
+            b = jsonio.dumps_sorted({"frame_id": S.FRAME_ID, "pose": {
+                "orientation": {"w": w, "x": 0.0, "y": 0.0, "z": z}, "position": {"x": x, "y": y, "z": 0.0}},
+                "timestamp": {"nsec": nsec, "sec": sec}})  # the keys in sorted order, as dumps() writes them
+            if b is not None:
+                return b
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(h)):
         raise ValueError(f"non-finite pose ({gx}, {gy}, {theta})")
-    ts = _stamp(step, stamp_ns)
+    w, z = math.cos(h), math.sin(h)
     return (
-        f'{{"frame_id":"{S.FRAME_ID}","pose":{{"orientation":{{"w":{math.cos(h)!r},"x":0.0,"y":0.0,"z":{math.sin(h)!r}}},'
-        f'"position":{{"x":{x!r},"y":{y!r},"z":0.0}}}},"timestamp":{{"nsec":{ts["nsec"]},"sec":{ts["sec"]}}}}}'
-    )
+        f'{{"frame_id":"{S.FRAME_ID}","pose":{{"orientation":{{"w":{w!r},"x":0.0,"y":0.0,"z":{z!r}}},'
+        f'"position":{{"x":{x!r},"y":{y!r},"z":0.0}}}},"timestamp":{{"nsec":{nsec},"sec":{sec}}}}}'
+    ).encode()
 
 
-def poses_in_frame_json(step: int, xyt: np.ndarray, stamp_ns: int | None = None) -> str:
-    """A foxglove.PosesInFrame of particles (M, 3) [x, y, theta], encoded directly.
+def poses_in_frame_json(step: int, xyt: np.ndarray, stamp_ns: int | None = None) -> bytes:
+    """A foxglove.PosesInFrame of particles (M, 3) [x, y, theta]: the bytes of dumps() of its dicts.
 
-    Built by a template rather than dicts: it is the one message whose size
-    grows with the number of particles. Same number formatting as dumps().
+    The one message whose size grows with the number of particles.
     """
     xyt = np.asarray(xyt, dtype=np.float64).reshape(-1, 3)
     if not np.all(np.isfinite(xyt)):
         raise ValueError("non-finite particle pose")
     h = 0.5 * xyt[:, 2]
-    cols = zip(xyt[:, 0].tolist(), xyt[:, 1].tolist(), np.cos(h).tolist(), np.sin(h).tolist())
+    xywz = np.stack([xyt[:, 0], xyt[:, 1], np.cos(h), np.sin(h)])
+    cols = list(zip(*xywz.tolist()))
+    ts = _stamp(step, stamp_ns)
+    a = np.abs(xywz)
+    if np.all((a >= 1e-4) | (a == 0.0)):  # jsonio.repr_like, every float
+        b = jsonio.dumps_sorted({
+            "frame_id": S.FRAME_ID,
+            "poses": [{"orientation": {"w": w, "x": 0.0, "y": 0.0, "z": z}, "position": {"x": x, "y": y, "z": 0.0}}
+                      for x, y, w, z in cols],
+            "timestamp": {"nsec": ts["nsec"], "sec": ts["sec"]}})
+        if b is not None:
+            return b
     poses = ",".join(
         f'{{"orientation":{{"w":{w!r},"x":0.0,"y":0.0,"z":{z!r}}},"position":{{"x":{x!r},"y":{y!r},"z":0.0}}}}'
         for x, y, w, z in cols
     )
-    ts = _stamp(step, stamp_ns)
-    return f'{{"frame_id":"{S.FRAME_ID}","poses":[{poses}],"timestamp":{{"nsec":{ts["nsec"]},"sec":{ts["sec"]}}}}}'
+    return f'{{"frame_id":"{S.FRAME_ID}","poses":[{poses}],"timestamp":{{"nsec":{ts["nsec"]},"sec":{ts["sec"]}}}}}'.encode()
 
 
 _MAP_COLORS = {

@@ -15,7 +15,7 @@ import json
 import math
 import os
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -27,8 +27,9 @@ from ..errors import InputError, TruncatedLogError
 from ..io import open_input
 from ..network.mapfile import map_from_bytes, map_hash
 from ..network.model import HybridPose
+from .. import jsonio
 from . import schema as S
-from .records import RECORD_LIMIT, Corrupt, Msg, ShortRead, StrictSource, TrailingData, records
+from .records import RECORD_LIMIT, Batch, Corrupt, Msg, ShortRead, StrictSource, TrailingData, records
 
 MAX_CHANNELS = 10_000  # channels (topics) of one log
 MAX_MESSAGES_PER_STEP = 100_000  # messages of one step: a handful per filter in a pipeloc log
@@ -41,14 +42,30 @@ def _finite(v) -> bool:
     return isinstance(v, (int, float)) and t is not bool and math.isfinite(v)
 
 
-_MEAS_FIELDS = {
-    "dx": _finite,
-    "bend": lambda v: v is None or _finite(v),
-    "turn": lambda v: v is None or _finite(v),
-    "z": lambda v: v in ("node", "link"),
-}
-_POSE_FIELDS = {"gx": _finite, "gy": _finite, "theta": _finite}
-_JSON = json.JSONDecoder()
+def _bad_measurement(doc: dict) -> str | None:
+    """The first key of a measurement message the filters cannot read, or None."""
+    g = doc.get
+    if not _finite(g("dx")):
+        return "dx"
+    v = g("bend")
+    if v is not None and not _finite(v):
+        return "bend"
+    v = g("turn")
+    if v is not None and not _finite(v):
+        return "turn"
+    v = g("z")
+    if v != "node" and v != "link":
+        return "z"
+    return None
+
+
+def _bad_pose(doc: dict) -> str | None:
+    """The first key of a truth's or an estimate's global pose that the scoring cannot read, or None."""
+    g = doc.get
+    for key in ("gx", "gy", "theta"):
+        if not _finite(g(key)):
+            return key
+    return None
 
 
 @dataclass(frozen=True)
@@ -67,34 +84,42 @@ class RawMessage:
         return json.loads(self.data) if self.message_encoding == S.MESSAGE_ENCODING else self.data
 
 
-@dataclass
+@dataclass(init=False, slots=True)
 class Step:
     """The messages of one time step.
 
     ``estimates`` maps a filter name to its pipeloc.Estimate message.
-    ``raw`` holds every message of the step that write_step does not make
-    again from the measurement and truth: estimates (also decoded in
+    ``raw`` holds every message of the step that write_step does not write
+    from the measurement and truth: estimates (also decoded in
     ``estimates``), their Foxglove poses and particles, unknown topics.
     ``time_ns`` is the step's log time; on a recording's clock, ``leading``
     holds the other messages logged after the step before and up to this
     step's time (a recording's own topics), to be written before the step.
-    ``encoded`` holds the measurement's and the truth's messages as the log
-    holds them, for a writer to copy through (``LogWriter.write_step``)
-    instead of encoding the dicts again; it does not follow changes made to
-    the dicts.
+    ``encoded`` holds the measurement's, the truth's and the truth's
+    Foxglove pose's messages as the log holds them (None where it has
+    none), for a writer to copy through (``LogWriter.write_step``) instead
+    of encoding them again; it does not follow changes made to the dicts.
     """
 
     step: int
-    measurement: dict | None = None
-    truth: dict | None = None
-    estimates: dict = field(default_factory=dict)
-    raw: list = field(default_factory=list)
-    time_ns: int = 0  # the step's log_time
-    leading: list = field(default_factory=list)  # on a recording's clock: messages logged since the step before
-    encoded: tuple = (None, None)  # the measurement's and the truth's messages as the log holds them (JSON bytes)
+    measurement: dict | None
+    truth: dict | None
+    estimates: dict
+    raw: list
+    time_ns: int  # the step's log_time
+    leading: list  # on a recording's clock: messages logged since the step before
+    encoded: list  # [measurement, truth, truth pose]: the messages as the log holds them (JSON bytes)
+
+    def __init__(self, step: int, measurement: dict | None = None, truth: dict | None = None, estimates=None,
+                 raw=None, time_ns: int = 0, leading=None, encoded=None):
+        self.step, self.measurement, self.truth, self.time_ns = step, measurement, truth, time_ns
+        self.estimates = {} if estimates is None else estimates
+        self.raw = [] if raw is None else raw
+        self.leading = [] if leading is None else leading
+        self.encoded = [None, None, None] if encoded is None else encoded
 
 
-_K_SKIP, _K_MEAS, _K_TRUTH, _K_EST, _K_RAW = range(5)
+_K_SKIP, _K_MEAS, _K_TRUTH, _K_EST, _K_RAW, _K_TRUTH_POSE = range(6)
 
 
 class LogReader:
@@ -120,7 +145,7 @@ class LogReader:
                 name = "<stdin>" if source is getattr(sys.stdin, "buffer", None) else str(getattr(source, "name", "<stream>"))
         self.path = name
         self._source = StrictSource(stream)
-        self._records = records(self._source)
+        self._records = records(self._source, batches=True)
         self._complete = 0
         self._iterated = False
         self.time_origin: int | None = None  # the origin of a recording's clock (format version 2); None: step clock
@@ -184,7 +209,7 @@ class LogReader:
             elif isinstance(rec, Attachment):
                 if rec.name in (S.TRUE_MAP_NAME, S.BELIEVED_MAP_NAME):
                     maps.setdefault(rec.name, rec.data)
-            elif isinstance(rec, (Schema, Channel, Msg, Chunk, DataEnd, Footer)):
+            elif isinstance(rec, (Schema, Channel, Msg, Chunk, DataEnd, Footer)) or (type(rec) is Batch and rec):
                 what = "pipeloc metadata" if meta is None else "map attachments"
                 raise InputError(f"not a pipeloc log (no {what} before the first message){hint}", self.path)
         self.metadata = meta
@@ -271,22 +296,20 @@ class LogReader:
         try:
             while True:
                 rec = self._next()
-                if type(rec) is Msg:
-                    ch = channels.get(rec.channel_id)
-                    if ch is None:
-                        raise InputError(f"corrupt log: message on unknown channel {rec.channel_id}", self.path)
-                    done = group(*ch, rec)
-                    if done is not None:
-                        yield done
-                elif isinstance(rec, Channel):
-                    sch = schemas.get(rec.schema_id)
-                    channels[rec.id] = self._classify(rec, sch)
-                    if len(channels) > MAX_CHANNELS:
-                        raise InputError(f"corrupt log: more than {MAX_CHANNELS} channels", self.path)
-                elif isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                    if len(schemas) > MAX_CHANNELS:
-                        raise InputError(f"corrupt log: more than {MAX_CHANNELS} schemas", self.path)
+                kind = type(rec)
+                if kind is Batch or kind is Msg:  # a chunk's records (looped over here), or a message
+                    for r in rec if kind is Batch else (rec,):
+                        if type(r) is Msg:
+                            ch = channels.get(r.channel_id)
+                            if ch is None:
+                                raise InputError(f"corrupt log: message on unknown channel {r.channel_id}", self.path)
+                            done = group(*ch, r)
+                            if done is not None:
+                                yield done
+                        else:
+                            self._declare(r, schemas, channels)
+                elif isinstance(rec, (Channel, Schema)):
+                    self._declare(rec, schemas, channels)
                 elif isinstance(rec, DataEnd):
                     ended = True
                     if self._cur is not None:
@@ -312,14 +335,27 @@ class LogReader:
         finally:
             self.close()
 
+    def _declare(self, rec, schemas: dict, channels: dict) -> None:
+        """A channel or a schema, kept for the messages that follow."""
+        if isinstance(rec, Channel):
+            channels[rec.id] = self._classify(rec, schemas.get(rec.schema_id))
+            if len(channels) > MAX_CHANNELS:
+                raise InputError(f"corrupt log: more than {MAX_CHANNELS} channels", self.path)
+        else:
+            schemas[rec.id] = rec
+            if len(schemas) > MAX_CHANNELS:
+                raise InputError(f"corrupt log: more than {MAX_CHANNELS} schemas", self.path)
+
     def _add(self, cur: Step, kind, topic, arg, rec) -> None:
         if len(cur.raw) >= MAX_MESSAGES_PER_STEP:
             raise InputError(f"corrupt log: step {cur.step} has more than {MAX_MESSAGES_PER_STEP} messages", self.path)
         if kind == _K_TRUTH:
-            cur.truth = self._decode(rec, topic, cur.step, _POSE_FIELDS)
-            cur.encoded = (cur.encoded[0], rec.data)
+            cur.truth = self._decode(rec, topic, cur.step, _bad_pose)
+            cur.encoded[1] = rec.data
+        elif kind == _K_TRUTH_POSE:
+            cur.encoded[2] = rec.data
         elif kind == _K_EST:
-            cur.estimates[arg[1]] = self._decode(rec, topic, cur.step, _POSE_FIELDS)
+            cur.estimates[arg[1]] = self._decode(rec, topic, cur.step, _bad_pose)
             cur.raw.append(self._raw(arg[0], rec))
         elif kind == _K_RAW:
             cur.raw.append(self._raw(arg, rec))
@@ -333,7 +369,7 @@ class LogReader:
         if t == 0:
             if cur is not None:
                 raise InputError(f"messages out of order: {topic} at time 0 after step {cur.step}", self.path)
-            if kind != _K_SKIP:
+            if kind != _K_SKIP and kind != _K_TRUTH_POSE:
                 self.preamble.append(self._raw(arg, rec))
             return None
         if cur is None or t != cur.step:
@@ -348,8 +384,8 @@ class LogReader:
             self._last_step_no = t
             cur = self._cur = Step(t, time_ns=t * S.NS_PER_STEP)
         if kind == _K_MEAS:
-            cur.measurement = self._decode(rec, topic, t, _MEAS_FIELDS)
-            cur.encoded = (rec.data, cur.encoded[1])
+            cur.measurement = self._decode(rec, topic, t, _bad_measurement)
+            cur.encoded[0] = rec.data
         else:
             self._add(cur, kind, topic, arg, rec)
         return done
@@ -365,7 +401,7 @@ class LogReader:
         if kind == _K_MEAS:
             if last is not None and T <= last:
                 raise InputError(f"messages out of order: a measurement at {T} ns after a step at {last} ns", self.path)
-            doc = self._decode(rec, topic, None, _MEAS_FIELDS)
+            doc = self._decode(rec, topic, None, _bad_measurement)
             t = doc["step"]
             prev = self._last_step_no
             if isinstance(t, bool) or not isinstance(t, int) or t <= prev:
@@ -373,12 +409,12 @@ class LogReader:
             if t != prev + 1:
                 follows = f"step {t} follows step {prev}" if prev else f"the first step is {t}"
                 raise InputError(f"step {prev + 1} is missing ({follows})", self.path)
-            self._cur = Step(t, measurement=doc, time_ns=T, leading=self._pending, encoded=(rec.data, None))
+            self._cur = Step(t, measurement=doc, time_ns=T, leading=self._pending, encoded=[rec.data, None, None])
             self._pending, self._last_ns, self._last_step_no = [], T, t
         elif cur is not None:  # at the step's own time
             self._add(cur, kind, topic, arg, rec)
         elif last is None and T <= self.time_origin:
-            if kind != _K_SKIP:
+            if kind != _K_SKIP and kind != _K_TRUTH_POSE:
                 self.preamble.append(self._raw(arg, rec))
         elif last is not None and T <= last:
             raise InputError(f"messages out of order: {topic} at {T} ns after the step at {last} ns", self.path)
@@ -403,8 +439,10 @@ class LogReader:
             return (_K_MEAS, topic, chan)
         if topic == S.TOPIC_TRUTH:
             return (_K_TRUTH, topic, chan)
-        if topic in (S.TOPIC_TRUTH_POSE, S.TOPIC_MAP_TRUE, S.TOPIC_MAP_BELIEVED):
-            return (_K_SKIP, topic, chan)  # made again by the writer from truth and maps
+        if topic == S.TOPIC_TRUTH_POSE:  # written again with the truth (Step.encoded)
+            return (_K_TRUTH_POSE, topic, chan)
+        if topic in (S.TOPIC_MAP_TRUE, S.TOPIC_MAP_BELIEVED):
+            return (_K_SKIP, topic, chan)  # made again by the writer from the maps
         if topic.startswith(S.ESTIMATE_PREFIX):
             return (_K_EST, topic, (chan, topic[len(S.ESTIMATE_PREFIX) :]))
         return (_K_RAW, topic, chan)
@@ -414,16 +452,11 @@ class LogReader:
         topic, sname, senc, sdata, menc = chan
         return RawMessage(topic, sname, senc, sdata, menc, rec.log_time, rec.data)
 
-    def _decode(self, rec: Msg, topic: str, t: int | None, fields: dict) -> dict:
-        """A message of step t (None: the step is the message's own ``step``), its key fields checked."""
+    def _decode(self, rec: Msg, topic: str, t: int | None, bad_key) -> dict:
+        """A message of step t (None: the step is the message's own ``step``), its key fields checked
+        (``bad_key(doc)``: the first unusable one, or None)."""
         try:
-            text = rec.data.decode()  # UTF-8, which json.loads would guess among others
-            try:
-                doc, end = _JSON.raw_decode(text)
-            except ValueError:
-                end = -1
-            if end != len(text):  # whitespace around it (pipeloc writes none), or not JSON: json.loads's answer
-                doc = _JSON.decode(text)
+            doc = jsonio.loads(rec.data)
         except (ValueError, RecursionError):  # JSONDecodeError and UnicodeDecodeError are ValueErrors
             raise InputError(f"step {t}: message on {topic} is not valid JSON", self.path) from None
         if t is None and isinstance(doc, dict):
@@ -431,9 +464,9 @@ class LogReader:
         if not isinstance(doc, dict) or doc.get("step") != t:
             raise InputError(f"step {t}: message on {topic} does not belong to step {t}", self.path)
         # The fields the filters and the scoring read: checked here, so a corrupt log is one line.
-        for key, check in fields.items():
-            if not check(doc.get(key)):
-                raise InputError(f"corrupt log: step {t}: {topic}: {key} = {doc.get(key)!r} is not valid", self.path)
+        key = bad_key(doc)
+        if key is not None:
+            raise InputError(f"corrupt log: step {t}: {topic}: {key} = {doc.get(key)!r} is not valid", self.path)
         return doc
 
     def _finish_step(self, step: Step) -> Step:

@@ -116,12 +116,33 @@ class StrictSource:
         return bool(self._stream.read(1))
 
 
-def records(source: StrictSource) -> Iterator:
-    """Every record in file order, chunks expanded; TrailingData if bytes follow the closing magic."""
+class Batch(list):
+    """The records of one chunk decompressed in memory, in order (from ``records(..., batches=True)``).
+
+    A reader loops over a chunk's messages without a generator's resumption for each. Where the chunk
+    turns out corrupt, the batch holds the records before the fault and the fault is raised as the
+    next record is asked for: the records before it are read exactly as one at a time.
+    """
+
+
+def records(source: StrictSource, batches: bool = False) -> Iterator:
+    """Every record in file order, chunks expanded; TrailingData if bytes follow the closing magic.
+
+    ``batches``: each chunk small enough to decompress in memory comes as one :class:`Batch`.
+    """
     reader = _TopLevel(source, emit_chunks=True, validate_crcs=True, record_size_limit=RECORD_LIMIT)
     for rec in reader.records:
         if isinstance(rec, Chunk):
-            yield from expand_chunk(rec)
+            data = _whole(rec) if batches else None
+            if data is None:
+                yield from expand_chunk(rec)
+                continue
+            batch = Batch()
+            fault = _scan(rec, data, batch)
+            if fault is not None:
+                yield from batch
+                raise fault
+            yield batch
         else:
             yield rec
     # StreamReader ends after the footer's closing magic.
@@ -153,8 +174,8 @@ class _Bounded(io.RawIOBase):
         return n
 
 
-def expand_chunk(chunk: Chunk) -> Iterator:
-    """The schemas, channels and messages of one chunk, its sizes and checksum checked."""
+def _whole(chunk: Chunk):
+    """The contents of a chunk small enough to decompress in memory (its size checked), else None."""
     size = chunk.uncompressed_size
     if size > CHUNK_LIMIT:
         raise Corrupt(f"a chunk declares {size} bytes, more than the {CHUNK_LIMIT >> 20} MiB a log may hold in one")
@@ -169,19 +190,33 @@ def expand_chunk(chunk: Chunk) -> Iterator:
             data = zstandard.ZstdDecompressor().decompress(chunk.data)
             if len(data) != size:
                 raise Corrupt("a chunk holds less than it declares")
-            yield from _in_memory(chunk, data)
-            return
+            return data
+    elif chunk.compression == "":
+        if len(chunk.data) != size:
+            raise Corrupt("an uncompressed chunk's size is not what it declares")
+        return chunk.data
+    return None
+
+
+def expand_chunk(chunk: Chunk) -> Iterator:
+    """The schemas, channels and messages of one chunk, its sizes and checksum checked."""
+    data = _whole(chunk)
+    if data is not None:
+        batch = []
+        fault = _scan(chunk, data, batch)
+        yield from batch
+        if fault is not None:
+            raise fault
+        return
+    size = chunk.uncompressed_size
+    if chunk.compression == "zstd":
+        import zstandard
 
         raw = _Bounded(zstandard.ZstdDecompressor().stream_reader(chunk.data, read_across_frames=True), size)
     elif chunk.compression == "lz4":  # pipeloc writes zstd; a ROS 2 recorder may have chosen lz4
         import lz4.frame
 
         raw = _Bounded(lz4.frame.LZ4FrameFile(io.BytesIO(chunk.data)), size)
-    elif chunk.compression == "":
-        if len(chunk.data) != size:
-            raise Corrupt("an uncompressed chunk's size is not what it declares")
-        yield from _in_memory(chunk, chunk.data)
-        return
     else:
         raise Corrupt(f"chunk compression {chunk.compression!r} is not one MCAP defines (zstd, lz4)")
     stream = io.BufferedReader(raw, _PIECE)
@@ -203,23 +238,29 @@ def expand_chunk(chunk: Chunk) -> Iterator:
         _check_crc(chunk, raw.crc)
 
 
-def _in_memory(chunk: Chunk, data: bytes) -> Iterator:
-    if chunk.uncompressed_crc:
-        _check_crc(chunk, zlib.crc32(data))
-    data = bytes(data)
-    view, pos, size = memoryview(data), 0, len(data)
-    head, message = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
-    while pos < size:
-        if size - pos < 9:
-            raise Corrupt("a chunk ends inside a record")
-        opcode, length = head(data, pos)
-        pos += 9
-        if opcode == Opcode.MESSAGE and _MESSAGE_HEAD.size <= length <= min(size - pos, CHUNK_RECORD_LIMIT):
-            yield Msg(*message(data, pos), data[pos + _MESSAGE_HEAD.size : pos + length])  # the common case
-        else:
-            _check_length(opcode, length, size - pos)
-            yield _record(opcode, view[pos : pos + length])
-        pos += length
+def _scan(chunk: Chunk, data, out: list) -> Exception | None:
+    """The records of a chunk's contents ``data`` appended to ``out``; the fault that stopped it, or None
+    (raised by the caller after the records before it)."""
+    try:
+        if chunk.uncompressed_crc:
+            _check_crc(chunk, zlib.crc32(data))
+        data = bytes(data)
+        view, pos, size = memoryview(data), 0, len(data)
+        head, message, add = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from, out.append
+        while pos < size:
+            if size - pos < 9:
+                raise Corrupt("a chunk ends inside a record")
+            opcode, length = head(data, pos)
+            pos += 9
+            if opcode == Opcode.MESSAGE and _MESSAGE_HEAD.size <= length <= min(size - pos, CHUNK_RECORD_LIMIT):
+                add(Msg(*message(data, pos), data[pos + _MESSAGE_HEAD.size : pos + length]))  # the common case
+            else:
+                _check_length(opcode, length, size - pos)
+                add(_record(opcode, view[pos : pos + length]))
+            pos += length
+    except Exception as e:
+        return e
+    return None
 
 
 def _check_crc(chunk: Chunk, crc: int) -> None:

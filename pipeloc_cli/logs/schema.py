@@ -20,6 +20,8 @@ import re
 from functools import cache
 from importlib import resources
 
+from ..jsonio import dumps  # noqa: F401  (the encoder of every message; re-exported as schema.dumps)
+
 LOG_FORMAT = "pipeloc-log"
 LOG_FORMAT_VERSION = 1  # the step clock: log_time = step * NS_PER_STEP
 LOG_FORMAT_VERSION_RECORDING = 2  # a recording's clock: version 1 plus time_base / time_origin_ns
@@ -226,21 +228,6 @@ def topic_schema(topic: str) -> str:
     if topic.startswith("/events/") and topic.endswith("/log"):
         return "foxglove.Log"
     raise KeyError(topic)
-
-
-def dumps(obj) -> str:
-    """Deterministic JSON: sorted keys, no spaces, floats by repr, no NaN."""
-    return _ENCODER.encode(obj)
-
-
-def _default(o):
-    # numpy scalars (np.int64 is no int subclass); arrays as lists.
-    if hasattr(o, "tolist"):
-        return o.tolist()
-    raise TypeError(f"cannot write {type(o).__name__} to a log")
-
-
-_ENCODER = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=False, default=_default)
 
 
 @cache

@@ -26,6 +26,7 @@ from mcap.records import MessageIndex
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from .. import __version__
+from ..jsonio import dumps_flat
 from ..network.mapfile import map_hash
 from . import schema as S
 from .foxglove import pose_in_frame_json, poses_in_frame_json, scene_bytes
@@ -50,13 +51,16 @@ class _Messages:
     """Appends Message records to the mcap Writer's open chunk: the bytes its ``add_message`` writes.
 
     ``add_message`` builds a record object and writes it field by field, some 15 Python calls a message;
-    this packs the record's head in one call and keeps the same chunk, index and statistics. It reaches
-    into the writer's private state, so it checks that state first and, if the library's layout is not
-    the one known here, leaves every message to ``add_message`` (tests/test_logs.py compares the bytes).
+    this packs each record's head in one call, keeps the open chunk's records as a list of pieces that
+    go into the chunk in one write when it is full (or before anything else is written into it:
+    :meth:`sync`), and keeps the same index and statistics. It reaches into the writer's private state,
+    so it checks that state first and, if the library's layout is not the one known here, leaves every
+    message to ``add_message`` (tests/test_logs.py compares the bytes).
     """
 
     def __init__(self, w: Writer):
         self._w = w
+        self._seqs: dict[int, int] = {}  # each channel's messages so far, where add_message writes them
         try:
             self._stats = w._Writer__statistics
             self._chunk = w._Writer__chunk_builder
@@ -67,31 +71,54 @@ class _Messages:
         except (AttributeError, TypeError):
             ok = False
         self.fast = ok
+        self._parts: list = []  # records of the open chunk not yet in its buffer
+        self._pos = 0  # the open chunk's size with them (the library's chunk_builder.count)
 
-    def add(self, cid: int, t: int, data: bytes, seq: int) -> None:
-        """add_message(channel_id=cid, log_time=t, publish_time=t, data=data, sequence=seq), for messages in
-        time order (LogWriter checks), so the start times are the first message's and the end times t."""
+    def sync(self) -> None:
+        """Put the records held back into the open chunk, before the library writes into it."""
+        if self._parts:
+            self._chunk.record_writer._buffer.write(b"".join(self._parts))
+            self._parts.clear()
+
+    def add(self, t: int, items: list) -> None:
+        """add_message(channel_id=cid, log_time=t, publish_time=t, data=data, sequence=n) for each (cid, data)
+        of ``items`` in order, n counting the channel's messages from 0: messages in time order (LogWriter
+        checks), so the start times are the first message's and the end times t."""
         if not self.fast:
-            self._w.add_message(channel_id=cid, log_time=t, data=data, publish_time=t, sequence=seq)
+            seqs = self._seqs
+            for cid, data in items:
+                seq = seqs.get(cid, 0)
+                seqs[cid] = seq + 1
+                self._w.add_message(channel_id=cid, log_time=t, data=data, publish_time=t, sequence=seq & 0xFFFFFFFF)
             return
-        st, cb = self._stats, self._chunk
-        buf = cb.record_writer._buffer  # a new one after each chunk
+        st, cb, limit, parts = self._stats, self._chunk, self._chunk_size, self._parts
         if st.message_count == 0:
             st.message_start_time = t
         st.message_end_time = t
-        st.channel_message_counts[cid] += 1
-        st.message_count += 1
+        st.message_count += len(items)
+        counts, indices, head = st.channel_message_counts, cb.message_indices, _MESSAGE_HEAD.pack
+        pos = self._pos if parts else cb.record_writer._buffer.tell()
         if cb.num_messages == 0:
             cb.message_start_time = t
         cb.message_end_time = t
-        index = cb.message_indices.get(cid)
-        if not index:
-            index = cb.message_indices[cid] = _PackedIndex(channel_id=cid, records=[])
-        index.records.append((t, buf.tell()))
-        cb.num_messages += 1
-        buf.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(data), cid, seq, t, t) + data)
-        if buf.tell() > self._chunk_size:  # the library's test, after every message
-            self._finalize()
+        for cid, data in items:
+            seq = counts[cid]  # the channel's messages so far: its sequence number
+            counts[cid] = seq + 1
+            index = indices.get(cid)
+            if not index:
+                index = indices[cid] = _PackedIndex(channel_id=cid, records=[])
+            index.records.append((t, pos))
+            size = len(data)
+            parts.append(head(Opcode.MESSAGE, 22 + size, cid, seq & 0xFFFFFFFF, t, t))
+            parts.append(data)
+            pos += 31 + size
+            cb.num_messages += 1
+            if pos > limit:  # the library's test of the chunk's size after every message
+                self.sync()
+                self._finalize()
+                pos = cb.record_writer._buffer.tell()  # a new buffer
+                cb.message_start_time = cb.message_end_time = t  # the next message's, if any: the chunk's first
+        self._pos = pos
 
 
 class _CountingSink:
@@ -182,7 +209,7 @@ class LogWriter:
         self._channels: dict[tuple, int] = {}
         self._topics: dict[str, int] = {}  # the channel of each of pipeloc's own topics
         self._estimate_topics: dict[str, tuple] = {}
-        self._seq: dict[int, int] = {}
+        self._pending: list = []  # (cid, data) of the messages at time _last_time not yet written
         self._last_time = 0
         self._last_step = 0
         self._step_ns = 0
@@ -195,36 +222,51 @@ class LogWriter:
         key = (topic, schema_name, schema_encoding, message_encoding, schema_data)
         cid = self._channels.get(key)
         if cid is None:
+            self._flush()  # a new schema's and channel's records go after the messages before them
+            self._messages.sync()
             data = S.schema_bytes(schema_name) if schema_data is None else schema_data
             skey = (schema_name, schema_encoding, data)
             sid = self._schemas.get(skey)
             if sid is None:
                 sid = self._schemas[skey] = self._w.register_schema(schema_name, schema_encoding, data)
             cid = self._channels[key] = self._w.register_channel(topic, message_encoding, sid)
-            self._seq[cid] = 0
+        return cid
+
+    def _at(self, log_time: int) -> None:
+        """Messages at ``log_time`` follow: the messages of the time before are written (together)."""
+        if log_time != self._last_time:
+            if log_time < self._last_time:
+                raise ValueError(f"log_time {log_time} before {self._last_time}: messages must be written in time order")
+            self._flush()
+            self._last_time = log_time
+
+    def _topic(self, topic: str) -> int:
+        """The channel of one of pipeloc's own topics, registered at its first message."""
+        cid = self._topics.get(topic)
+        if cid is None:
+            cid = self._topics[topic] = self._channel(topic, S.topic_schema(topic))
         return cid
 
     def _add(self, topic: str, log_time: int, data: bytes, cid: int | None = None) -> None:
-        if log_time < self._last_time:
-            raise ValueError(f"log_time {log_time} before {self._last_time}: messages must be written in time order")
-        self._last_time = log_time
-        if cid is None:
-            cid = self._topics.get(topic)
-            if cid is None:
-                cid = self._topics[topic] = self._channel(topic, S.topic_schema(topic))
-        seq = self._seq[cid]
-        self._seq[cid] = seq + 1
-        self._messages.add(cid, log_time, data, seq & 0xFFFFFFFF)
+        """Queue a message; the messages of one time are written together when a later time begins."""
+        self._at(log_time)
+        self._pending.append((self._topic(topic) if cid is None else cid, data))
+
+    def _flush(self) -> None:
+        if self._pending:
+            self._messages.add(self._last_time, self._pending)
+            self._pending.clear()  # the same list: a caller may hold its append
 
     # ------------------------------------------------------------- public
     def write_step(self, measurement: dict, truth: dict | None = None, time_ns: int | None = None,
-                   encoded: tuple = (None, None)) -> None:
+                   encoded: tuple = (None, None, None)) -> None:
         """One time step: the measurement, and the ground truth (and its Foxglove pose) when known.
 
         ``time_ns`` is the step's time on a recording's clock (required
         there, increasing); on the step clock it is ``step * NS_PER_STEP``.
-        ``encoded``: the measurement's and the truth's messages as bytes, where
-        the caller has them (a log read, Step.encoded), written as they are.
+        ``encoded``: the measurement's, the truth's and the truth's Foxglove
+        pose's messages as bytes, where the caller has them (a log read,
+        Step.encoded; None where not), written as they are.
         """
         t = int(measurement["step"])
         if t <= self._last_step:
@@ -239,16 +281,21 @@ class LogWriter:
             ns = int(time_ns)
             if ns < self._origin or (self._last_step and ns <= self._step_ns):
                 raise ValueError(f"step {t} at {ns} ns: step times must increase from time_origin_ns")
-        self._last_step, self._step_ns = t, ns
-        stamp = ns if self._stamp else None
-        m_bytes, t_bytes = encoded
-        self._add(S.TOPIC_MEASUREMENT, ns, S.dumps(measurement).encode() if m_bytes is None else m_bytes)
+        m_bytes, t_bytes, p_bytes = encoded if len(encoded) == 3 else (*encoded, None)
         if truth is not None:
             if int(truth["step"]) != t:
                 raise ValueError(f"truth of step {truth['step']} written with measurement of step {t}")
-            self._add(S.TOPIC_TRUTH, ns, S.dumps(truth).encode() if t_bytes is None else t_bytes)
-            pose = pose_in_frame_json(t, truth["gx"], truth["gy"], truth["theta"], stamp)
-            self._add(S.TOPIC_TRUTH_POSE, ns, pose.encode())
+            if t_bytes is None:
+                t_bytes = dumps_flat(truth)
+            if p_bytes is None:
+                p_bytes = pose_in_frame_json(t, truth["gx"], truth["gy"], truth["theta"], ns if self._stamp else None)
+        self._last_step, self._step_ns = t, ns
+        self._at(ns)
+        add, topic = self._pending.append, self._topic
+        add((topic(S.TOPIC_MEASUREMENT), dumps_flat(measurement) if m_bytes is None else m_bytes))
+        if truth is not None:
+            add((topic(S.TOPIC_TRUTH), t_bytes))
+            add((topic(S.TOPIC_TRUTH_POSE), p_bytes))
 
     def _time_of(self, step, what: str) -> int:
         """The log time of something about step ``step``: on a recording's clock, the last step's."""
@@ -263,22 +310,24 @@ class LogWriter:
 
         On a recording's clock the step must be the one written last (its time is that step's).
         """
-        self.write_estimate_json(filter_name, step, S.dumps(estimate_msg), estimate_msg["gx"], estimate_msg["gy"],
+        self.write_estimate_json(filter_name, step, dumps_flat(estimate_msg), estimate_msg["gx"], estimate_msg["gy"],
                                  estimate_msg["theta"], particles_xyt)
 
-    def write_estimate_json(self, filter_name: str, step: int, text: str, gx: float, gy: float, theta: float,
+    def write_estimate_json(self, filter_name: str, step: int, data: bytes, gx: float, gy: float, theta: float,
                             particles_xyt: np.ndarray | None = None) -> None:
-        """write_estimate of the message already encoded (``text``, Estimate.to_json) with its global pose."""
+        """write_estimate of the message already encoded (``data``, Estimate.to_json) with its global pose."""
         ns = self._time_of(step, "estimate")
         stamp = ns if self._stamp else None
         topics = self._estimate_topics.get(filter_name)
         if topics is None:  # the names checked once per filter
             topics = self._estimate_topics[filter_name] = (S.estimate_topic(filter_name), S.estimate_pose_topic(filter_name))
-        self._add(topics[0], ns, text.encode())
-        self._add(topics[1], ns, pose_in_frame_json(step, gx, gy, theta, stamp).encode())
+        pose = pose_in_frame_json(step, gx, gy, theta, stamp)
+        self._at(ns)
+        add, topic = self._pending.append, self._topic
+        add((topic(topics[0]), data))
+        add((topic(topics[1]), pose))
         if particles_xyt is not None:
-            parts = poses_in_frame_json(step, particles_xyt, stamp)
-            self._add(S.estimate_particles_topic(filter_name), ns, parts.encode())
+            add((topic(S.estimate_particles_topic(filter_name)), poses_in_frame_json(step, particles_xyt, stamp)))
 
     def write_event(self, filter_name: str, step: int, kind: str, detail: dict) -> None:
         """A filter's event (pipeloc.Event), and the same as a foxglove.Log line for Foxglove's log panel."""
@@ -301,6 +350,8 @@ class LogWriter:
     def finish(self) -> None:
         if not self._finished:
             self._finished = True
+            self._flush()
+            self._messages.sync()
             self._w.finish()
             self._sink.flush()
 
