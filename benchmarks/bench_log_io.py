@@ -4,20 +4,26 @@ A log of the default scenario on L-Town (``--steps``, default 10 000) is
 simulated to a file once. Then, in this process and in CPU time:
 
 - ``localize``: the whole of ``localize_log`` (read, filter, write) into an
-  in-memory stream, with the filter's ``step`` timed on its own; the
-  difference per step is what the log costs on top of the filter;
+  in-memory stream;
+- ``filter``: the same filter, built the same way (map, seed, start),
+  stepped over the same measurements held in memory; the difference
+  ``localize - filter`` per step (``log_io``) is what the log costs on top
+  of the filter;
+- ``stub``: ``localize_log`` with a filter whose step returns a fixed
+  estimate: the log and the loop alone;
 - ``read``: iterating the log's steps and building each Measurement;
 - ``encode``: the JSON of the estimate message and its Foxglove pose;
 - ``write``: the output log's messages per step as localize writes them
-  (the input step's measurement and truth as the log holds them, the
-  truth's Foxglove pose, the estimate and its pose) through the writer,
-  encoding included, with the filter and the reading left out.
+  (the input step's measurement, truth and truth pose as the log holds
+  them, the estimate and its pose) through the writer, encoding included,
+  with the filter and the reading left out.
 
     python benchmarks/bench_log_io.py                      # writes benchmarks/results/log_io.json
     python benchmarks/bench_log_io.py --steps 2000 --repeat 1
 
 Each figure is the best of ``--repeat`` runs (the machine's other jobs only
-ever add time).
+ever add time), the kinds of run interleaved; ``log_io`` is the best
+``localize`` less the best ``filter``.
 """
 
 from __future__ import annotations
@@ -36,9 +42,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from pipeloc_cli import seeds  # noqa: E402
+from pipeloc_cli.filters import run as filtering  # noqa: E402
 from pipeloc_cli.filters.base import Estimate  # noqa: E402
 from pipeloc_cli.filters.hybrid import HybridFilter  # noqa: E402
-from pipeloc_cli.flows.localize import LocalizeSpec, localize_log, step_measurement  # noqa: E402
+from pipeloc_cli.flows.localize import LocalizeSpec, localize_log, scenario_for, step_measurement  # noqa: E402
+from pipeloc_cli.scenario import filter_params  # noqa: E402
 from pipeloc_cli.logs.foxglove import pose_in_frame_json  # noqa: E402
 from pipeloc_cli.logs.reader import open_log  # noqa: E402
 from pipeloc_cli.logs.writer import LogWriter  # noqa: E402
@@ -56,26 +65,48 @@ def simulate_log(path: Path, steps: int) -> None:
         raise SystemExit(r.output)
 
 
-def time_localize(path: Path) -> tuple[float, float, int]:
-    """(whole localize_log, the filter's steps alone, steps) in CPU seconds."""
-    spent = [0.0]
-    step = HybridFilter.step
+def time_localize(path: Path) -> tuple[float, int]:
+    """(the whole of localize_log, steps) in CPU seconds."""
+    t = clock()
+    with open(path, "rb") as f:
+        info = localize_log(f, io.BytesIO(), LocalizeSpec(filters=("hybrid",)), name=str(path))
+    return clock() - t, info["steps"]
 
-    def timed(self, m):
-        t = clock()
-        e = step(self, m)
-        spent[0] += clock() - t
+
+def time_filter(path: Path) -> float:
+    """The filter of time_localize alone, built as localize builds it, over the measurements in memory."""
+    with open(path, "rb") as f:
+        reader = open_log(f, str(path))
+        meas = [step_measurement(st) for st in reader.steps()]
+        spec = LocalizeSpec(filters=("hybrid",))
+        scenario = scenario_for(reader.metadata, spec, str(path))
+        meta = reader.metadata
+        seed, trajectory = int(meta.get("seed", 0)), int(meta.get("trajectory", 0))
+        hmap, pose = reader.believed_map, reader.start_pose(needed_by="--init known")
+    t = clock()
+    f = filtering.make("hybrid", hmap, filter_params(scenario, "hybrid"),
+                       seeds.rng(seeds.localize_filter(seed, "hybrid", trajectory)))
+    filtering.start(f, "known", pose)
+    for m in meas:
+        f.step(m)
+    return clock() - t
+
+
+def time_stub(path: Path) -> float:
+    """localize_log with a filter that returns the same estimate every step."""
+    step, fixed = HybridFilter.step, {}
+
+    def stub(self, m):
+        e = fixed.get(id(self))
+        if e is None:
+            e = fixed[id(self)] = step(self, m)
         return e
 
-    HybridFilter.step = timed
+    HybridFilter.step = stub
     try:
-        t = clock()
-        with open(path, "rb") as f:
-            info = localize_log(f, io.BytesIO(), LocalizeSpec(filters=("hybrid",)), name=str(path))
-        whole = clock() - t
+        return time_localize(path)[0]
     finally:
         HybridFilter.step = step
-    return whole, spent[0], info["steps"]
 
 
 def time_read(path: Path) -> float:
@@ -99,7 +130,6 @@ def time_write(path: Path, est_msg: dict) -> tuple[float, float]:
     with LogWriter(io.BytesIO(), meta, true_b, bel_b) as w:
         for st in steps:  # as localize writes them
             w.write_step(st.measurement, st.truth, st.time_ns, st.encoded)
-            w.copy_raw(st.raw)
             w.write_estimate_json("hybrid", st.step, est.to_json(st.step), est.gx, est.gy, est.theta)
     write = clock() - t
     t = clock()
@@ -122,16 +152,19 @@ def main(argv=None):
         size = path.stat().st_size
         best = {}
         for _ in range(a.repeat):
-            whole, filt, n = time_localize(path)
+            whole, n = time_localize(path)
+            filt = time_filter(path)
+            stub = time_stub(path)
             read = time_read(path)
             est = {"is_node": False, "index": 17, "x": 41.28307619738262, "d": 1, "gx": 1834.6125387113463,
                    "gy": -2170.840392745711, "theta": 1.2011287347839216, "spread": 3.4851208541398797,
                    "confidence": 0.97, "log_likelihood": -0.05129329438755058}
             write, encode = time_write(path, est)
             run = {"localize_us": whole / n * 1e6, "filter_us": filt / n * 1e6, "log_io_us": (whole - filt) / n * 1e6,
-                   "read_us": read / n * 1e6, "write_us": write / n * 1e6, "encode_us": encode / n * 1e6}
+                   "stub_us": stub / n * 1e6, "read_us": read / n * 1e6, "write_us": write / n * 1e6, "encode_us": encode / n * 1e6}
             best = {k: min(v, best.get(k, np.inf)) for k, v in run.items()}
             print("  ".join(f"{k} {v:7.1f}" for k, v in run.items()), flush=True)
+        best["log_io_us"] = best["localize_us"] - best["filter_us"]  # of the least disturbed runs of each
     doc = {
         "command": "python benchmarks/bench_log_io.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),

@@ -20,9 +20,12 @@ and the values read never depend on which one ran:
   goes to ``dumps`` too;
 - reading, orjson refuses NaN, Infinity, numbers beyond a double and lone
   surrogates, which ``json.loads`` reads, and it reads an integer beyond 64
-  bits as a float: a message it refuses, or whose top level holds a float
-  of 2**63 or more in magnitude (perhaps such an integer) or a container,
-  is read by ``json.loads``. A float orjson reads is finite.
+  bits as a float. So orjson's reading of a message is taken where orjson
+  writes it back to the same bytes (as it does a message that pipeloc
+  wrote, floats below 1e-4 aside): then the text is orjson's own writing
+  of that value, whose integers are integers and whose floats, strings and
+  keys read the same by either library; any other message is read by
+  ``json.loads``.
 
 tests/test_jsonio.py holds both directions to the standard library's
 answers over generated messages.
@@ -50,7 +53,6 @@ def _default(o):
 
 
 _ENCODER = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=False, default=_default)
-_BIG = 2.0**63  # orjson reads integers of 64 bits exactly; a float this large may have been a larger integer
 _INF = math.inf
 _SORT = orjson.OPT_SORT_KEYS
 _JSON = json.JSONDecoder()
@@ -90,27 +92,18 @@ def dumps_sorted(doc) -> bytes | None:
         return None
 
 
-def loads_flat(data: bytes) -> dict | None:
-    """``json.loads(data)`` of a flat JSON object, or None where only json.loads can tell (see above)."""
+def loads_canonical(data: bytes):
+    """``json.loads(data)`` of a message in orjson's own writing (see above), or None for json.loads to read."""
     try:
         doc = orjson.loads(data)
+        return doc if orjson.dumps(doc) == data else None
     except orjson.JSONDecodeError:
         return None
-    if type(doc) is not dict:
-        return None
-    for v in doc.values():
-        t = type(v)
-        if t is float:
-            if not -_BIG < v < _BIG:
-                return None
-        elif t is dict or t is list:
-            return None
-    return doc
 
 
 def loads(data: bytes):
     """``json.loads(data)`` of a message's bytes (ValueError or RecursionError where it is not JSON)."""
-    doc = loads_flat(data)
+    doc = loads_canonical(data)
     if doc is not None:
         return doc
     text = data.decode()  # UTF-8, which json.loads would guess among others

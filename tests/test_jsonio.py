@@ -133,9 +133,10 @@ def test_loads_reads_what_json_loads_reads(data):
 
 
 def test_loads_takes_orjsons_path_and_the_standard_one():
-    assert jsonio.loads_flat(b'{"step":3,"dx":5.0}') == {"step": 3, "dx": 5.0}
-    for standard_only in (b'{"step":18446744073709551616}', b'{"dx":NaN}', b'{"a":{"b":1}}', b"[1]", b'{"a":"\\ud800"}'):
-        assert jsonio.loads_flat(standard_only) is None
+    assert jsonio.loads_canonical(b'{"step":3,"dx":5.0,"a":{"b":[1,null]}}') == {"step": 3, "dx": 5.0, "a": {"b": [1, None]}}
+    for standard_only in (b'{"step":18446744073709551616}', b'{"dx":NaN}', b'{"dx":5e-05}', b'{"a": 1}',
+                          b'{"a":"\\ud800"}', b'{"a":1,"a":2}'):
+        assert jsonio.loads_canonical(standard_only) is None
     assert jsonio.loads(b'{"step":18446744073709551616}')["step"] == 2**64  # an int, as json reads it
     assert math.isnan(jsonio.loads(b'{"dx":NaN}')["dx"])
 

@@ -180,15 +180,19 @@ def test_output_with_a_trailing_slash_is_a_directory(log, tmp_path):
 
 
 def test_localize_copies_each_steps_measurement_and_truth_as_the_log_holds_them(log, tmp_path):
-    """Another writer's JSON (spaces, its own key order) comes out of localize byte for byte, with the same
-    estimates as the canonical log's."""
+    """Another writer's JSON (spaces, its own key order) of the measurement, the truth and the truth's Foxglove
+    pose comes out of localize byte for byte, with the same estimates as the canonical log's."""
     import json
+
+    from pipeloc_cli.logs.foxglove import pose_in_frame
 
     other = tmp_path / "other.mcap"
     r = open_log(log)
     with open(other, "wb") as f, LogWriter(f, r.metadata, r.true_map_bytes, r.believed_map_bytes) as w:
         for s in r.steps():
-            enc = tuple(json.dumps(dict(reversed(list(d.items()))), indent=1).encode() for d in (s.measurement, s.truth))
+            pose = pose_in_frame(s.step, s.truth["gx"], s.truth["gy"], s.truth["theta"])
+            enc = tuple(json.dumps(dict(reversed(list(d.items()))), indent=1).encode()
+                        for d in (s.measurement, s.truth, pose))
             w.write_step(s.measurement, s.truth, encoded=enc)
     for src in (log, other):
         with open(src, "rb") as f, open(tmp_path / f"{src.stem}.est.mcap", "wb") as out:
@@ -196,5 +200,5 @@ def test_localize_copies_each_steps_measurement_and_truth_as_the_log_holds_them(
     src_steps = list(open_log(other).steps())
     out_steps = list(open_log(tmp_path / "other.est.mcap").steps())
     assert [s.encoded for s in out_steps] == [s.encoded for s in src_steps]
-    assert b" " in out_steps[0].encoded[0] and b" " in out_steps[0].encoded[1]
+    assert all(b" " in e for e in out_steps[0].encoded)
     assert estimates(tmp_path / "other.est.mcap") == estimates(tmp_path / "run.est.mcap")

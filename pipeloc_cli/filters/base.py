@@ -37,7 +37,7 @@ from ..values import Check
 _INF = math.inf
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen, like Estimate: a frozen record's __init__ costs three times as much
 class Measurement:
     """What the robot senses in one time step."""
 

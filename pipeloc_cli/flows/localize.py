@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import asdict, dataclass
+from itertools import islice
 from pathlib import Path
 
 from .. import seeds
@@ -25,6 +26,11 @@ from ..logs.reader import Step, open_log
 from ..logs.writer import LogWriter
 from ..scenario import apply_overrides, filter_params, load_scenario, validate
 from .parallel import run_parallel
+
+
+# Steps read, filtered and written at a time: each of the three runs over a block with its code and data
+# still in the caches, a sixth less time a step than step by step (docs/benchmarks.md, "Log I/O").
+BLOCK_STEPS = 64
 
 
 @dataclass(frozen=True)
@@ -118,16 +124,24 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
             return {f: runs[f].particles_xyt(spec.particles_topic) for f in estimates} if spec.particles_topic else {}
 
         def events_of(estimates):
-            return [(f, kind, detail) for f in estimates for kind, detail in runs[f].events]
+            out = []  # a loop, not a comprehension: it runs every step and is nearly always empty
+            for f in estimates:
+                for kind, detail in runs[f].events:
+                    out.append((f, kind, detail))
+            return out
 
-        if not smoothers:  # each step is written as soon as its estimates are made
-            for step, estimates in filtering.track(runs, reader.steps(), step_measurement):
-                if n_steps == 0:  # messages at time 0 are read with the first step
-                    copy_preamble()
-                write(step, estimates, particles(estimates), None, events_of(estimates))
-                n_steps += 1
-                if progress is not None and n_steps % 100 == 0:
-                    progress(n_steps, total)
+        if not smoothers:  # each block of steps is written as soon as its estimates are made
+            steps = reader.steps()
+            while block := list(islice(steps, BLOCK_STEPS)):
+                done = [(step, estimates, particles(estimates), events_of(estimates))
+                        for step, estimates in filtering.track(runs, block, step_measurement)]
+                for step, estimates, parts, events in done:
+                    if n_steps == 0:  # messages at time 0 are read with the first step
+                        copy_preamble()
+                    write(step, estimates, parts, None, events)
+                    n_steps += 1
+                    if progress is not None and n_steps % 100 == 0:
+                        progress(n_steps, total)
         else:  # each step waits for its smoothed estimates
             for step, estimates, ready in filtering.track_smoothed(runs, reader.steps(), step_measurement, smoothers):
                 if step is not filtering.END:

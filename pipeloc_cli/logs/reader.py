@@ -291,7 +291,8 @@ class LogReader:
         self._iterated = True
         schemas: dict[int, Schema] = {}
         channels: dict[int, tuple] = {}
-        group = self._group_steps if self.time_origin is None else self._group_recording
+        step_clock = self.time_origin is None
+        group = self._group_steps if step_clock else self._group_recording
         ended = False
         try:
             while True:
@@ -303,6 +304,10 @@ class LogReader:
                             ch = channels.get(r.channel_id)
                             if ch is None:
                                 raise InputError(f"corrupt log: message on unknown channel {r.channel_id}", self.path)
+                            cur = self._cur
+                            if step_clock and cur is not None and r.log_time == cur.time_ns and ch[0] != _K_MEAS:
+                                self._add(cur, *ch, r)  # the rest of the step being read: nothing to check of its time
+                                continue
                             done = group(*ch, r)
                             if done is not None:
                                 yield done

@@ -44,6 +44,8 @@ IN_MEMORY = 2**23  # chunks up to this size are decompressed whole; larger ones 
 _PIECE = 2**20  # bytes read from the source, or decompressed, at a time
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
+_MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.size
+_OP_MESSAGE = int(Opcode.MESSAGE)  # a plain int: an enum member's lookup costs more than the record's test
 
 
 class Msg:
@@ -116,19 +118,23 @@ class StrictSource:
         return bool(self._stream.read(1))
 
 
-class Batch(list):
-    """The records of one chunk decompressed in memory, in order (from ``records(..., batches=True)``).
+BATCH = 256  # records of a chunk handed over at a time: few enough to stay in the caches
 
-    A reader loops over a chunk's messages without a generator's resumption for each. Where the chunk
-    turns out corrupt, the batch holds the records before the fault and the fault is raised as the
-    next record is asked for: the records before it are read exactly as one at a time.
+
+class Batch(list):
+    """Consecutive records of a chunk decompressed in memory, in order (``records(..., batches=True)``).
+
+    A reader loops over them without a generator's resumption for each. Where the chunk turns out
+    corrupt, the last batch holds the records before the fault and the fault is raised as the next
+    record is asked for: the records before it are read exactly as one at a time.
     """
 
 
 def records(source: StrictSource, batches: bool = False) -> Iterator:
     """Every record in file order, chunks expanded; TrailingData if bytes follow the closing magic.
 
-    ``batches``: each chunk small enough to decompress in memory comes as one :class:`Batch`.
+    ``batches``: the records of each chunk small enough to decompress in memory come as
+    :class:`Batch` lists of :data:`BATCH`.
     """
     reader = _TopLevel(source, emit_chunks=True, validate_crcs=True, record_size_limit=RECORD_LIMIT)
     for rec in reader.records:
@@ -136,13 +142,8 @@ def records(source: StrictSource, batches: bool = False) -> Iterator:
             data = _whole(rec) if batches else None
             if data is None:
                 yield from expand_chunk(rec)
-                continue
-            batch = Batch()
-            fault = _scan(rec, data, batch)
-            if fault is not None:
-                yield from batch
-                raise fault
-            yield batch
+            else:
+                yield from _batches(rec, data)
         else:
             yield rec
     # StreamReader ends after the footer's closing magic.
@@ -202,11 +203,8 @@ def expand_chunk(chunk: Chunk) -> Iterator:
     """The schemas, channels and messages of one chunk, its sizes and checksum checked."""
     data = _whole(chunk)
     if data is not None:
-        batch = []
-        fault = _scan(chunk, data, batch)
-        yield from batch
-        if fault is not None:
-            raise fault
+        for batch in _batches(chunk, data):
+            yield from batch
         return
     size = chunk.uncompressed_size
     if chunk.compression == "zstd":
@@ -238,29 +236,38 @@ def expand_chunk(chunk: Chunk) -> Iterator:
         _check_crc(chunk, raw.crc)
 
 
-def _scan(chunk: Chunk, data, out: list) -> Exception | None:
-    """The records of a chunk's contents ``data`` appended to ``out``; the fault that stopped it, or None
-    (raised by the caller after the records before it)."""
+def _batches(chunk: Chunk, data, n: int = BATCH) -> Iterator[Batch]:
+    """The records of a chunk's contents ``data``, ``n`` at a time; where it is corrupt, the records before the
+    fault and then the fault."""
+    if chunk.uncompressed_crc:
+        _check_crc(chunk, zlib.crc32(data))
+    data = bytes(data)
+    view, pos, size = memoryview(data), 0, len(data)
+    head, message = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+    out = Batch()
+    add = out.append
     try:
-        if chunk.uncompressed_crc:
-            _check_crc(chunk, zlib.crc32(data))
-        data = bytes(data)
-        view, pos, size = memoryview(data), 0, len(data)
-        head, message, add = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from, out.append
         while pos < size:
             if size - pos < 9:
                 raise Corrupt("a chunk ends inside a record")
             opcode, length = head(data, pos)
             pos += 9
-            if opcode == Opcode.MESSAGE and _MESSAGE_HEAD.size <= length <= min(size - pos, CHUNK_RECORD_LIMIT):
-                add(Msg(*message(data, pos), data[pos + _MESSAGE_HEAD.size : pos + length]))  # the common case
+            if opcode == _OP_MESSAGE and _MESSAGE_HEAD_SIZE <= length <= size - pos and length <= CHUNK_RECORD_LIMIT:
+                add(Msg(*message(data, pos), data[pos + _MESSAGE_HEAD_SIZE : pos + length]))  # the common case
             else:
                 _check_length(opcode, length, size - pos)
                 add(_record(opcode, view[pos : pos + length]))
             pos += length
-    except Exception as e:
-        return e
-    return None
+            if len(out) == n:
+                yield out
+                out = Batch()
+                add = out.append
+    except Exception:
+        if out:
+            yield out
+        raise
+    if out:
+        yield out
 
 
 def _check_crc(chunk: Chunk, crc: int) -> None:

@@ -32,6 +32,7 @@ from . import schema as S
 from .foxglove import pose_in_frame_json, poses_in_frame_json, scene_bytes
 
 CHUNK_SIZE = 512 * 1024  # bytes of uncompressed messages per chunk
+_OP_MESSAGE = int(Opcode.MESSAGE)  # a plain int: an enum member's lookup costs as much as the record's packing
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, channel, sequence, log and publish times
 
 
@@ -109,7 +110,7 @@ class _Messages:
                 index = indices[cid] = _PackedIndex(channel_id=cid, records=[])
             index.records.append((t, pos))
             size = len(data)
-            parts.append(head(Opcode.MESSAGE, 22 + size, cid, seq & 0xFFFFFFFF, t, t))
+            parts.append(head(_OP_MESSAGE, 22 + size, cid, seq & 0xFFFFFFFF, t, t))
             parts.append(data)
             pos += 31 + size
             cb.num_messages += 1
