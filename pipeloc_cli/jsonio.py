@@ -55,6 +55,7 @@ def _default(o):
 _ENCODER = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=False, default=_default)
 _INF = math.inf
 _SORT = orjson.OPT_SORT_KEYS
+_oj_loads, _oj_dumps = orjson.loads, orjson.dumps
 _JSON = json.JSONDecoder()
 
 
@@ -92,20 +93,15 @@ def dumps_sorted(doc) -> bytes | None:
         return None
 
 
-def loads_canonical(data: bytes):
-    """``json.loads(data)`` of a message in orjson's own writing (see above), or None for json.loads to read."""
-    try:
-        doc = orjson.loads(data)
-        return doc if orjson.dumps(doc) == data else None
-    except orjson.JSONDecodeError:
-        return None
-
-
 def loads(data: bytes):
-    """``json.loads(data)`` of a message's bytes (ValueError or RecursionError where it is not JSON)."""
-    doc = loads_canonical(data)
-    if doc is not None:
-        return doc
+    """``json.loads(data)`` of a message's bytes (ValueError or RecursionError where it is not JSON): orjson's
+    reading where orjson writes it back to the same bytes (see above), else json's."""
+    try:
+        doc = _oj_loads(data)
+        if _oj_dumps(doc) == data:
+            return doc
+    except orjson.JSONDecodeError:
+        pass
     text = data.decode()  # UTF-8, which json.loads would guess among others
     try:
         doc, end = _JSON.raw_decode(text)

@@ -132,13 +132,23 @@ def test_loads_reads_what_json_loads_reads(data):
         assert same(got[1], want[1]), data
 
 
-def test_loads_takes_orjsons_path_and_the_standard_one():
-    assert jsonio.loads_canonical(b'{"step":3,"dx":5.0,"a":{"b":[1,null]}}') == {"step": 3, "dx": 5.0, "a": {"b": [1, None]}}
+def test_loads_takes_orjsons_path_and_the_standard_one(monkeypatch):
+    """orjson reads what it writes back to the same bytes (nested too); json reads the rest."""
+    assert math.isnan(jsonio.loads(b'{"dx":NaN}')["dx"])
+    assert jsonio.loads(b'{"step":18446744073709551616}')["step"] == 2**64  # an int, as json reads it
+
+    class NoStandard:
+        def raw_decode(self, text):
+            raise AssertionError("read by json")
+
+        decode = raw_decode
+
+    monkeypatch.setattr(jsonio, "_JSON", NoStandard())
+    assert jsonio.loads(b'{"step":3,"dx":5.0,"a":{"b":[1,null]}}') == {"step": 3, "dx": 5.0, "a": {"b": [1, None]}}
     for standard_only in (b'{"step":18446744073709551616}', b'{"dx":NaN}', b'{"dx":5e-05}', b'{"a": 1}',
                           b'{"a":"\\ud800"}', b'{"a":1,"a":2}'):
-        assert jsonio.loads_canonical(standard_only) is None
-    assert jsonio.loads(b'{"step":18446744073709551616}')["step"] == 2**64  # an int, as json reads it
-    assert math.isnan(jsonio.loads(b'{"dx":NaN}')["dx"])
+        with pytest.raises(AssertionError, match="read by json"):
+            jsonio.loads(standard_only)
 
 
 def test_numpy_scalars_are_written_as_dumps_writes_them():

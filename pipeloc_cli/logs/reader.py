@@ -35,11 +35,14 @@ MAX_CHANNELS = 10_000  # channels (topics) of one log
 MAX_MESSAGES_PER_STEP = 100_000  # messages of one step: a handful per filter in a pipeloc log
 
 
+_isfinite = math.isfinite
+
+
 def _finite(v) -> bool:
     t = type(v)
     if t is float:  # the common case first
-        return math.isfinite(v)
-    return isinstance(v, (int, float)) and t is not bool and math.isfinite(v)
+        return _isfinite(v)
+    return isinstance(v, (int, float)) and t is not bool and _isfinite(v)
 
 
 def _bad_measurement(doc: dict) -> str | None:
@@ -62,9 +65,12 @@ def _bad_measurement(doc: dict) -> str | None:
 def _bad_pose(doc: dict) -> str | None:
     """The first key of a truth's or an estimate's global pose that the scoring cannot read, or None."""
     g = doc.get
-    for key in ("gx", "gy", "theta"):
-        if not _finite(g(key)):
-            return key
+    if not _finite(g("gx")):
+        return "gx"
+    if not _finite(g("gy")):
+        return "gy"
+    if not _finite(g("theta")):
+        return "theta"
     return None
 
 

@@ -292,11 +292,12 @@ class LogWriter:
                 p_bytes = pose_in_frame_json(t, truth["gx"], truth["gy"], truth["theta"], ns if self._stamp else None)
         self._last_step, self._step_ns = t, ns
         self._at(ns)
-        add, topic = self._pending.append, self._topic
-        add((topic(S.TOPIC_MEASUREMENT), dumps_flat(measurement) if m_bytes is None else m_bytes))
+        add, topics = self._pending.append, self._topics  # a channel id is never 0
+        add((topics.get(S.TOPIC_MEASUREMENT) or self._topic(S.TOPIC_MEASUREMENT),
+             dumps_flat(measurement) if m_bytes is None else m_bytes))
         if truth is not None:
-            add((topic(S.TOPIC_TRUTH), t_bytes))
-            add((topic(S.TOPIC_TRUTH_POSE), p_bytes))
+            add((topics.get(S.TOPIC_TRUTH) or self._topic(S.TOPIC_TRUTH), t_bytes))
+            add((topics.get(S.TOPIC_TRUTH_POSE) or self._topic(S.TOPIC_TRUTH_POSE), p_bytes))
 
     def _time_of(self, step, what: str) -> int:
         """The log time of something about step ``step``: on a recording's clock, the last step's."""
@@ -317,18 +318,18 @@ class LogWriter:
     def write_estimate_json(self, filter_name: str, step: int, data: bytes, gx: float, gy: float, theta: float,
                             particles_xyt: np.ndarray | None = None) -> None:
         """write_estimate of the message already encoded (``data``, Estimate.to_json) with its global pose."""
-        ns = self._time_of(step, "estimate")
+        ns = step * S.NS_PER_STEP if self._origin is None and type(step) is int else self._time_of(step, "estimate")
         stamp = ns if self._stamp else None
-        topics = self._estimate_topics.get(filter_name)
-        if topics is None:  # the names checked once per filter
-            topics = self._estimate_topics[filter_name] = (S.estimate_topic(filter_name), S.estimate_pose_topic(filter_name))
+        names = self._estimate_topics.get(filter_name)
+        if names is None:  # the names checked once per filter
+            names = self._estimate_topics[filter_name] = (S.estimate_topic(filter_name), S.estimate_pose_topic(filter_name))
         pose = pose_in_frame_json(step, gx, gy, theta, stamp)
         self._at(ns)
-        add, topic = self._pending.append, self._topic
-        add((topic(topics[0]), data))
-        add((topic(topics[1]), pose))
+        add, topics = self._pending.append, self._topics  # a channel id is never 0
+        add((topics.get(names[0]) or self._topic(names[0]), data))
+        add((topics.get(names[1]) or self._topic(names[1]), pose))
         if particles_xyt is not None:
-            add((topic(S.estimate_particles_topic(filter_name)), poses_in_frame_json(step, particles_xyt, stamp)))
+            add((self._topic(S.estimate_particles_topic(filter_name)), poses_in_frame_json(step, particles_xyt, stamp)))
 
     def write_event(self, filter_name: str, step: int, kind: str, detail: dict) -> None:
         """A filter's event (pipeloc.Event), and the same as a foxglove.Log line for Foxglove's log panel."""
