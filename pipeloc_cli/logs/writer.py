@@ -32,6 +32,7 @@ from . import schema as S
 from .foxglove import pose_in_frame_json, poses_in_frame_json, scene_bytes
 
 CHUNK_SIZE = 512 * 1024  # bytes of uncompressed messages per chunk
+_HELD_PARTS = 1024  # pieces of records held back before they go into the chunk's buffer: a few hundred messages
 _OP_MESSAGE = int(Opcode.MESSAGE)  # a plain int: an enum member's lookup costs as much as the record's packing
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, channel, sequence, log and publish times
 
@@ -52,9 +53,9 @@ class _Messages:
     """Appends Message records to the mcap Writer's open chunk: the bytes its ``add_message`` writes.
 
     ``add_message`` builds a record object and writes it field by field, some 15 Python calls a message;
-    this packs each record's head in one call, keeps the open chunk's records as a list of pieces that
-    go into the chunk in one write when it is full (or before anything else is written into it:
-    :meth:`sync`), and keeps the same index and statistics. It reaches into the writer's private state,
+    this packs each record's head in one call, holds the open chunk's records back as a list of pieces
+    that go into the chunk's buffer in one write, a few hundred messages at a time (and before anything
+    else is written into it: :meth:`sync`), and keeps the same index and statistics. It reaches into the writer's private state,
     so it checks that state first and, if the library's layout is not the one known here, leaves every
     message to ``add_message`` (tests/test_logs.py compares the bytes).
     """
@@ -120,6 +121,8 @@ class _Messages:
                 pos = cb.record_writer._buffer.tell()  # a new buffer
                 cb.message_start_time = cb.message_end_time = t  # the next message's, if any: the chunk's first
         self._pos = pos
+        if len(parts) > _HELD_PARTS:
+            self.sync()
 
 
 class _CountingSink:
