@@ -23,11 +23,11 @@ from mcap.exceptions import InvalidMagic, RecordLengthLimitExceeded
 from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Metadata, Schema
 from mcap.stream_reader import CRCValidationError
 
+from .. import jsonio
 from ..errors import InputError, TruncatedLogError
 from ..io import open_input
 from ..network.mapfile import map_from_bytes, map_hash
 from ..network.model import HybridPose
-from .. import jsonio
 from . import schema as S
 from .records import RECORD_LIMIT, Batch, Corrupt, Msg, ShortRead, StrictSource, TrailingData, records
 

@@ -55,9 +55,9 @@ class _Messages:
     ``add_message`` builds a record object and writes it field by field, some 15 Python calls a message;
     this packs each record's head in one call, holds the open chunk's records back as a list of pieces
     that go into the chunk's buffer in one write, a few hundred messages at a time (and before anything
-    else is written into it: :meth:`sync`), and keeps the same index and statistics. It reaches into the writer's private state,
-    so it checks that state first and, if the library's layout is not the one known here, leaves every
-    message to ``add_message`` (tests/test_logs.py compares the bytes).
+    else is written into it: :meth:`sync`), and keeps the same index and statistics. It reaches into
+    the writer's private state, so it checks that state first and, if the library's layout is not the
+    one known here, leaves every message to ``add_message`` (tests/test_logs.py compares the bytes).
     """
 
     def __init__(self, w: Writer):
