@@ -202,3 +202,21 @@ def test_localize_copies_each_steps_measurement_and_truth_as_the_log_holds_them(
     assert [s.encoded for s in out_steps] == [s.encoded for s in src_steps]
     assert all(b" " in e for e in out_steps[0].encoded)
     assert estimates(tmp_path / "other.est.mcap") == estimates(tmp_path / "run.est.mcap")
+
+
+def test_blocks_of_steps_write_the_bytes_of_one_step_at_a_time(log, monkeypatch):
+    """localize reads, filters and writes BLOCK_STEPS steps at a time; each step's particles and events are
+    taken right after its own step, so the output is the same bytes as one step at a time."""
+    import pipeloc_cli.flows.localize as L
+
+    spec = LocalizeSpec(filters=("hybrid", "continuous"), init="global", particles_topic=20)
+    outs = []
+    for block in (1, 7, L.BLOCK_STEPS):
+        monkeypatch.setattr(L, "BLOCK_STEPS", block)
+        out = io.BytesIO()
+        with open(log, "rb") as f:
+            localize_log(f, out, spec)
+        outs.append(out.getvalue())
+    assert outs[0] == outs[1] == outs[2]
+    topics = [r.topic for s in open_log(io.BytesIO(outs[0])).steps() for r in s.raw]
+    assert "/pipeloc/events/hybrid" in topics and "/estimate/continuous/particles" in topics  # both are compared
