@@ -15,8 +15,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..network.mapfile import map_from_bytes, map_hash
 from .. import jsonio
+from ..network.mapfile import map_from_bytes, map_hash
 from . import schema as S
 
 _INF = math.inf
