@@ -419,3 +419,22 @@ def test_messages_are_read_as_json_loads_reads_them_and_copied_as_they_are(text,
     (step,) = list(reader.steps())
     assert step.measurement == json.loads(text)
     assert step.encoded[0] == text
+
+
+@pytest.mark.parametrize("chunk_size", [512 * 1024, 2000])
+def test_batched_records_are_the_records_one_at_a_time(chunk_size):
+    """records(batches=True) hands a chunk's records over as Batch lists of at most BATCH: the same records in
+    the same order as one at a time."""
+    from pipeloc_cli.logs.records import BATCH, Batch, Msg, StrictSource, records
+
+    data = log_bytes(make_steps(300, np.random.default_rng(12)), chunk_size=chunk_size)
+    single = list(records(StrictSource(io.BytesIO(data))))
+    batched = list(records(StrictSource(io.BytesIO(data)), batches=True))
+    batches = [r for r in batched if type(r) is Batch]
+    assert batches and all(0 < len(b) <= BATCH for b in batches)
+    flat = [x for r in batched for x in (r if type(r) is Batch else [r])]
+
+    def key(r):
+        return (r.channel_id, r.sequence, r.log_time, r.data) if type(r) is Msg else r
+
+    assert [key(r) for r in flat] == [key(r) for r in single]
