@@ -99,31 +99,40 @@ def _median_particle(xy, counts, n_directions, brute_below=None):
     u, c_max = _DIRS[n_directions]
     # Each projection's order, by sorting keys: the projection's bits, made to sort as integers, with the
     # point's index in place of the lowest ones. numpy sorts integers three times faster than it argsorts
-    # floats. Values within 2^b ulp may come out of order (b index bits): the bound's slack covers that.
+    # floats. The bounds take each projection as its key holds it, within 2^b ulp (b index bits): the slack
+    # covers that, and the sorted keys are then read in order, the points' own arrays only by index.
     b = max(int(n - 1).bit_length(), 1)
-    proj = np.empty((len(u), n))
     keys = np.empty((len(u), n), dtype=np.uint64)
-    _project(xy, u, np.uint64(b), proj, keys)
+    _project(xy, u, np.uint64(b), keys)
     keys.sort(axis=1)
-    i, n_exact = _bound_and_search(xy, w, proj, keys, np.uint64((1 << b) - 1), 2.0 ** (b - 52), c_max)
+    i, n_exact = _bound_and_search(xy, w, keys, np.uint64((1 << b) - 1), 2.0 ** (b - 52), c_max)
     return int(i), int(n_exact)
 
 
 @jit
-def _project(xy, u, b, proj, keys):
-    """The projections on the directions ``u`` (from the first point: small magnitudes, so the prefix sums
-    lose nothing to cancellation), and keys that sort as they do: each float's bits made to sort as an
-    integer, the low ``b`` bits replaced by the point's index."""
+def _project(xy, u, b, keys):
+    """Keys that sort as the projections on the directions ``u`` (from the first point: small magnitudes, so
+    the prefix sums lose nothing to cancellation): each float's bits made to sort as an integer, the low
+    ``b`` bits replaced by the point's index (:func:`_key_value` reads the projection back)."""
     sign = np.uint64(1) << np.uint64(63)
     low = (np.uint64(1) << b) - np.uint64(1)
     x0, y0 = xy[0, 0], xy[0, 1]
     for k in range(len(u)):
         for j in range(len(xy)):
             s = u[k, 0] * (xy[j, 0] - x0) + u[k, 1] * (xy[j, 1] - y0)
-            proj[k, j] = s
             v = np.float64(s).view(np.uint64)
             v = ~v if v & sign else v | sign  # negative floats in reverse, below the positive ones
             keys[k, j] = (v & ~low) | np.uint64(j)
+
+
+@jit(inline=True)
+def _key_value(key, low):
+    """The projection a key holds, its low bits (the index) read as zeros (a positive value) or ones (a
+    negative one): within 2^b ulp of the value projected, and in the keys' order."""
+    sign = np.uint64(1) << np.uint64(63)
+    v = key & ~low
+    # _project's mapping undone without a branch: the sign bit flipped (set: a positive value), or every bit
+    return np.uint64(v ^ (((v >> np.uint64(63)) - np.uint64(1)) | sign)).view(np.float64)
 
 
 @jit
@@ -151,34 +160,35 @@ def _first_least(f, rows, m):
 
 
 @jit
-def _bound_and_search(xy, w, proj, keys, low, disorder, c_max):
+def _bound_and_search(xy, w, keys, low, disorder, c_max):
     n = len(xy)
-    K = len(proj)
+    K = len(keys)
     g = np.zeros(n)  # sum over the K directions of the 1-D total distances
     o = np.empty(n, dtype=np.int64)
+    sv = np.empty(n)  # the projections in sorted order, and their weights
+    sw = np.empty(n)
     wtot = 0.0
     for j in range(n):
         wtot += w[j]
     big = 0.0
     for k in range(K):
         stot = 0.0
-        for j in range(n):
-            stot += w[j] * proj[k, j]
-            big = max(big, abs(proj[k, j]))
         for r in range(n):
-            o[r] = np.int64(keys[k, r] & low)
+            j = np.int64(keys[k, r] & low)
+            s = _key_value(keys[k, r], low)
+            o[r], sv[r], sw[r] = j, s, w[j]
+            stot += sw[r] * s
+            big = max(big, abs(s))
         cw, cs = 0.0, 0.0  # prefix weights and weighted projections
         for r in range(n):
-            j = o[r]
-            sj = proj[k, j]
-            cw += w[j]
-            cs += w[j] * sj
+            cw += sw[r]
+            cs += sw[r] * sv[r]
             # 1-D total distance at sorted position r: s_r W_<=r - S_<=r + (S_total - S_<=r) - s_r (W_total - W_<=r).
-            g[j] += sj * (2.0 * cw - wtot) - 2.0 * cs + stot
-    # Slack for rounding and order. Every term above is at most 3 W max|s|, and the sums of n terms carry
-    # at most n ulp of that each. Two points out of order (values within ``disorder`` max|s|) change
-    # the totals of the points between them by at most 2 W disorder max|s|.
-    slack = ((4.0 * n + 8.0) * 2.220446049250313e-16 * 3.0 + 2.0 * disorder) * wtot * big * K
+            g[o[r]] += sv[r] * (2.0 * cw - wtot) - 2.0 * cs + stot
+    # Slack for rounding and the keys' values. Every term above is at most 3 W max|s|, and the sums of n terms
+    # carry at most n ulp of that each. A key's value is within ``disorder`` |s| of the projection (twice
+    # that for the largest read back), which moves each 1-D total by at most 2 W disorder max|s|.
+    slack = ((4.0 * n + 8.0) * 2.220446049250313e-16 * 3.0 + 4.0 * disorder) * wtot * big * K
     first = 0
     for i in range(n):
         if g[i] < g[first]:
