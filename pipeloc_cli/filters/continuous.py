@@ -85,7 +85,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import draws, noise
+from ..draws import fill_normal
 from ..jit import jit, pairwise_sum, select
+from ..network.candidates import _nearest, map_distance
 from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
 from ..values import Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within
@@ -136,7 +138,6 @@ class ContinuousFilter:
     resampling = "multinomial"  # sequential importance resampling, eq. 17
 
     def __init__(self, hmap: HybridMap, params: ContinuousParams, rng: np.random.Generator):
-        from ..network.candidates import map_distance  # scipy: imported when a continuous filter is made
         from .median import median_particle
 
         p = params
@@ -170,6 +171,7 @@ class ContinuousFilter:
         self.theta = np.zeros(0)
         self.log_weights = np.zeros(0)  # eq. 16 log-likelihoods of the last step (before resampling)
         self.weights = np.zeros(0)  # their normalised weights, the eq. 17 resampling distribution
+        self._scratch = None  # _predict_weigh's buffers, made with the particles
         self.events: list = []  # (kind, detail) of the last step (this filter reports none)
         self.n_recoveries = 0  # steps whose weights collapsed and were replaced by uniform weights
         self.last_estimate: Estimate | None = None
@@ -223,6 +225,8 @@ class ContinuousFilter:
 
     def _reset_weights(self):
         m = self.n_particles
+        # _predict_weigh's buffers: the normals, and the nearest element, its t and the cell of each particle
+        self._scratch = (np.empty(2 * m), np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=np.int64))
         self.b = np.zeros(m)  # the robot's drift starts at v_0 = 0 (eq. 4)
         self.log_weights = np.zeros(m)
         self.weights = np.full(m, 1.0 / m)
@@ -273,7 +277,34 @@ class ContinuousFilter:
     def _weigh(self, z_node: bool) -> float:
         """weigh(), returning log p(z_t | z_1..t-1) by the predicted particles: the mean of eq. 16's alpha,
         with its constant."""
-        logw, w, top, total = self._eq16(z_node)
+        return self._normalise(z_node, *self._eq16(z_node))
+
+    def _predict_weigh(self, m: Measurement) -> float:
+        """predict() then _weigh() in one kernel call, without drift (whose uniforms numpy draws between)."""
+        n = self.n_particles
+        bend = 0.0 if m.bend is None else float(m.bend)
+        turn = 0.0 if m.turn is None else float(m.turn)
+        dx = float(m.dx)
+        z_node = bool(m.z_node)
+        sd_omega = noise.heading_std(self.sigma_omega, self.sigma_omega_min, (bend, turn), self.std_reading)
+        grid, sigma = (self._dist.nodes, self.sigma_n) if z_node else (self._dist.links, self.sigma_l)
+        if grid is None or self._scratch is None:  # no such element (_weigh says so), or not yet initialised
+            self.predict(m.dx, m.bend, m.turn)
+            return self._weigh(z_node)
+        normals, elem, t, cell = self._scratch
+        theta, d2, logw, w = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        scale = noise.std(self.sigma_psi, abs(dx), self.std_reading)
+        top, total, n_off = _move_weigh(self._gen.of(self.rng), normals, scale, dx, float(np.cos(0.5 * bend)),
+                                        0.5 * bend, bend + turn, float(sd_omega), self.xy, self.theta, theta,
+                                        *grid.tables, elem, t, d2, cell, sigma, logw, w)
+        self.theta = theta
+        if n_off:  # points off the grid: their exact distances from the KD-tree, then eq. 16 again
+            off = d2 < 0
+            d2[off] = (self._dist._far_node_sq if z_node else self._dist._far_link_sq)(self.xy[off])
+            top, total = _eq16(d2, sigma, logw, w)
+        return self._normalise(z_node, logw, w, top, total)
+
+    def _normalise(self, z_node: bool, logw, w, top, total) -> float:
         self.log_weights = logw
         if not top >= LOG_TINY:  # also catches NaN and -inf
             self.n_recoveries += 1
@@ -298,8 +329,11 @@ class ContinuousFilter:
 
     def step(self, m: Measurement) -> Estimate:
         """One time step: prediction, weighting, resampling, estimation (section III, 1-4)."""
-        self.predict(m.dx, m.bend, m.turn)
-        log_likelihood = self._weigh(bool(m.z_node))
+        if self.drift:
+            self.predict(m.dx, m.bend, m.turn)
+            log_likelihood = self._weigh(bool(m.z_node))
+        else:
+            log_likelihood = self._predict_weigh(m)
         a = self.resample()
         self.last_parents = a
         self.last_estimate = self._estimate(a, log_likelihood)
@@ -379,6 +413,24 @@ def _move(u, scale, dx, cos_half_bend, half_bend, heading_change, omega, sd_omeg
         t = theta[i] + heading_change
         t += sd_omega * omega[i]
         theta_out[i] = t - TWO_PI * np.rint(t * (1.0 / TWO_PI))
+
+
+@jit
+def _move_weigh(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
+                frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w):
+    """predict() and the weighting of :meth:`ContinuousFilter._eq16` in one call: ``normals`` drawn as
+    predict() draws them (psi, then omega), :func:`_move`, the squared distances (``_nearest`` on the grid
+    ``frame ... seg``) and :func:`_eq16`. Returns (top, sum, 0), or (0, 0, the number of particles off the
+    grid), their ``d2`` -1 and eq. 16 not yet taken."""
+    m = len(theta)
+    fill_normal(gen, normals)
+    _move(normals[:m], scale, dx, cos_half_bend, half_bend, heading_change, normals[m:], sd_omega, xy, theta,
+          theta_out)
+    n_off = _nearest(xy, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell)
+    if n_off:
+        return 0.0, 0.0, n_off
+    top, total = _eq16(d2, sigma, logw, w)
+    return top, total, 0
 
 
 @jit

@@ -176,6 +176,8 @@ class CandidateGrid:
         self._direct = len(self.cand) <= _DIRECT_MAX
         self._seg = np.ascontiguousarray(seg[self.cand] if self._direct else seg)
         self._frame = np.array([self.origin[0], self.origin[1], self._inv_cell])
+        # _nearest's arguments that describe the grid, in order: for kernels that call it themselves
+        self.tables = (self._frame, self._nx, self._ny, self._cellmap, self.ptr, self.cand, self._direct, self._seg)
         self._local = threading.local()  # nearest_point's buffers, one set per thread (the kernel drops the GIL)
 
     @staticmethod
