@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..draws import normal, uniform
+from ..draws import fill_uniform, normal, uniform
 from ..jit import jit, pack, pairwise_sum, part
-from .resampling import stratified_counts
+from .resampling import residual_hits
 from ..network.model import TWO_PI
 
 
@@ -77,15 +77,21 @@ def advance(gen, u, scale, dx, x, d, idx, L, over, beyond):
     return n_over
 
 
-@jit
-def missed_nodes(passed, w_passed, w_stayed, prev, share, w_reg, w):
+@jit(inline=True)
+def eq21(passed, w_passed, w_stayed, prev, share, w_reg, w):
     """Eq. 21 without a detection: ``w_reg`` is w_passed for a particle past a node, w_stayed otherwise; ``w``
-    that times the particle's share (``prev``, or ``share`` each when empty). Returns sum(w), as numpy's,
-    and divides ``w`` by it (``w / sum``) where it is finite and positive."""
+    that times the particle's share (``prev``, or ``share`` each when empty). Returns sum(w), as numpy's."""
     for i in range(len(passed)):
         w_reg[i] = w_passed if passed[i] > 0 else w_stayed
         w[i] = w_reg[i] * (prev[i] if len(prev) else share)
-    tot = pairwise_sum(w)
+    return pairwise_sum(w)
+
+
+@jit
+def missed_nodes(passed, w_passed, w_stayed, prev, share, w_reg, w):
+    """:func:`eq21`, then ``w`` divided by its sum (``w / sum``) where that is finite and positive. Returns
+    the sum."""
+    tot = eq21(passed, w_passed, w_stayed, prev, share, w_reg, w)
     if 0.0 < tot < np.inf:
         for i in range(len(w)):
             w[i] /= tot
@@ -225,19 +231,48 @@ def missed_resample(gen, passed, w_passed, w_stayed, is_node, idx, x, d, b, node
     (:func:`missed_nodes`, equal shares; equal weights where they all vanish), stratified_systematic
     resampling of as many particles, and the survivors taken (:func:`take`; ``b`` into ``n_b`` unless it
     is empty). One call where the step made four. Returns (the weights' sum, whether it resampled: False
-    where the rounding needs resampling's repair, nothing drawn)."""
+    where the rounding needs resampling's repair, nothing drawn).
+
+    The normalised weights take two values, one for the particles past a node and one for the others, and
+    so do their floor counts and residuals (:func:`stratified_counts`): those are computed once for each,
+    the same operations on the same numbers, and only the sums, which numpy takes pairwise over the
+    particles, and the residual walk go over them."""
     M = len(passed)
     w = np.empty(M)
-    tot = missed_nodes(passed, w_passed, w_stayed, np.empty(0), 1.0 / M, w_reg, w)
-    if not 0.0 < tot < np.inf:  # every hypothesis ruled out: keep them all, equally weighted
-        w[:] = 1.0 / M
-    counts = np.empty(M, dtype=np.int64)
-    if not stratified_counts(gen, w, M, counts):
+    share = 1.0 / M
+    tot = eq21(passed, w_passed, w_stayed, np.empty(0), share, w_reg, w)
+    if 0.0 < tot < np.inf:
+        v_passed, v_stayed = (w_passed * share) / tot, (w_stayed * share) / tot
+    else:  # every hypothesis ruled out: keep them all, equally weighted
+        v_passed = v_stayed = 1.0 / M
+    c_passed, c_stayed = np.int64(M * v_passed), np.int64(M * v_stayed)  # _floor_counts, for each value
+    r_passed, r_stayed = M * v_passed - c_passed, M * v_stayed - c_stayed
+    n_passed = 0
+    r = w  # w is summed: its room takes the residuals
+    for i in range(M):
+        if passed[i] > 0:
+            n_passed += 1
+            r[i] = r_passed
+        else:
+            r[i] = r_stayed
+    rest = M - (n_passed * c_passed + (M - n_passed) * c_stayed)
+    r_sum = pairwise_sum(r)
+    if rest < 0 or (rest > 0 and r_sum <= 0):
         return tot, False
+    hits = np.empty(max(rest, 0), dtype=np.int64)  # the particle of each residual draw, in increasing order
+    if rest > 0:
+        U = np.empty(rest)
+        fill_uniform(gen, U)
+        residual_hits(U, r, r_sum, hits)
     k = 0  # take(a, ...) for the ancestors a, in order, each repeated by its count, without making a
+    h = 0
     with_b = len(n_b) > 0
     for i in range(M):
-        for _ in range(counts[i]):
+        c = c_passed if passed[i] > 0 else c_stayed
+        while h < rest and hits[h] == i:
+            c += 1
+            h += 1
+        for _ in range(c):
             _copy(k, i, is_node, idx, x, d, node_too, n_is, n_idx, n_x, n_d)
             if with_b:
                 n_b[k] = b[i]

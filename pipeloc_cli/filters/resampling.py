@@ -148,6 +148,16 @@ def _floor_counts(W, M, counts, r):
 @jit(inline=True)
 def _residual_draws(U, r, r_sum, counts):
     """counts += the stratified draws (m + U_m) / rest, m < rest, on the cumulative residual weights r / r_sum."""
+    hits = np.empty(len(U), dtype=np.int64)
+    residual_hits(U, r, r_sum, hits)
+    for m in range(len(U)):
+        counts[hits[m]] += 1
+
+
+@jit
+def residual_hits(U, r, r_sum, hits):
+    """The particle of each stratified draw (m + U_m) / rest, m < rest, on the cumulative residual weights
+    r / r_sum, into ``hits`` (in increasing order)."""
     n, rest = len(r), len(U)
     # The uniforms increase with m: one merge along the cumulative weights c_i = sum(r[:i + 1]) / r_sum, each
     # summed as it is reached (numpy's searchsorted, side right, on cumsum finds the same i). The last, c_{n-1},
@@ -159,7 +169,7 @@ def _residual_draws(U, r, r_sum, counts):
         while i < n - 1 and c <= su:
             i += 1
             c += r[i] / r_sum
-        counts[i] += 1
+        hits[m] = i
 
 
 @jit(inline=True)
