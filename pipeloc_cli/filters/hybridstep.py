@@ -60,7 +60,7 @@ def predict(gen, u, scale, dx, x, d, idx, rows, net, L, passed, arr_row, max_pas
 @jit(inline=True)
 def advance(gen, u, scale, dx, x, d, idx, L, over, beyond):
     """Eq. 18's move ``s = max(dx + scale u, 0)`` (D5: no turning round in a pipe) along each particle's
-    direction; ``over`` gets the distance beyond the end ahead, ``beyond`` the particles with some. Returns
+    direction; ``beyond`` gets the particles past the end ahead and ``over`` (at theirs alone) how far. Returns
     how many there are. ``u`` empty: standard normals drawn from ``gen``."""
     n_over = 0
     draw = len(u) == 0
@@ -70,8 +70,8 @@ def advance(gen, u, scale, dx, x, d, idx, L, over, beyond):
             s = 0.0
         x[i] += s * d[i]
         o = d[i] * x[i] - (L[idx[i]] if d[i] > 0 else 0.0)
-        over[i] = o
-        if o > 0:
+        if o > 0:  # only these are read: no store for the others
+            over[i] = o
             beyond[n_over] = i
             n_over += 1
     return n_over
