@@ -164,6 +164,28 @@ def _sorted_runs(cell, w, weighted):
 
 
 @jit
+def _count4(cell, lo, table, present):
+    """``table[c - lo]`` = the number of particles in cell c, ``present`` where any: in four interleaved
+    counters per cell, so that particles in one cell one after another do not each wait on the add before
+    (counts are exact: the order of the adds does not matter)."""
+    width = len(table)
+    t = np.zeros((width, 4), dtype=np.int64)
+    n = len(cell)
+    m = n - n % 4
+    for i in range(0, m, 4):
+        t[cell[i] - lo, 0] += 1
+        t[cell[i + 1] - lo, 1] += 1
+        t[cell[i + 2] - lo, 2] += 1
+        t[cell[i + 3] - lo, 3] += 1
+    for i in range(m, n):
+        t[cell[i] - lo, 0] += 1
+    for k in range(width):
+        c = (t[k, 0] + t[k, 1]) + (t[k, 2] + t[k, 3])
+        table[k] = c
+        present[k] = c > 0
+
+
+@jit
 def _mode(cell, x, d, w, weighted, has_next, cell_link, off, last, n_link_cells, K):
     n = len(cell)
     # Mass per occupied cell, in cell order: a table over the cells' span where it is narrow (the sums in
@@ -175,10 +197,13 @@ def _mode(cell, x, d, w, weighted, has_next, cell_link, off, last, n_link_cells,
         width = hi - lo + 1
         table = np.zeros(width)
         present = np.zeros(width, dtype=np.bool_)
-        for i in range(n):
-            k = cell[i] - lo
-            table[k] += w[i] if weighted else 1.0
-            present[k] = True
+        if weighted or 4 * width > n:
+            for i in range(n):
+                k = cell[i] - lo
+                table[k] += w[i] if weighted else 1.0
+                present[k] = True
+        else:
+            _count4(cell, lo, table, present)
         m = 0
         for k in range(width):
             m += present[k]
@@ -226,16 +251,19 @@ def _mode(cell, x, d, w, weighted, has_next, cell_link, off, last, n_link_cells,
     k = 0
     dsum = 0
     dw = 0.0
-    for i in range(n):
-        if c0 <= cell[i] <= c1:
-            if weighted:
+    if weighted:
+        for i in range(n):
+            if c0 <= cell[i] <= c1:
                 xs[k] = x[i] * w[i]
                 ws[k] = w[i]
                 dw += d[i] * w[i]
-            else:
-                xs[k] = x[i]
-                dsum += d[i]
-            k += 1
+                k += 1
+    else:
+        for i in range(n):  # without a branch: half the particles may be in it, in no order
+            inside = (cell[i] >= c0) & (cell[i] <= c1)
+            xs[k] = x[i]
+            dsum += d[i] if inside else 0
+            k += 1 if inside else 0
     if weighted:
         xm = pairwise_sum(xs[:k]) / pairwise_sum(ws[:k])
         dd = 1 if dw >= 0 else -1
