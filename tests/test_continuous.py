@@ -378,26 +378,32 @@ def test_drift_motion_follows_eq4_and_survives_resampling():
 
 
 @pytest.mark.parametrize("z_node", [False, True])
-def test_a_step_predicts_and_weighs_as_predict_then_weigh(z_node):
-    """step() moves and weighs in one kernel call: the same particles, log-weights and draws as predict() then
-    weigh() on the same generator, also for particles beyond the distance grid (their distances from the
-    exact index)."""
+@pytest.mark.parametrize("motion", ["gaussian", "drift"])
+def test_a_step_is_predict_weigh_resample_and_estimate(z_node, motion):
+    """step() moves and weighs in one kernel call (without drift), and resamples, gathers and finds the runs
+    of copies in another: the same particles, log-weights, draws, ancestors and estimate as predict(),
+    weigh(), resample() and the estimate of the ancestors on the same generator, also for particles beyond
+    the distance grid (their distances from the exact index)."""
     hmap, _ = corner_and_curve_map()
     rng = np.random.default_rng(11)
     m = 300
     xyt = np.column_stack([rng.uniform(-5, 30, m), rng.uniform(-5, 25, m), rng.uniform(-np.pi, np.pi, m)])
     xyt[:40, :2] += 5e4  # far off the map: off the grid
-    p = cparams(dict(sigma_psi=0.1, sigma_omega=0.05, sigma_omega_min=0.02, sigma_l=2.0, sigma_n=3.0), m)
+    p = cparams(dict(sigma_psi=0.1, sigma_omega=0.05, sigma_omega_min=0.02, sigma_l=2.0, sigma_n=3.0, motion=motion,
+                     u_psi=0.5, k_psi=0.5), m)
     a, b = (ContinuousFilter(hmap, p, np.random.default_rng(3)) for _ in range(2))
     for f in (a, b):
         f.init_particles(xyt)
     meas = Measurement(DX, 0.2, 1.0 if z_node else None, z_node)
-    a.step(meas)
+    estimate = a.step(meas)
     b.predict(meas.dx, meas.bend, meas.turn)
-    b.weigh(z_node)
+    ll = b._weigh(z_node)
     assert np.isfinite(b.log_weights[:40]).all() and (b.log_weights[:40] < -1e6).all()  # far, but exact
     np.testing.assert_array_equal(a.log_weights, b.log_weights)
     np.testing.assert_array_equal(a.weights, b.weights)
-    b.last_parents = b.resample()
-    np.testing.assert_array_equal(a.last_parents, b.last_parents)
+    parents = b.resample()
+    np.testing.assert_array_equal(a.last_parents, parents)
     np.testing.assert_array_equal(a.particles_xyt(), b.particles_xyt())
+    np.testing.assert_array_equal(a.b, b.b)
+    assert len(np.unique(parents)) > 1  # the median of several distinct particles
+    assert estimate == b._estimate(parents, ll)

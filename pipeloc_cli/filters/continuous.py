@@ -92,7 +92,7 @@ from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
 from ..values import Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within
 from .hybrid import MOTIONS
-from .resampling import SCHEMES
+from .resampling import SCHEMES, _walk, multinomial
 
 # Below this log-likelihood exp() underflows to zero in double precision.
 LOG_TINY = float(np.log(np.finfo(np.float64).tiny))
@@ -334,10 +334,29 @@ class ContinuousFilter:
             log_likelihood = self._weigh(bool(m.z_node))
         else:
             log_likelihood = self._predict_weigh(m)
+        if self._resample is multinomial:
+            a, distinct, first, counts = self._resample_runs()
+            self.last_parents = a
+            self.last_estimate = self._estimate_from(first, counts, log_likelihood, distinct)
+            return self.last_estimate
         a = self.resample()
         self.last_parents = a
         self.last_estimate = self._estimate(a, log_likelihood)
         return self.last_estimate
+
+    def _resample_runs(self):
+        """resample() with multinomial's sorted uniforms, and the runs of copies _estimate takes, in one
+        kernel call: (ancestors, the distinct particles' positions, the first copy and count of each)."""
+        n = self.n_particles
+        su = np.sort(self.rng.random(n))  # multinomial's draws (resampling.multinomial)
+        a, first, counts = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty(n)
+        xy, theta, distinct = np.empty((n, 2)), np.empty(n), np.empty((n, 2))
+        b = np.empty(n) if self.drift else self.b[:0]
+        k = _gather_runs(su, self.weights, self.xy, self.theta, self.b, a, xy, theta, b, first, counts, distinct)
+        self.xy, self.theta = xy, theta
+        if self.drift:
+            self.b = b
+        return a, distinct[:k], first[:k], counts[:k]
 
     # ------------------------------------------------------------ estimate
     def estimate(self) -> Estimate:
@@ -356,8 +375,12 @@ class ContinuousFilter:
             first, counts = first[:n], counts[:n]
         return self._estimate_from(first, counts, log_likelihood)
 
-    def _estimate_from(self, first: np.ndarray, counts: np.ndarray, log_likelihood: float | None = None) -> Estimate:
-        k = first[self._median(np.take(self.xy, first, axis=0), counts)] if len(first) > 1 else first[0]
+    def _estimate_from(self, first: np.ndarray, counts: np.ndarray, log_likelihood: float | None = None,
+                       distinct=None) -> Estimate:
+        if len(first) > 1:
+            k = first[self._median(np.take(self.xy, first, axis=0) if distinct is None else distinct, counts)]
+        else:
+            k = first[0]
         spread, near = _spread_near(self.xy, int(k), self.radius)
         return self._pose_estimate(self.xy[k, 0], self.xy[k, 1], self.theta[k], spread, near / len(self.xy),
                                    log_likelihood)
@@ -454,6 +477,29 @@ def _eq16(d2, sigma, logw, w):
     for i in range(n):
         w[i] = math.exp(logw[i] - top)
     return top, pairwise_sum(w)
+
+
+@jit
+def _gather_runs(su, W, xy, theta, b, a, xy_out, theta_out, b_out, first, counts, distinct):
+    """Eq. 17 by the sorted uniforms ``su`` (:func:`~pipeloc_cli.filters.resampling._walk`'s ancestors into
+    ``a``), the survivors' rows gathered (``b`` too unless ``b_out`` is empty), and the runs of copies: the
+    first index and count of each distinct ancestor, and its position in ``distinct``. Returns their number."""
+    _walk(su, W, a)
+    with_b = len(b_out) > 0
+    n = 0
+    for i in range(len(a)):
+        j = a[i]
+        x, y = xy[j, 0], xy[j, 1]
+        xy_out[i, 0], xy_out[i, 1] = x, y
+        theta_out[i] = theta[j]
+        if with_b:
+            b_out[i] = b[j]
+        if i == 0 or j != a[i - 1]:
+            first[n], counts[n] = i, 0.0
+            distinct[n, 0], distinct[n, 1] = x, y
+            n += 1
+        counts[n - 1] += 1.0
+    return n
 
 
 @jit
