@@ -114,8 +114,10 @@ def main(argv=None):
     scenario = load_scenario(None, tuple(a.overrides))
     start, meas = simulate(hmap, scenario, a.seed, a.steps)
     rows = []
-    for name in a.filters:
-        for n in a.particles:
+    # The filters at one particle count back to back: their ratio is taken within a minute or two, where this
+    # machine's speed drifts by up to 2x over an hour.
+    for n in a.particles:
+        for name in a.filters:
             every = a.medoid_every if name == "continuous" else 0
             r = time_filter(name, hmap, scenario, start, meas, n, a.seed + 1, every)
             rows.append(r)
