@@ -1,11 +1,14 @@
 """SIGKILL a sweep or a many-log localize at random moments: no process of theirs is left, the resume
 succeeds at once, and the final results equal an uninterrupted run's (issue 16, docs/errors.md).
 
-The moments are drawn from a seeded generator, so a failure can be replayed.
+The moments are drawn from a seeded generator, so a failure can be replayed: each is a fraction of the
+time an uninterrupted run of the same command takes after its workers are up, measured on the machine
+running the test (moments fixed in seconds outlasted the whole run once the filters got faster).
 """
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -26,7 +29,7 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="re
 
 REPO = Path(__file__).resolve().parents[1]
 PIPELOC = [sys.executable, "-c", "from pipeloc_cli.cli import main; main()"]
-MOMENTS = np.random.default_rng(16).uniform(0.1, 1.5, size=2).round(2).tolist()
+FRACTIONS = np.random.default_rng(16).uniform(0.3, 0.6, size=2).round(2).tolist()
 
 
 def session_processes(sid: int) -> list[int]:
@@ -46,14 +49,32 @@ def session_processes(sid: int) -> list[int]:
     return out
 
 
-def start_and_kill(args, moment: float, workers: int = 2) -> int:
-    """Start ``pipeloc ARGS`` in a session of its own, SIGKILL it ``moment`` s after its workers are up."""
+def start(args, workers: int = 2) -> subprocess.Popen:
+    """Start ``pipeloc ARGS`` in a session of its own; return once its workers are up."""
     proc = subprocess.Popen(PIPELOC + args, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 90
+    while len(session_processes(proc.pid)) < 1 + workers and proc.poll() is None:
+        assert time.monotonic() < deadline, "the workers never started"
+        time.sleep(0.02)
+    return proc
+
+
+def seconds_after_workers(args_of, runs: int = 2) -> float:
+    """How long ``pipeloc ARGS`` runs, uninterrupted, after its workers are up: the shortest of ``runs``, run k
+    with the arguments ``args_of(k)`` (each into an output of its own)."""
+    best = math.inf
+    for k in range(runs):
+        proc = start(args_of(k))
+        t = time.monotonic()
+        assert proc.wait(300) == 0
+        best = min(best, time.monotonic() - t)
+    return best
+
+
+def start_and_kill(args, moment: float) -> int:
+    """Start ``pipeloc ARGS`` in a session of its own, SIGKILL it ``moment`` s after its workers are up."""
+    proc = start(args)
     try:
-        deadline = time.monotonic() + 90
-        while len(session_processes(proc.pid)) < 1 + workers and proc.poll() is None:
-            assert time.monotonic() < deadline, "the workers never started"
-            time.sleep(0.02)
         time.sleep(moment)
         assert proc.poll() is None, "the run finished before it could be killed"
         os.kill(proc.pid, signal.SIGKILL)
@@ -78,7 +99,7 @@ SWEEP = {
     "name": "kill",
     "map": str(REPO / "maps" / "tiny.map"),
     "seed": 5,
-    "trajectories": 16,  # enough work that the run is still going when it is killed (1.5 s after its workers start)
+    "trajectories": 16,  # enough runs that a kill lands between those done and those under way
     "steps": 600,
     "filters": ["hybrid"],
     "particles": [30, 60],
@@ -91,14 +112,15 @@ def sweep_reference(tmp_path_factory):
     d = tmp_path_factory.mktemp("kill-sweep")
     path = d / "kill.yaml"
     path.write_text(yaml.safe_dump(SWEEP, sort_keys=False))
-    return path, run_sweep(load_sweep(path), d / "reference", workers=1).rows
+    rows = run_sweep(load_sweep(path), d / "reference", workers=1).rows
+    return path, rows, seconds_after_workers(lambda k: ["sweep", str(path), "-o", str(d / f"timed-{k}"), "-j", "2"])
 
 
-@pytest.mark.parametrize("moment", MOMENTS)
-def test_a_killed_sweep_leaves_nothing_running_and_resumes_at_once(sweep_reference, tmp_path, moment):
-    path, reference = sweep_reference
+@pytest.mark.parametrize("fraction", FRACTIONS)
+def test_a_killed_sweep_leaves_nothing_running_and_resumes_at_once(sweep_reference, tmp_path, fraction):
+    path, reference, seconds = sweep_reference
     out = tmp_path / "out"
-    sid = start_and_kill(["sweep", str(path), "-o", str(out), "-j", "2"], moment)
+    sid = start_and_kill(["sweep", str(path), "-o", str(out), "-j", "2"], fraction * seconds)
     assert_all_gone(sid)
     t0 = time.monotonic()
     r = ok("sweep", path, "-o", out, "-j", "2")
@@ -112,18 +134,20 @@ def test_a_killed_sweep_leaves_nothing_running_and_resumes_at_once(sweep_referen
 @pytest.fixture(scope="module")
 def many_logs(tmp_path_factory):
     d = tmp_path_factory.mktemp("kill-logs")
-    # Enough work that the run is still going when it is killed (1.5 s after its workers start).
-    ok("simulate", "--seed", 8, "--steps", 1000, "--trajectories", 10, "-j", 2, "-o", d / "logs")
+    # 16 logs: a kill lands between those written and those under way
+    ok("simulate", "--seed", 8, "--steps", 1000, "--trajectories", 16, "-j", 2, "-o", d / "logs")
     logs = sorted((d / "logs").glob("*.mcap"))
     ok("localize", *logs, "-n", 60, "-j", 1, "-o", f"{d / 'reference'}/")
-    return logs, d / "reference"
+    seconds = seconds_after_workers(
+        lambda k: ["localize", *map(str, logs), "-n", "60", "-j", "2", "-o", f"{d / f'timed-{k}'}/"])
+    return logs, d / "reference", seconds
 
 
-@pytest.mark.parametrize("moment", MOMENTS)
-def test_a_killed_localize_of_many_logs_leaves_nothing_running_nor_half_written(many_logs, tmp_path, moment):
-    logs, reference = many_logs
+@pytest.mark.parametrize("fraction", FRACTIONS)
+def test_a_killed_localize_of_many_logs_leaves_nothing_running_nor_half_written(many_logs, tmp_path, fraction):
+    logs, reference, seconds = many_logs
     out = tmp_path / "est"
-    sid = start_and_kill(["localize", *map(str, logs), "-n", "60", "-j", "2", "-o", f"{out}/"], moment)
+    sid = start_and_kill(["localize", *map(str, logs), "-n", "60", "-j", "2", "-o", f"{out}/"], fraction * seconds)
     assert_all_gone(sid)
     written = sorted(p.name for p in out.iterdir()) if out.exists() else []
     time.sleep(1.0)
