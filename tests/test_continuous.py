@@ -211,6 +211,25 @@ def test_median_particle_ties_go_to_the_smallest_index():
             assert median_particle(xy, brute_below=brute_below) == tied[0]
 
 
+def test_median_particle_with_far_outliers_is_the_brute_force_argmin():
+    """A far outlier stretches every projection's range until its bins crowd: the bounds then come from the
+    sorted projections (the bins decline), and the answer is still the brute force's. A blob takes the bins."""
+    from pipeloc_cli.filters.median import _bound_binned
+
+    rng = np.random.default_rng(12)
+    u, c_max = _direction_bounds(8)
+    for far, counts in ((1e4, None), (1e6, rng.integers(1, 4, 900))):
+        xy = rng.normal(0, 2, (900, 2)) + 500.0
+        xy[:2] += far
+        w = np.ones(len(xy)) if counts is None else counts.astype(float)
+        assert _bound_binned(xy, w, u, c_max)[0] == -1  # crowded bins: the sorted projections
+        total = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=-1) @ w
+        i = median_particle(xy, counts, brute_below=0)
+        assert total[i] <= total.min() * (1 + 1e-12)
+    blob = rng.normal(0, 2, (900, 2)) + 500.0
+    assert _bound_binned(blob, np.ones(900), u, c_max)[0] >= 0
+
+
 def test_median_particle_needs_few_exact_totals():
     rng = np.random.default_rng(4)
     xy = rng.normal(0, 10, (4000, 2)) + 1000.0

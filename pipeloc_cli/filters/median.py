@@ -1,9 +1,9 @@
 r"""The median particle of the continuous filter's estimate (paper III-4), exact.
 
 ``argmin_i sum_j w_j |p_i - p_j|`` without the M x M matrix: lower bounds for
-every point from K projections (bins and prefix sums each, no sort), exact
-totals only for the few points whose bound does not rule them out (a
-compiled kernel, :mod:`pipeloc_cli.jit`).
+every point from K projections (bins and prefix sums each, or a sort where
+the bins crowd), exact totals only for the few points whose bound does not
+rule them out (compiled kernels, :mod:`pipeloc_cli.jit`).
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ def _direction_bounds(k: int) -> tuple[np.ndarray, float]:
 _DIRS: dict[int, tuple[np.ndarray, float]] = {}
 BRUTE_BELOW = 128  # up to this many points every total is computed: fewer operations than the bounds' sorts
 _TIE = 1e-12  # relative: totals this close are equal, and the smallest index wins
+_CROWD = 32  # more points than this in one bin of a projection, and the bound sorts the projections instead
 
 
 def total_distance(xy, w, rows) -> np.ndarray:
@@ -71,7 +72,11 @@ def median_particle(xy, counts=None, n_directions: int | None = None, brute_belo
     it), and those in its own bin, at most a bin's width away, count as 0.
     With as many bins as points a bin holds a point or two where the
     particles crowd, so the bound loses next to nothing to them, and no
-    sort is needed. The bound is within a factor ``1 / cos(pi / 2K)`` of f
+    sort is needed. Where more than _CROWD points share a bin (a far mode or
+    an outlier stretches a projection's range), the projections are sorted
+    instead, and each 1-D total is exact but for rounding (the sort of
+    integer keys that carry each point's index: values within a few hundred
+    ulp may swap, and a slack in the bound covers it). The bound is within a factor ``1 / cos(pi / 2K)`` of f
     (2 % for K = 8, 0.5 % for K = 16; by default K = 8 below 3000 points and
     16 from there, where fewer survivors repay the extra projections).
     Branch and bound: the point of the least bound is evaluated first, then
@@ -101,7 +106,17 @@ def _median_particle(xy, counts, n_directions, brute_below=None):
     if n <= (BRUTE_BELOW if brute_below is None else brute_below):
         return int(_least_total(xy, w)), n
     u, c_max = _DIRS[n_directions]
-    i, n_exact = _bound_and_search(xy, w, u, c_max)
+    i, n_exact = _bound_binned(xy, w, u, c_max)
+    if i < 0:
+        # Each projection's order, by sorting keys: the projection's bits, made to sort as integers, with the
+        # point's index in place of the lowest ones (numpy sorts integers three times faster than it
+        # argsorts floats). The bounds take each projection as its key holds it, within 2^b ulp (b index
+        # bits): the slack covers that.
+        b = max(int(n - 1).bit_length(), 1)
+        keys = np.empty((len(u), n), dtype=np.uint64)
+        _project(xy, u, np.uint64(b), keys)
+        keys.sort(axis=1)
+        i, n_exact = _bound_sorted(xy, w, keys, np.uint64((1 << b) - 1), 2.0 ** (b - 52), c_max)
     return int(i), int(n_exact)
 
 
@@ -130,7 +145,10 @@ def _first_least(f, rows, m):
 
 
 @jit
-def _bound_and_search(xy, w, u, c_max):
+def _bound_binned(xy, w, u, c_max):
+    """The bounds by bins of the projections and the search (:func:`_search`); (-1, -1) where more than
+    _CROWD points share a bin (a far mode or an outlier stretches the projections' range), which the bins
+    would not resolve: :func:`_bound_sorted` then."""
     n = len(xy)
     K = len(u)
     g = np.zeros(n)  # sum over the K directions of the lower bounds of the 1-D total distances
@@ -138,6 +156,7 @@ def _bound_and_search(xy, w, u, c_max):
     bins = np.empty(n, dtype=np.int64)
     B = n  # bins per direction
     wb, sb = np.empty(B), np.empty(B)  # each bin's weight and weighted projection
+    cb = np.empty(B, dtype=np.int64)  # each bin's number of points
     wl, sl, wr, sr = np.empty(B), np.empty(B), np.empty(B), np.empty(B)  # the same of the bins left and right
     wtot = 0.0
     for j in range(n):
@@ -157,6 +176,8 @@ def _bound_and_search(xy, w, u, c_max):
         scale = B / (hi - lo) if hi > lo else 0.0
         wb[:] = 0.0
         sb[:] = 0.0
+        cb[:] = 0
+        crowd = 0
         for j in range(n):
             # Monotone in s[j], so a lower bin holds only lower projections; a NaN's bin is 0.
             b = np.int64((s[j] - lo) * scale)
@@ -164,6 +185,10 @@ def _bound_and_search(xy, w, u, c_max):
             bins[j] = b
             wb[b] += w[j]
             sb[b] += w[j] * s[j]
+            cb[b] += 1
+            crowd = max(crowd, cb[b])
+        if crowd > _CROWD:
+            return -1, -1
         cw, cs = 0.0, 0.0
         for b in range(B):
             wl[b], sl[b] = cw, cs
@@ -181,6 +206,76 @@ def _bound_and_search(xy, w, u, c_max):
     # Slack for rounding. Every term above is at most 3 W max|s|, and the sums of n terms carry at most n ulp
     # of that each (the projections' own rounding, a few ulp of max|s| each, moves a total by less).
     slack = (4.0 * n + 8.0) * 2.220446049250313e-16 * 3.0 * wtot * big * K
+    return _search(xy, w, g, c_max, slack)
+
+
+@jit
+def _project(xy, u, b, keys):
+    """Keys that sort as the projections on the directions ``u`` (from the first point: small magnitudes, so
+    the prefix sums lose nothing to cancellation): each float's bits made to sort as an integer, the low
+    ``b`` bits replaced by the point's index (:func:`_key_value` reads the projection back)."""
+    sign = np.uint64(1) << np.uint64(63)
+    low = (np.uint64(1) << b) - np.uint64(1)
+    x0, y0 = xy[0, 0], xy[0, 1]
+    for k in range(len(u)):
+        for j in range(len(xy)):
+            s = u[k, 0] * (xy[j, 0] - x0) + u[k, 1] * (xy[j, 1] - y0)
+            v = np.float64(s).view(np.uint64)
+            v = ~v if v & sign else v | sign  # negative floats in reverse, below the positive ones
+            keys[k, j] = (v & ~low) | np.uint64(j)
+
+
+@jit(inline=True)
+def _key_value(key, low):
+    """The projection a key holds, its low bits (the index) read as zeros (a positive value) or ones (a
+    negative one): within 2^b ulp of the value projected, and in the keys' order."""
+    sign = np.uint64(1) << np.uint64(63)
+    v = key & ~low
+    # _project's mapping undone without a branch: the sign bit flipped (set: a positive value), or every bit
+    return np.uint64(v ^ (((v >> np.uint64(63)) - np.uint64(1)) | sign)).view(np.float64)
+
+
+@jit
+def _bound_sorted(xy, w, keys, low, disorder, c_max):
+    """The bounds by the sorted projections' keys (:func:`_project`), exact but for rounding and the keys'
+    low bits, and the search (:func:`_search`)."""
+    n = len(xy)
+    K = len(keys)
+    g = np.zeros(n)  # sum over the K directions of the 1-D total distances
+    o = np.empty(n, dtype=np.int64)
+    sv = np.empty(n)  # the projections in sorted order, and their weights
+    sw = np.empty(n)
+    wtot = 0.0
+    for j in range(n):
+        wtot += w[j]
+    big = 0.0
+    for k in range(K):
+        stot = 0.0
+        for r in range(n):
+            j = np.int64(keys[k, r] & low)
+            s = _key_value(keys[k, r], low)
+            o[r], sv[r], sw[r] = j, s, w[j]
+            stot += sw[r] * s
+            big = max(big, abs(s))
+        cw, cs = 0.0, 0.0  # prefix weights and weighted projections
+        for r in range(n):
+            cw += sw[r]
+            cs += sw[r] * sv[r]
+            # 1-D total distance at sorted position r: s_r W_<=r - S_<=r + (S_total - S_<=r) - s_r (W_total - W_<=r).
+            g[o[r]] += sv[r] * (2.0 * cw - wtot) - 2.0 * cs + stot
+    # Slack for rounding and the keys' values. Every term above is at most 3 W max|s|, and the sums of n terms
+    # carry at most n ulp of that each. A key's value is within ``disorder`` |s| of the projection (twice
+    # that for the largest read back), which moves each 1-D total by at most 2 W disorder max|s|.
+    slack = ((4.0 * n + 8.0) * 2.220446049250313e-16 * 3.0 + 4.0 * disorder) * wtot * big * K
+    return _search(xy, w, g, c_max, slack)
+
+
+@jit
+def _search(xy, w, g, c_max, slack):
+    """Branch and bound on the bounds ``g / c_max - slack``: the point of the least bound first, then every
+    point in index order whose bound is not above the least total found so far (times 1 + _TIE). Returns
+    (the median particle, the number of exact totals)."""
+    n = len(xy)
     first = 0
     for i in range(n):
         if g[i] < g[first]:
