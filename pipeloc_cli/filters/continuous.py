@@ -58,7 +58,7 @@ paper's four steps, all vectorized over the M particles:
    distinct ancestors with their copy counts, and the argmin is found by
    :func:`pipeloc_cli.filters.median.median_particle`: lower bounds for
    all particles from 8 or 16 projections (bins and prefix sums each,
-   O(M)), then exact totals only for the few particles whose bound does
+   O(M), or a sort where the bins crowd), then exact totals only for the few particles whose bound does
    not rule them out (a few per cent). Exact, with no M x M matrix, and far
    less than O(M^2) time in practice (benchmarks/bench_filters_speed.py
    times it against the blocked brute force).
