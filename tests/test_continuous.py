@@ -119,7 +119,7 @@ def test_step_likelihood_is_the_mean_of_eq_16_alpha():
 
 
 def test_spread_and_confidence_are_the_median_distance_and_the_share_within_the_radius():
-    from pipeloc_cli.filters.continuous import _spread_near
+    from pipeloc_cli.filters.continuousstep import _spread_near
 
     rng = np.random.default_rng(9)
     for m in (1, 2, 5, 400, 1001):

@@ -84,14 +84,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import draws, noise
-from ..draws import fill_normal
-from ..jit import jit, pairwise_sum, select
-from ..network.candidates import _nearest, map_distance
+from ..network.candidates import map_distance
 from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
 from ..values import Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within
+from .continuousstep import _eq16, _gather_runs, _move, _move_weigh, _runs, _spread_near
 from .hybrid import MOTIONS
-from .resampling import SCHEMES, _walk, multinomial
+from .resampling import SCHEMES, multinomial
 
 # Below this log-likelihood exp() underflows to zero in double precision.
 LOG_TINY = float(np.log(np.finfo(np.float64).tiny))
@@ -420,121 +419,3 @@ class ContinuousFilter:
         """(M, 3) particle poses x, y, theta, or a strided subsample of at most n (the particles topic)."""
         s = slice(None) if not n or self.n_particles <= n else np.linspace(0, self.n_particles - 1, n).astype(np.int64)
         return np.column_stack([self.xy[s], wrap_angle(self.theta[s])])
-
-
-@jit
-def _move(u, scale, dx, cos_half_bend, half_bend, heading_change, omega, sd_omega, xy, theta, theta_out):
-    """Eq. 13-14 with the bend mid-step (module docstring): the move ``dx + scale u`` along the heading
-    half-way through the bend, then the heading ``theta + bend + turn + sd_omega omega`` wrapped to
-    [-pi, pi] (``theta - 2 pi rint(theta / 2 pi)``, cheaper than a modulo)."""
-    for i in range(len(u)):
-        advance = (dx + u[i] * scale) * cos_half_bend
-        heading = theta[i] + half_bend
-        xy[i, 0] += advance * math.cos(heading)
-        xy[i, 1] += advance * math.sin(heading)
-        t = theta[i] + heading_change
-        t += sd_omega * omega[i]
-        theta_out[i] = t - TWO_PI * np.rint(t * (1.0 / TWO_PI))
-
-
-@jit
-def _move_weigh(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
-                frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w):
-    """predict() and the weighting of :meth:`ContinuousFilter._eq16` in one call: ``normals`` drawn as
-    predict() draws them (psi, then omega), :func:`_move`, the squared distances (``_nearest`` on the grid
-    ``frame ... seg``) and :func:`_eq16`. Returns (top, sum, 0), or (0, 0, the number of particles off the
-    grid), their ``d2`` -1 and eq. 16 not yet taken."""
-    m = len(theta)
-    fill_normal(gen, normals)
-    _move(normals[:m], scale, dx, cos_half_bend, half_bend, heading_change, normals[m:], sd_omega, xy, theta,
-          theta_out)
-    n_off = _nearest(xy, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell)
-    if n_off:
-        return 0.0, 0.0, n_off
-    top, total = _eq16(d2, sigma, logw, w)
-    return top, total, 0
-
-
-@jit
-def _eq16(d2, sigma, logw, w):
-    """Eq. 16 on the log scale, ``logw = -zeta^2 / sigma^2`` (sigma = 0: 0 on the element, -inf off it), and
-    ``w = exp(logw - top)``; returns ``top`` (NaN if a log-weight is NaN) and the sum of ``w`` (numpy's
-    pairwise order), 0 when no particle is possible."""
-    n = len(d2)
-    scale = -1.0 / (sigma * sigma) if sigma > 0 else 0.0
-    top = -np.inf
-    for i in range(n):
-        if sigma > 0:
-            v = d2[i] * scale
-        else:
-            v = 0.0 if d2[i] == 0.0 else -np.inf
-        logw[i] = v
-        if v > top or v != v:
-            top = v
-    if not top > -np.inf:  # every particle impossible, or a NaN
-        return top, 0.0
-    for i in range(n):
-        w[i] = math.exp(logw[i] - top)
-    return top, pairwise_sum(w)
-
-
-@jit
-def _gather_runs(su, W, xy, theta, b, a, xy_out, theta_out, b_out, first, counts, distinct):
-    """Eq. 17 by the sorted uniforms ``su`` (:func:`~pipeloc_cli.filters.resampling._walk`'s ancestors into
-    ``a``), the survivors' rows gathered (``b`` too unless ``b_out`` is empty), and the runs of copies: the
-    first index and count of each distinct ancestor, and its position in ``distinct``. Returns their number."""
-    _walk(su, W, a)
-    with_b = len(b_out) > 0
-    n = 0
-    for i in range(len(a)):
-        j = a[i]
-        x, y = xy[j, 0], xy[j, 1]
-        xy_out[i, 0], xy_out[i, 1] = x, y
-        theta_out[i] = theta[j]
-        if with_b:
-            b_out[i] = b[j]
-        if i == 0 or j != a[i - 1]:
-            first[n], counts[n] = i, 0.0
-            distinct[n, 0], distinct[n, 1] = x, y
-            n += 1
-        counts[n - 1] += 1.0
-    return n
-
-
-@jit
-def _runs(a, first, counts):
-    """The runs of equal values of ``a``: the first index and length of each; -1 if ``a`` is not sorted."""
-    n = 0
-    for i in range(len(a)):
-        if i > 0 and a[i] < a[i - 1]:
-            return -1
-        if i == 0 or a[i] != a[i - 1]:
-            first[n] = i
-            counts[n] = 0.0
-            n += 1
-        counts[n - 1] += 1.0
-    return n
-
-
-@jit
-def _spread_near(xy, k, radius):
-    """The median distance of the particles to particle ``k`` (numpy.median: the mean of the middle two of
-    an even count), and how many are within ``radius`` of it. ``sqrt(dx^2 + dy^2)``: a quarter of the cost
-    of libm's hypot, which it matches within an ulp."""
-    m = len(xy)
-    dist = np.empty(m)
-    near = 0
-    x, y = xy[k, 0], xy[k, 1]
-    for i in range(m):
-        dx, dy = xy[i, 0] - x, xy[i, 1] - y
-        dist[i] = math.sqrt(dx * dx + dy * dy)
-    for i in range(m):
-        near += dist[i] <= radius
-    half = m // 2
-    mid = select(dist, half)  # then no distance before half is larger: the one below is their largest
-    if m % 2:
-        return mid, near
-    below = dist[0]
-    for i in range(1, half):
-        below = max(below, dist[i])
-    return 0.5 * (below + mid), near
