@@ -179,7 +179,7 @@ def point_sets(draw):
     if kind != "ulp":
         xy = xy + rng.uniform(-3000, 3000, 2)  # map coordinates: far from the origin
     counts = rng.integers(1, 6, n) if draw(st.booleans()) else None
-    k = draw(st.sampled_from([None, 4, 8, 16]))
+    k = draw(st.sampled_from([None, 4, 8, 16, 32]))
     return xy, counts, k
 
 
@@ -193,6 +193,21 @@ def test_median_particle_is_the_brute_force_argmin(case):
     i = median_particle(xy, counts, n_directions=k, brute_below=0)  # the bounds at every size
     assert total[i] <= total.min() * (1 + 1e-12) + 1e-9
     assert median_particle(xy, counts, n_directions=k, brute_below=len(xy)) == i  # every total: the same point
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([1, 2, 7, 8, 9, 255, 256, 257, 520, 1000]))
+def test_total_distance_is_the_sum_of_the_distances(seed, n):
+    """The exact totals, summed a block of distances at a time in partial sums: numpy's sum of the same
+    distances, within the rounding of n terms, at every size around the blocks' and partial sums' edges."""
+    rng = np.random.default_rng(seed)
+    xy = rng.normal(0, 50, (n, 2)) + rng.uniform(-3000, 3000, 2)
+    w = rng.integers(1, 6, n).astype(float)
+    rows = rng.integers(0, n, 5)
+    d = np.sqrt(((xy[rows, None, :] - xy[None, :, :]) ** 2).sum(axis=-1))
+    want = d @ w
+    got = total_distance(xy, w, rows)
+    assert np.all(np.abs(got - want) <= 4 * n * np.finfo(float).eps * (d * w).sum(axis=1) + 1e-300)
 
 
 def test_median_particle_ties_go_to_the_smallest_index():

@@ -32,26 +32,55 @@ def _direction_bounds(k: int) -> tuple[np.ndarray, float]:
 _DIRS: dict[int, tuple[np.ndarray, float]] = {}
 BRUTE_BELOW = 128  # up to this many points every total is computed: fewer operations than the bounds' sorts
 _TIE = 1e-12  # relative: totals this close are equal, and the smallest index wins
-_CROWD = 32  # more points than this in one bin of a projection, and the bound sorts the projections instead
+_PER_BIN = 4  # points per bin of a projection, on average
+_CROWD = 32 * _PER_BIN  # more points than this in one bin, and the bound sorts the projections instead
 
 
 def total_distance(xy, w, rows) -> np.ndarray:
     """sum_j w_j |xy[i] - xy[j]| for i in rows (exact, O(len(rows) M) time, no M x M matrix)."""
     xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
     rows = np.asarray(rows, dtype=np.int64)
+    xs, ys = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    w = np.ascontiguousarray(w, dtype=np.float64)
+    buf = np.empty(_BLOCK)
     out = np.empty(len(rows))
     for k in range(len(rows)):
-        out[k] = _total(xy, np.asarray(w, dtype=np.float64), rows[k])
+        out[k] = _total(xs, ys, w, rows[k], buf)
     return out
 
 
+_BLOCK = 256  # distances per block of an exact total
+
+
 @jit
-def _total(xy, w, i):
-    x, y = xy[i, 0], xy[i, 1]
+def _total(xs, ys, w, i, buf):
+    """sum_j w_j |p_i - p_j|, a block of ``len(buf)`` distances at a time: their square roots go four to an
+    instruction where one loop of sums would take them one at a time, and the block's sum runs in eight
+    partial sums. Which point is least does not depend on this order of summation (D22)."""
+    x, y = xs[i], ys[i]
+    n = len(xs)
+    size = len(buf)
     f = 0.0
-    for j in range(len(xy)):
-        dx, dy = xy[j, 0] - x, xy[j, 1] - y
-        f += w[j] * math.sqrt(dx * dx + dy * dy)
+    for start in range(0, n, size):
+        m = min(size, n - start)
+        for j in range(m):
+            dx = xs[start + j] - x
+            dy = ys[start + j] - y
+            buf[j] = w[start + j] * math.sqrt(dx * dx + dy * dy)
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
+        end = m - m % 8
+        for j in range(0, end, 8):
+            a0 += buf[j]
+            a1 += buf[j + 1]
+            a2 += buf[j + 2]
+            a3 += buf[j + 3]
+            a4 += buf[j + 4]
+            a5 += buf[j + 5]
+            a6 += buf[j + 6]
+            a7 += buf[j + 7]
+        for j in range(end, m):
+            f += buf[j]
+        f += ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))
     return f
 
 
@@ -70,15 +99,20 @@ def median_particle(xy, counts=None, n_directions: int | None = None, brute_belo
     points in other bins are exact through the bins' prefix sums of weight
     and weighted projection (every point of a bin to the left projects below
     it), and those in its own bin, at most a bin's width away, count as 0.
-    With as many bins as points a bin holds a point or two where the
-    particles crowd, so the bound loses next to nothing to them, and no
-    sort is needed. Where more than _CROWD points share a bin (a far mode or
+    With a bin for every four points (_PER_BIN) a bin holds a few points
+    even where the particles crowd, a bin's width is a small fraction of a
+    point's typical distance, so the bound loses next to nothing to them,
+    and no sort is needed; fewer bins than points keep their tables in cache
+    at 100 000 particles. Where more than _CROWD points share a bin (a far mode or
     an outlier stretches a projection's range), the projections are sorted
     instead, and each 1-D total is exact but for rounding (the sort of
     integer keys that carry each point's index: values within a few hundred
     ulp may swap, and a slack in the bound covers it). The bound is within a factor ``1 / cos(pi / 2K)`` of f
-    (2 % for K = 8, 0.5 % for K = 16; by default K = 8 below 3000 points and
-    16 from there, where fewer survivors repay the extra projections).
+    (2 % for K = 8, 0.5 % for K = 16, 0.12 % for K = 32). The points it
+    cannot rule out are those whose total is within that factor of the
+    least, a share of the M points that falls as 1 / K^2, so the best K
+    grows as M^(1/3): by default K = 8 below 3000 points, 16 below 30 000
+    and 32 from there.
     Branch and bound: the point of the least bound is evaluated first, then
     every point in index order whose bound is not above the least total
     found so far; every minimiser's bound is at most the minimum, so all of
@@ -100,7 +134,7 @@ def _median_particle(xy, counts, n_directions, brute_below=None):
         raise ValueError("no points")
     w = np.ones(n) if counts is None else np.ascontiguousarray(counts, dtype=np.float64).reshape(-1)
     if n_directions is None:
-        n_directions = 8 if n < 3000 else 16
+        n_directions = 8 if n < 3000 else (16 if n < 30000 else 32)
     if n_directions not in _DIRS:
         _DIRS[n_directions] = _direction_bounds(n_directions)
     if n <= (BRUTE_BELOW if brute_below is None else brute_below):
@@ -124,9 +158,11 @@ def _median_particle(xy, counts, n_directions, brute_below=None):
 def _least_total(xy, w):
     """The argmin of every point's exact total, ties as in _bound_and_search."""
     n = len(xy)
+    xs, ys = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    buf = np.empty(_BLOCK)
     f = np.empty(n)
     for i in range(n):
-        f[i] = _total(xy, w, i)
+        f[i] = _total(xs, ys, w, i, buf)
     return _first_least(f, np.arange(n), n)
 
 
@@ -154,10 +190,10 @@ def _bound_binned(xy, w, u, c_max):
     g = np.zeros(n)  # sum over the K directions of the lower bounds of the 1-D total distances
     s = np.empty(n)
     bins = np.empty(n, dtype=np.int64)
-    B = n  # bins per direction
+    B = max(n // _PER_BIN, 1)  # bins per direction
     wb, sb = np.empty(B), np.empty(B)  # each bin's weight and weighted projection
     cb = np.empty(B, dtype=np.int64)  # each bin's number of points
-    wl, sl, wr, sr = np.empty(B), np.empty(B), np.empty(B), np.empty(B)  # the same of the bins left and right
+    wl, sl = np.empty(B), np.empty(B)  # the same of the bins to the left
     wtot = 0.0
     for j in range(n):
         wtot += w[j]
@@ -194,15 +230,11 @@ def _bound_binned(xy, w, u, c_max):
             wl[b], sl[b] = cw, cs
             cw += wb[b]
             cs += sb[b]
-        cw, cs = 0.0, 0.0
-        for b in range(B - 1, -1, -1):
-            wr[b], sr[b] = cw, cs
-            cw += wb[b]
-            cs += sb[b]
         for j in range(n):
-            # The exact 1-D distances to the points of the other bins: s_j W_left - S_left + S_right - s_j W_right.
+            # The exact 1-D distances to the points of the other bins, s_j W_left - S_left + S_right - s_j W_right,
+            # with the right's sums the totals (cw, cs) less the left's and the bin's.
             b = bins[j]
-            g[j] += s[j] * (wl[b] - wr[b]) - sl[b] + sr[b]
+            g[j] += s[j] * (2.0 * wl[b] + wb[b] - cw) - 2.0 * sl[b] - sb[b] + cs
     # Slack for rounding. Every term above is at most 3 W max|s|, and the sums of n terms carry at most n ulp
     # of that each (the projections' own rounding, a few ulp of max|s| each, moves a total by less).
     slack = (4.0 * n + 8.0) * 2.220446049250313e-16 * 3.0 * wtot * big * K
@@ -280,8 +312,10 @@ def _search(xy, w, g, c_max, slack):
     for i in range(n):
         if g[i] < g[first]:
             first = i
+    xs, ys = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    buf = np.empty(_BLOCK)
     # A point whose bound is above (1 + _TIE) times a total found is neither the least nor tied with it.
-    cap = _total(xy, w, first) * (1.0 + _TIE)
+    cap = _total(xs, ys, w, first, buf) * (1.0 + _TIE)
     rows = np.empty(n, dtype=np.int64)
     f = np.empty(n)
     m = 0
@@ -289,7 +323,7 @@ def _search(xy, w, g, c_max, slack):
         if g[i] / c_max - slack > cap:
             continue
         rows[m] = i
-        f[m] = _total(xy, w, i)
+        f[m] = _total(xs, ys, w, i, buf)
         cap = min(cap, f[m] * (1.0 + _TIE))
         m += 1
     return _first_least(f, rows, m), m
