@@ -155,10 +155,20 @@ def _median_particle(xy, counts, n_directions, brute_below=None):
 
 
 @jit
+def _columns(xy):
+    """The x and the y of the points, each contiguous (the exact totals' loads)."""
+    n = len(xy)
+    xs, ys = np.empty(n), np.empty(n)
+    for j in range(n):
+        xs[j], ys[j] = xy[j, 0], xy[j, 1]
+    return xs, ys
+
+
+@jit
 def _least_total(xy, w):
     """The argmin of every point's exact total, ties as in _bound_and_search."""
     n = len(xy)
-    xs, ys = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    xs, ys = _columns(xy)
     buf = np.empty(_BLOCK)
     f = np.empty(n)
     for i in range(n):
@@ -312,7 +322,7 @@ def _search(xy, w, g, c_max, slack):
     for i in range(n):
         if g[i] < g[first]:
             first = i
-    xs, ys = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    xs, ys = _columns(xy)
     buf = np.empty(_BLOCK)
     # A point whose bound is above (1 + _TIE) times a total found is neither the least nor tied with it.
     cap = _total(xs, ys, w, first, buf) * (1.0 + _TIE)
