@@ -166,7 +166,7 @@ def _columns(xy):
 
 @jit
 def _least_total(xy, w):
-    """The argmin of every point's exact total, ties as in _bound_and_search."""
+    """The argmin of every point's exact total, ties as in _search."""
     n = len(xy)
     xs, ys = _columns(xy)
     buf = np.empty(_BLOCK)
