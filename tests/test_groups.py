@@ -33,6 +33,26 @@ def test_group_sum_is_the_sum_per_distinct_key(keys, data):
 
 
 @settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(-500, 500), min_size=1, max_size=400), st.integers(0, 2**32 - 1),
+       st.sampled_from([np.int64, np.int32, np.uint16]))
+def test_group_sum_by_table_is_numpys_bincount_bit_for_bit(keys, seed, dtype):
+    """The table of sums is np.bincount's (each weight added to its key's sum in the keys' order), so a
+    filter's seeded numbers do not depend on which computed them. (Keys spanning at most 1000 take the
+    table at every count; the sort's sums, np.add.reduceat's, round otherwise.)"""
+    k = np.asarray(keys, dtype=np.int64)
+    if dtype is np.uint16:
+        k = k - k.min()
+    k = k.astype(dtype)
+    w = np.random.default_rng(seed).normal(0, 1, len(k)) * 10.0 ** np.random.default_rng(seed).integers(-8, 8, len(k))
+    got_k, got_s = group_sum(k, w)
+    lo = int(k.min())
+    want = np.bincount(k.astype(np.int64) - lo, weights=w)
+    present = np.bincount(k.astype(np.int64) - lo) > 0
+    assert got_k.tolist() == (np.flatnonzero(present) + lo).tolist()
+    assert np.array_equal(got_s, want[present])
+
+
+@settings(max_examples=200, deadline=None)
 @given(st.lists(st.integers(0, 5000), min_size=0, max_size=1500))
 def test_counting_by_sort_and_by_table_agree(keys):
     """Up to 1024 keys are counted by sorting them, more by a table: both give the same keys, counts and dtypes."""

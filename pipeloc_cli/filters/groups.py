@@ -119,6 +119,14 @@ def group_sum(keys: np.ndarray, weights):
         np.not_equal(s[1:], s[:-1], out=edge[1:n])
         e = edge.nonzero()[0]
         return s[e[:-1]], e[1:] - e[:-1]
+    kt = np.asarray(keys).dtype
+    if weights is not None and len(keys) and (kt.kind == "i" or (kt.kind == "u" and kt.itemsize < 8)):
+        # The dense path in one call: the span, the table of sums (bincount's, adding in the keys' order) and
+        # the keys present.
+        u, s, dense = _table_sums(np.ascontiguousarray(keys, dtype=np.int64),
+                                  np.ascontiguousarray(weights, dtype=np.float64), _DENSE_FACTOR, _DENSE_MIN)
+        if dense:
+            return u, s
     span = _key_span(keys)
     if span is None:
         order = np.argsort(keys, kind="stable")
@@ -137,3 +145,33 @@ def group_sum(keys: np.ndarray, weights):
         present[k] = True
         nz = present.nonzero()[0]
     return nz + lo, s[nz]
+
+
+@jit
+def _table_sums(keys, weights, factor, minimum):
+    """group_sum(keys, weights) by a table over the keys' span, as its numpy path computes it (np.bincount
+    adds each weight to its key's sum in the keys' order; a key is present by its count, not its sum); or
+    empty arrays and False where the span is too wide for a table (_key_span's rule)."""
+    n = len(keys)
+    lo, hi = keys[0], keys[0]
+    for i in range(n):
+        lo, hi = min(lo, keys[i]), max(hi, keys[i])
+    if not hi - lo < factor * n + minimum:
+        return np.empty(0, dtype=np.int64), np.empty(0), False
+    width = hi - lo + 1
+    s = np.zeros(width)
+    count = np.zeros(width, dtype=np.int64)
+    for i in range(n):
+        k = keys[i] - lo
+        s[k] += weights[i]
+        count[k] += 1
+    m = 0
+    for j in range(width):
+        m += count[j] > 0
+    u, out = np.empty(m, dtype=np.int64), np.empty(m)
+    r = 0
+    for j in range(width):
+        if count[j] > 0:
+            u[r], out[r] = j + lo, s[j]
+            r += 1
+    return u, out, True

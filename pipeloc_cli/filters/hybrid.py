@@ -68,7 +68,7 @@ from .. import draws, noise
 from ..network.model import HybridMap, HybridPose
 from ..values import Flag, Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within
-from .groups import dense_unique, group_sum, ragged_arange
+from .groups import group_sum
 from . import hybridstep
 from .mode import _NO_WEIGHTS, PoseSpread, mode_cells
 from .recovery import LostDetector, informed_nodes
@@ -170,6 +170,7 @@ class HybridFilter:
         self.sigma_rho_min = float(p.sigma_rho_min)
         self.n_recoveries = 0  # steps whose weights all vanished (reset to equal weights)
         self.last_n_proposals = 0  # eq. 24 proposals of the last node detection
+        self._det = ()  # scratch of the node detection's kernels, made with the particles
         self.last_w_reg = None  # eq. 20-23 weights of the last step's predicted particles (None: all equal)
         self.resample_ess = p.resample == "ess"
         # Every step resampled by the default scheme: the step without a detection can be one kernel call.
@@ -313,16 +314,14 @@ class HybridFilter:
         """
         if turn is None:
             return np.ones(len(arr_row)), self._other_link(self._row_node[arr_row], arr_row)
-        rows_u, inv = dense_unique(arr_row)
-        K = max(self._maxdeg, 1)
-        rows, valid = np.empty((len(rows_u), K), dtype=np.int64), np.empty((len(rows_u), K), dtype=np.bool_)
-        arg = np.empty((len(rows_u), K))
-        hybridstep.turn_exponents(rows_u, float(turn), self.turn_kernel_std(turn), self._row_node, self._deg, self._ptr,
-                        self._hout, rows, valid, arg)
-        lik = np.exp(arg)  # numpy's exp, outside the kernels (pipeloc_cli.jit)
-        u = self.rng.random(len(arr_row))
-        alpha, leave = np.empty(len(arr_row)), np.empty(len(arr_row), dtype=np.int64)
-        hybridstep.turn_draws(lik, valid, rows, inv, u, alpha, leave)
+        n, K = len(arr_row), max(self._maxdeg, 1)
+        inv, leave = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+        rows, valid, arg, alpha = np.empty((n, K), dtype=np.int64), np.empty((n, K), dtype=np.bool_), np.empty((n, K)), np.empty(n)
+        n_u = hybridstep.turn_exponents(np.ascontiguousarray(arr_row, dtype=np.int64), float(turn),
+                                        self.turn_kernel_std(turn), self._row_node, self._deg, self._ptr, self._hout,
+                                        inv, rows, valid, arg)
+        lik = np.exp(arg[:n_u])  # numpy's exp, outside the kernels (pipeloc_cli.jit)
+        hybridstep.turn_draws(self._gen.of(self.rng), lik, valid, rows, inv, alpha, leave)
         return alpha, leave
 
     # -------------------------------------------------------------------- step
@@ -508,36 +507,24 @@ class HybridFilter:
         """z = N: eq. 19 transitions, eq. 20 and 23 weights, and the eq. 24-28 proposals."""
         M = self.n_particles
         idx, x, d = self.idx, self.x, self.d
-        L = self._L[idx]
-        to_v = x > L - x  # nearest node is the link's end node
-        xi = np.where(to_v, L - x, x)  # eq. 9
+        L, to_v, arg = np.empty(M), np.empty(M, dtype=np.bool_), np.empty(M)
+        hybridstep.detection_exponents(idx, x, self._L, self.sigma_n, L, to_v, arg)  # eq. 9
         # Proposals forget how the robot arrived (D12): on a grid of alike junctions they seed every block that
         # fits the turn. Under mixture_when: lost they are drawn only when the filter needs them to relocalize.
         propose = self.mixture and (not self.mixture_when_lost or self.detector.lost)
         proposals = self._proposals(idx, x, L, turn, mass) if propose else None
-        trans = self.rng.random(M) < np.exp(-0.5 * np.square(xi / self.sigma_n))  # eq. 19
-        w = np.where(trans, 1.0 - self.beta_p, self.beta_p + self.epsilon_alpha)  # eq. 20
-        j = trans.nonzero()[0]
-        if len(j):
-            lj, tv, dj = idx[j], to_v[j], d[j]
-            slot = self._slot[lj, tv.astype(np.int64)]  # this link's incidence at the node
-            node = self._row_node[slot]
-            ahead = (dj > 0) == tv
-            # The node behind is the one passed during this step: that is a forward arrival too.
-            behind_passed = ~ahead & (passed[j] > 0)
-            arr = np.where(ahead, slot, np.where(behind_passed, cross_arr[j], -1))
-            fwd = arr >= 0
-            new_d = self._row_k[slot].copy()  # backward: leaving by the link it is in (+k)
-            if fwd.any():
-                alpha, leave = self._turn_weights(arr[fwd], turn)
-                w[j[fwd]] *= alpha
-                new_d[fwd] = self._row_k[leave]
-            if turn is not None:
-                w[j[~fwd]] *= 0.5  # eq. 23, d > 0
-            self.is_node[j] = True
-            idx[j] = node
-            x[j] = 0.0
-            d[j] = new_d
+        if not self._det or len(self._det[0]) != M:
+            self._det = tuple(np.empty(M, dtype=t) for t in (np.int64, np.int64, np.int64, np.bool_, np.int64))
+        j, node, new_d, fwd, arr_fwd = self._det  # scratch: read only within the step
+        w = np.empty(M)
+        # eq. 19's transition by numpy's exp (outside the kernels, pipeloc_cli.jit), eq. 20's weights
+        n_j, n_f = hybridstep.detection_transitions(self._gen.of(self.rng), np.exp(arg), to_v, idx, d, passed, cross_arr,
+                                                    1.0 - self.beta_p, self.beta_p + self.epsilon_alpha, self._slot,
+                                                    self._row_node, self._row_k, w, j, node, new_d, fwd, arr_fwd)
+        if n_j:
+            alpha, leave = self._turn_weights(arr_fwd[:n_f], turn) if n_f else (_NO_WEIGHTS, _NO_ROWS)
+            hybridstep.detection_arrivals(j, n_j, node, new_d, fwd, alpha, leave, turn is not None, self._row_k, w,
+                                          self.is_node, idx, x, d)
         return w, proposals
 
     def _proposals(self, idx, x, L, turn, mass=None):
@@ -547,34 +534,31 @@ class HybridFilter:
         """
         s2 = self.sigma_n**2 + self.sigma_g**2
         c0 = self.sigma_n / np.sqrt(s2)  # eq. 28's integral of eq. 19 against the eq. 27 kernel
+        n = len(idx)
         if mass is None:
-            mass = np.full(len(idx), 1.0 / len(idx))
-        k_u = c0 * np.exp(-0.5 * np.square(x) / s2) * (mass * len(idx))
-        k_v = c0 * np.exp(-0.5 * np.square(L - x) / s2) * (mass * len(idx))
-        keys = np.concatenate([self._u[idx], self._v[idx]])
-        kernel = np.concatenate([k_u, k_v])
-        nodes, mass = group_sum(keys, kernel)
-        keep = mass > 1e-9 * mass.max() if len(mass) else mass > 0
-        if self.drift:  # each node's proposals carry the drift of the particles that gave it mass, as they gave it
-            drift = group_sum(keys, kernel * np.concatenate([self.b, self.b]))[1][keep] / mass[keep]
-        if self.track_parents:  # a proposal's parent: the particle that gave its node the most mass
-            owner = np.concatenate([np.arange(len(idx)), np.arange(len(idx))])
-            order = np.lexsort((-kernel, keys))
-            ks = keys[order]
-            first = order[np.concatenate([[True], ks[1:] != ks[:-1]])]
-            parent = owner[first][keep]
-        nodes, mass = nodes[keep], mass[keep] / self.n_particles
-        deg = self._deg[nodes]
+            mass = np.full(n, 1.0 / n)
+        arg, keys, kernel = np.empty((2, n)), np.empty(2 * n, dtype=np.int64), np.empty(2 * n)
+        kb = np.empty(2 * n if self.drift else 0)
+        hybridstep.proposal_exponents(np.ascontiguousarray(idx), np.ascontiguousarray(x), np.ascontiguousarray(L),
+                                      float(s2), self._u, self._v, arg, keys)
+        # numpy's exp, outside the kernels (pipeloc_cli.jit)
+        hybridstep.proposal_kernel(np.exp(arg).reshape(-1), float(c0), np.ascontiguousarray(mass, dtype=np.float64),
+                                   self.b, kernel, kb)
+        nodes, node_mass = group_sum(keys, kernel)
+        # each node's proposals carry the drift of the particles that gave it mass, as they gave it
+        drift_sum = group_sum(keys, kb)[1] if self.drift else _NO_WEIGHTS
+        rows, share, drift, parent = hybridstep.proposal_rows(nodes, node_mass, drift_sum, keys, kernel,
+                                                              self.track_parents, self.n_particles, self.beta_p,
+                                                              self._deg, self._ptr)
         # One proposal per discrete direction: -k (arrived by k) and +k (leaving by k).
-        rows = np.repeat(self._ptr[nodes], deg) + ragged_arange(deg)
-        share = np.repeat(mass / (2 * deg), deg) * (1.0 - self.beta_p)
         alpha, leave = self._turn_weights(rows, turn)
-        back = 0.5 if turn is not None else 1.0
-        p_node = np.concatenate([self._row_node[rows], self._row_node[rows]])
-        p_d = np.concatenate([self._row_k[leave], self._row_k[rows]])
-        p_w = np.concatenate([share * alpha, share * back]) * self.mixture_weight
-        p_b = np.tile(np.repeat(drift, deg), 2) if self.drift else None
-        p_parent = np.tile(np.repeat(parent, deg), 2) if self.track_parents else None
+        P = len(rows)
+        p_node, p_d, p_w = np.empty(2 * P, dtype=np.int64), np.empty(2 * P, dtype=np.int64), np.empty(2 * P)
+        p_b = np.empty(2 * P) if self.drift else None
+        p_parent = np.empty(2 * P, dtype=np.int64) if self.track_parents else None
+        hybridstep.proposal_poses(rows, leave, share, alpha, 0.5 if turn is not None else 1.0, float(self.mixture_weight),
+                                  drift, parent, self._row_node, self._row_k, p_node, p_d, p_w,
+                                  _NO_WEIGHTS if p_b is None else p_b, _NO_ROWS if p_parent is None else p_parent)
         self.last_n_proposals = len(p_node)
         return p_node, p_d, p_w, p_b, p_parent
 

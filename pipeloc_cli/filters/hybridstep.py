@@ -119,30 +119,63 @@ def other_rows(node, arr, u, deg, ptr, out):
 
 
 @jit
-def turn_exponents(rows_u, turn, rho, row_node, deg, ptr, hout, rows, valid, arg):
-    """Eq. 22-23 for each arrival row: its node's other rows (``valid``; itself at a dead end) and the
-    exponent ``-0.5 (delta / rho)^2`` of the kernel of leaving by each, delta the wrapped difference
-    between the row's heading and the arrival heading plus the measured turn (eq. 22)."""
+def turn_exponents(arr_row, turn, rho, row_node, deg, ptr, hout, inv, rows, valid, arg):
+    """Eq. 22-23 for each distinct row of the arrivals ``arr_row`` (``inv``: each arrival's; returns their
+    number): its node's other rows (``valid``; itself at a dead end) and the exponent ``-0.5 (delta / rho)^2``
+    of the kernel of leaving by each, delta the wrapped difference between the row's heading and the arrival
+    heading plus the measured turn (eq. 22). The kernel depends only on the arrival row, so the particles
+    that arrived by one share it; the distinct rows come in any order (each one's kernel is its own), found by
+    a table over their span, or by a sort where they spread wider than the particles (so the cost follows
+    the particles, not the map)."""
+    n = len(arr_row)
+    if n == 0:
+        return 0
+    lo, hi = arr_row[0], arr_row[0]
+    for i in range(n):
+        lo, hi = min(lo, arr_row[i]), max(hi, arr_row[i])
+    n_u = 0
+    if hi - lo < 16 * n + 1024:
+        pos = np.full(hi - lo + 1, -1, dtype=np.int64)
+        for i in range(n):
+            k = arr_row[i] - lo
+            if pos[k] < 0:
+                pos[k] = n_u
+                _exponents(arr_row[i], n_u, turn, rho, row_node, deg, ptr, hout, rows, valid, arg)
+                n_u += 1
+            inv[i] = pos[k]
+        return n_u
+    order = np.argsort(arr_row)
+    for q in range(n):
+        i = order[q]
+        if q == 0 or arr_row[i] != arr_row[order[q - 1]]:
+            _exponents(arr_row[i], n_u, turn, rho, row_node, deg, ptr, hout, rows, valid, arg)
+            n_u += 1
+        inv[i] = n_u - 1
+    return n_u
+
+
+@jit(inline=True)
+def _exponents(arr, r, turn, rho, row_node, deg, ptr, hout, rows, valid, arg):
+    """turn_exponents for the arrival row ``arr``, into row ``r``."""
     K = rows.shape[1]
-    for r in range(len(rows_u)):
-        arr = rows_u[r]
-        n = row_node[arr]
-        k = deg[n]
-        theta_pred = hout[arr] + np.pi + turn
-        for c in range(K):
-            row = ptr[n] + c
-            ok = c < k and (row != arr or k == 1)
-            valid[r, c] = ok
-            rows[r, c] = row if ok else 0
-            delta = ((hout[rows[r, c]] - theta_pred) + np.pi) % TWO_PI - np.pi  # wrap_angle
-            q = delta / rho
-            arg[r, c] = -0.5 * (q * q)
+    n = row_node[arr]
+    k = deg[n]
+    theta_pred = hout[arr] + np.pi + turn
+    for c in range(K):
+        row = ptr[n] + c
+        ok = c < k and (row != arr or k == 1)
+        valid[r, c] = ok
+        rows[r, c] = row if ok else 0
+        delta = ((hout[rows[r, c]] - theta_pred) + np.pi) % TWO_PI - np.pi  # wrap_angle
+        q = delta / rho
+        arg[r, c] = -0.5 * (q * q)
 
 
 @jit
-def turn_draws(lik, valid, rows, inv, u, alpha, leave):
-    """Each arrival's eq. 23 weight, the kernel's mean over the valid exits (D11), and the exit drawn by the
-    uniform ``u`` in proportion to the kernel (uniform among the valid ones where every kernel underflows)."""
+def turn_draws(gen, lik, valid, rows, inv, alpha, leave):
+    """Each arrival's eq. 23 weight, the kernel's mean over the valid exits (D11), and the exit drawn in
+    proportion to the kernel (uniform among the valid ones where every kernel underflows) by a uniform of
+    the generator ``gen`` (as ``rng.random(len(inv))``, in the arrivals' order)."""
     n_u, K = lik.shape
     cum = np.empty((n_u, K))
     mean = np.empty(n_u)
@@ -163,13 +196,183 @@ def turn_draws(lik, valid, rows, inv, u, alpha, leave):
         for c in range(K):
             cum[r, c] /= last
     for i in range(len(inv)):
+        u = uniform(gen)
         r = inv[i]
         c = 0
         for k in range(K):
-            c += cum[r, k] <= u[i]
+            c += cum[r, k] <= u
         c = min(c, K - 1)
         alpha[i] = mean[r]
         leave[i] = rows[r, c]
+
+
+@jit
+def detection_exponents(idx, x, link_length, sigma_n, L, to_v, arg):
+    """Eq. 9 and eq. 19's exponent for each particle in a link: its link's length ``L``, whether its nearest
+    node is the link's end (``to_v``), and ``-0.5 (xi / sigma_n)^2`` for its distance xi to that node."""
+    for i in range(len(idx)):
+        Li = link_length[idx[i]]
+        xi = x[i]
+        far = Li - xi
+        L[i] = Li
+        to_v[i] = xi > far
+        q = (far if xi > far else xi) / sigma_n
+        arg[i] = -0.5 * (q * q)
+
+
+@jit
+def detection_transitions(gen, p_trans, to_v, idx, d, passed, cross_arr, w_in, w_out, slot, row_node, row_k, w, j,
+                          node, new_d, fwd, arr_fwd):
+    """Eq. 19-20 at a node detection: each particle reaches its nearest node with probability ``p_trans``
+    (by a uniform of ``gen``, as ``rng.random(M)``), weight ``w_in`` if it does and ``w_out`` if not. For those
+    that do (``j``): the node, the direction of leaving by the link they are in (``new_d``, +k), and whether
+    they arrive forwards (``fwd``): heading into the node, or having passed the node behind during this step
+    (its arrival row ``cross_arr``). The forward arrivals' rows go into ``arr_fwd``, for the turn kernel.
+    Returns (number reaching a node, number of them forwards)."""
+    m = len(idx)
+    n_j = 0
+    for i in range(m):
+        if uniform(gen) < p_trans[i]:
+            w[i] = w_in
+            j[n_j] = i
+            n_j += 1
+        else:
+            w[i] = w_out
+    n_f = 0
+    for q in range(n_j):
+        i = j[q]
+        tv = to_v[i]
+        row = slot[idx[i], 1 if tv else 0]  # this link's incidence at the node
+        node[q] = row_node[row]
+        new_d[q] = row_k[row]  # backward: leaving by the link it is in (+k)
+        ahead = (d[i] > 0) == tv
+        arr = row if ahead else (cross_arr[i] if passed[i] > 0 else -1)
+        fwd[q] = arr >= 0
+        if arr >= 0:
+            arr_fwd[n_f] = arr
+            n_f += 1
+    return n_j, n_f
+
+
+@jit
+def detection_arrivals(j, n_j, node, new_d, fwd, alpha, leave, halve_backward, row_k, w, is_node, idx, x, d):
+    """The particles ``j[:n_j]`` that reached a node (:func:`detection_transitions`) become node poses: the
+    forward arrivals' weights times their turn kernel ``alpha`` (eq. 22-23), leaving by its exit ``leave``; the
+    backward ones' times 0.5 when a turn was measured (eq. 23, d > 0), leaving by the link they were in."""
+    f = 0
+    for q in range(n_j):
+        i = j[q]
+        if fwd[q]:
+            w[i] *= alpha[f]
+            new_d[q] = row_k[leave[f]]
+            f += 1
+    for q in range(n_j):
+        i = j[q]
+        if halve_backward and not fwd[q]:
+            w[i] *= 0.5
+        is_node[i] = True
+        idx[i] = node[q]
+        x[i] = 0.0
+        d[i] = new_d[q]
+
+
+@jit
+def proposal_exponents(idx, x, L, s2, u_node, v_node, arg, keys):
+    """Eq. 28's exponents ``-0.5 x^2 / s2`` towards each particle's start node and ``-0.5 (L - x)^2 / s2``
+    towards its end node, into ``arg``'s two rows, and those nodes into ``keys`` (the starts, then the ends)."""
+    n = len(idx)
+    for i in range(n):
+        xi = x[i]
+        far = L[i] - xi
+        arg[0, i] = (-0.5 * (xi * xi)) / s2
+        arg[1, i] = (-0.5 * (far * far)) / s2
+        keys[i] = u_node[idx[i]]
+        keys[n + i] = v_node[idx[i]]
+
+
+@jit
+def proposal_kernel(e, c0, mass, b, kernel, kb):
+    """Eq. 28's kernel ``c0 exp(...) (mass M)`` of each particle towards its two nodes (``e``: the exps of
+    proposal_exponents' rows, flattened), and with the particle's drift ``b`` into ``kb`` unless it is empty."""
+    n = len(mass)
+    with_b = len(kb) > 0
+    for q in range(2 * n):
+        i = q - n if q >= n else q
+        kernel[q] = (c0 * e[q]) * (mass[i] * n)
+        if with_b:
+            kernel_b = kernel[q] * b[i]
+            kb[q] = kernel_b
+
+
+@jit
+def proposal_rows(nodes, mass, drift_sum, keys, kernel, track, n_particles, beta_p, deg, ptr):
+    """Eq. 24-26 from each node's eq. 28 mass (``nodes``, sorted, and ``mass``: the kernel's sums): the nodes
+    holding more than 1e-9 of the largest mass, and one row per incidence of each: its share
+    ``mass / M / (2 deg) (1 - beta_p)``; the drift ``drift_sum / mass`` of the particles that gave it mass,
+    as they gave it (unless ``drift_sum`` is empty); and with ``track`` the particle that gave its node the
+    most mass (the first such particle, of the starts then the ends). Returns (rows, share, drift, parent)."""
+    m = len(nodes)
+    top = mass[0] if m else 0.0
+    for k in range(m):
+        if mass[k] > top or mass[k] != mass[k]:  # numpy's max: a NaN is the maximum
+            top = mass[k]
+    cut = 1e-9 * top
+    with_b = len(drift_sum) > 0
+    owner = np.full(m if track else 0, -1, dtype=np.int64)
+    if track:
+        n = len(kernel) // 2
+        best = np.empty(m)
+        for q in range(len(keys)):
+            k = np.searchsorted(nodes, keys[q])
+            v = kernel[q]
+            if owner[k] < 0 or v > best[k] or (best[k] != best[k] and v == v):  # lexsort's order: NaN last
+                owner[k], best[k] = q - n if q >= n else q, v
+    total = 0
+    for k in range(m):
+        if mass[k] > cut:
+            total += deg[nodes[k]]
+    rows, share = np.empty(total, dtype=np.int64), np.empty(total)
+    drift = np.empty(total if with_b else 0)
+    parent = np.empty(total if track else 0, dtype=np.int64)
+    r = 0
+    for k in range(m):
+        if not mass[k] > cut:
+            continue
+        node = nodes[k]
+        dg = deg[node]
+        if dg == 0:
+            continue
+        mk = mass[k] / n_particles
+        sh = (mk / (2 * dg)) * (1.0 - beta_p)
+        bk = drift_sum[k] / mass[k] if with_b else 0.0
+        for c in range(dg):
+            rows[r] = ptr[node] + c
+            share[r] = sh
+            if with_b:
+                drift[r] = bk
+            if track:
+                parent[r] = owner[k]
+            r += 1
+    return rows, share, drift, parent
+
+
+@jit
+def proposal_poses(rows, leave, share, alpha, back, mixture_weight, drift, parent, row_node, row_k, p_node, p_d,
+                   p_w, p_b, p_parent):
+    """Two proposals per row, at its node (eq. 24-26): arrived by the row and leaving by the turn kernel's exit
+    ``leave``, weight ``share alpha``; and leaving by the row itself, weight ``share back``. Both times the
+    mixture's weight, and the row's drift and parent (unless those are empty)."""
+    P = len(rows)
+    for r in range(P):
+        node = row_node[rows[r]]
+        p_node[r], p_node[P + r] = node, node
+        p_d[r], p_d[P + r] = row_k[leave[r]], row_k[rows[r]]
+        p_w[r] = (share[r] * alpha[r]) * mixture_weight
+        p_w[P + r] = (share[r] * back) * mixture_weight
+        if len(p_b):
+            p_b[r], p_b[P + r] = drift[r], drift[r]
+        if len(p_parent):
+            p_parent[r], p_parent[P + r] = parent[r], parent[r]
 
 
 @jit(inline=True)
