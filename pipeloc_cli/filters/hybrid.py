@@ -385,15 +385,19 @@ class HybridFilter:
         ll = self._log_likelihood(mean_w, turn if z_node else None)
         state = [self.is_node, self.idx, self.x, self.d, self.b]
         parents = np.arange(M) if self.track_parents else None
+        tot = mean_w
         if prop is not None:
             p_node, p_d, p_w, p_b, p_parent = prop
-            w = np.concatenate([w, p_w])
-            state = [np.concatenate([self.is_node, np.ones(len(p_node), dtype=bool)]), np.concatenate([self.idx, p_node]),
-                     np.concatenate([self.x, np.zeros(len(p_node))]), np.concatenate([self.d, p_d]),
-                     np.concatenate([self.b, p_b]) if self.drift else self.b]
+            n = M + len(p_w)
+            w_all = np.empty(n)
+            state = [np.empty(n, dtype=bool), np.empty(n, dtype=np.int64), np.empty(n), np.empty(n, dtype=np.int64),
+                     np.empty(n) if self.drift else self.b]
+            tot = hybridstep.with_proposals(w, p_w, self.is_node, self.idx, self.x, self.d, self.b, p_node, p_d,
+                                            _NO_WEIGHTS if p_b is None else p_b, w_all, *state[:4],
+                                            state[4] if self.drift else _NO_WEIGHTS)
+            w = w_all
             if self.track_parents:
                 parents = np.concatenate([parents, p_parent])
-        tot = mean_w if prop is None else w.sum()
         if not math.isfinite(tot) or tot <= 0:
             # Every hypothesis was ruled out: keep them all, equally weighted.
             self.n_recoveries += 1

@@ -277,6 +277,24 @@ def detection_arrivals(j, n_j, node, new_d, fwd, alpha, leave, halve_backward, r
 
 
 @jit
+def with_proposals(w, p_w, is_node, idx, x, d, b, p_node, p_d, p_b, w_all, is_node_all, idx_all, x_all, d_all,
+                   b_all):
+    """The particles followed by the proposals (at their nodes, x = 0), the weights and the state each in one
+    array (the drift too unless ``b_all`` is empty); returns the weights' sum (numpy's pairwise order)."""
+    m, P = len(w), len(p_w)
+    for i in range(m):
+        w_all[i], is_node_all[i], idx_all[i], x_all[i], d_all[i] = w[i], is_node[i], idx[i], x[i], d[i]
+    for r in range(P):
+        w_all[m + r], is_node_all[m + r], idx_all[m + r], x_all[m + r], d_all[m + r] = p_w[r], True, p_node[r], 0.0, p_d[r]
+    if len(b_all):
+        for i in range(m):
+            b_all[i] = b[i]
+        for r in range(P):
+            b_all[m + r] = p_b[r]
+    return pairwise_sum(w_all)
+
+
+@jit
 def proposal_exponents(idx, x, L, s2, u_node, v_node, arg, keys):
     """Eq. 28's exponents ``-0.5 x^2 / s2`` towards each particle's start node and ``-0.5 (L - x)^2 / s2``
     towards its end node, into ``arg``'s two rows, and those nodes into ``keys`` (the starts, then the ends)."""
