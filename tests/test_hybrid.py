@@ -406,3 +406,35 @@ def test_the_one_call_step_without_a_detection_is_the_general_steps(motion):
         assert (a[5] is None) == (b[5] is None) and (a[5] is None or np.array_equal(a[5], b[5]))
         passed_steps += a[5] is not None
     assert passed_steps > 100  # the one-call path ran, many times
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 600), st.integers(1, 400))
+def test_turn_kernel_of_each_arrival_is_its_rows_own(seed, n, distinct):
+    """Eq. 22-23's exponents are computed once per distinct arrival row (a hash table finds them): every
+    arrival gets its own row's, as if it had arrived alone, and the distinct rows are each counted once."""
+    from pipeloc_cli.filters import hybridstep
+    from pipeloc_cli.network.bundled import bundled_map
+    from pipeloc_cli.network.mapfile import read_map
+
+    m = read_map(bundled_map())
+    rng = np.random.default_rng(seed)
+    row_node = np.repeat(np.arange(m.n_nodes), m.degree)
+    K = int(m.degree.max())
+    pool = rng.choice(len(row_node), size=min(distinct, len(row_node)), replace=False)
+    arr = pool[rng.integers(0, len(pool), n)]
+    turn, rho = float(rng.uniform(-3, 3)), float(rng.uniform(0.05, 1.0))
+
+    def exponents(a):
+        inv, rows = np.empty(len(a), dtype=np.int64), np.empty((len(a), K), dtype=np.int64)
+        valid, arg = np.empty((len(a), K), dtype=bool), np.empty((len(a), K))
+        n_u = hybridstep.turn_exponents(a, turn, rho, row_node, m.degree, m.adj_ptr, m.adj_heading_out, inv, rows,
+                                        valid, arg)
+        return n_u, inv, rows, valid, arg
+
+    n_u, inv, rows, valid, arg = exponents(arr)
+    assert n_u == len(np.unique(arr)) and inv.min() >= 0 and inv.max() < n_u
+    for i in rng.integers(0, n, 20):
+        _, _, r1, v1, a1 = exponents(arr[i:i + 1])
+        assert np.array_equal(rows[inv[i]], r1[0]) and np.array_equal(valid[inv[i]], v1[0])
+        assert np.array_equal(arg[inv[i]], a1[0])

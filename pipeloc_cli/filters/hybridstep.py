@@ -118,39 +118,34 @@ def other_rows(node, arr, u, deg, ptr, out):
         out[i] = _other_row(ptr[node[i]], deg[node[i]], arr[i], u[i])
 
 
+_GOLDEN = np.int64(-0x61C8864680B583EB)  # 2^64 / golden ratio, as a signed 64-bit integer
+
+
 @jit
 def turn_exponents(arr_row, turn, rho, row_node, deg, ptr, hout, inv, rows, valid, arg):
     """Eq. 22-23 for each distinct row of the arrivals ``arr_row`` (``inv``: each arrival's; returns their
     number): its node's other rows (``valid``; itself at a dead end) and the exponent ``-0.5 (delta / rho)^2``
     of the kernel of leaving by each, delta the wrapped difference between the row's heading and the arrival
     heading plus the measured turn (eq. 22). The kernel depends only on the arrival row, so the particles
-    that arrived by one share it; the distinct rows come in any order (each one's kernel is its own), found by
-    a table over their span, or by a sort where they spread wider than the particles (so the cost follows
-    the particles, not the map)."""
+    that arrived by one share it. The distinct rows, in the order they first arrive (any order would do: each
+    one's kernel is its own), are found by a hash table twice their number's size, so the cost follows the
+    particles, not the map (and no sort is compiled)."""
     n = len(arr_row)
-    if n == 0:
-        return 0
-    lo, hi = arr_row[0], arr_row[0]
-    for i in range(n):
-        lo, hi = min(lo, arr_row[i]), max(hi, arr_row[i])
+    size = 16
+    while size < 2 * n:
+        size *= 2
+    key, slot = np.empty(size, dtype=np.int64), np.full(size, -1, dtype=np.int64)
     n_u = 0
-    if hi - lo < 16 * n + 1024:
-        pos = np.full(hi - lo + 1, -1, dtype=np.int64)
-        for i in range(n):
-            k = arr_row[i] - lo
-            if pos[k] < 0:
-                pos[k] = n_u
-                _exponents(arr_row[i], n_u, turn, rho, row_node, deg, ptr, hout, rows, valid, arg)
-                n_u += 1
-            inv[i] = pos[k]
-        return n_u
-    order = np.argsort(arr_row)
-    for q in range(n):
-        i = order[q]
-        if q == 0 or arr_row[i] != arr_row[order[q - 1]]:
-            _exponents(arr_row[i], n_u, turn, rho, row_node, deg, ptr, hout, rows, valid, arg)
+    for i in range(n):
+        a = arr_row[i]
+        h = ((a * _GOLDEN) >> 40) & (size - 1)  # Fibonacci hashing (wrapping int64 multiply), linear probing
+        while slot[h] >= 0 and key[h] != a:
+            h = (h + 1) & (size - 1)
+        if slot[h] < 0:
+            key[h], slot[h] = a, n_u
+            _exponents(a, n_u, turn, rho, row_node, deg, ptr, hout, rows, valid, arg)
             n_u += 1
-        inv[i] = n_u - 1
+        inv[i] = slot[h]
     return n_u
 
 
@@ -336,12 +331,21 @@ def proposal_rows(nodes, mass, drift_sum, keys, kernel, track, n_particles, beta
             top = mass[k]
     cut = 1e-9 * top
     with_b = len(drift_sum) > 0
-    owner = np.full(m if track else 0, -1, dtype=np.int64)
+    owner = np.empty(m if track else 0, dtype=np.int64)
     if track:
         n = len(kernel) // 2
         best = np.empty(m)
+        for k in range(m):
+            owner[k] = -1
         for q in range(len(keys)):
-            k = np.searchsorted(nodes, keys[q])
+            lo, hi = 0, m  # keys[q]'s place among the sorted nodes (every key is one of them)
+            while lo < hi:
+                mid = (lo + hi) >> 1
+                if nodes[mid] < keys[q]:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            k = lo
             v = kernel[q]
             if owner[k] < 0 or v > best[k] or (best[k] != best[k] and v == v):  # lexsort's order: NaN last
                 owner[k], best[k] = q - n if q >= n else q, v
