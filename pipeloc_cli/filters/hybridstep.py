@@ -1,5 +1,6 @@
 """The hybrid filter's step as compiled loops (:mod:`pipeloc_cli.jit`): eq. 18's move, the passage through
-nodes (eq. 19's transition), eq. 21's weights without a detection and eq. 22-23's turn kernel.
+nodes (eq. 19's transition), eq. 21's weights without a detection, and at a node detection eq. 19-20's
+transitions, eq. 22-23's turn kernel and eq. 24-28's proposals.
 
 Each loop does numpy's operations in numpy's order, so the filter's seeded numbers are the numpy
 code's; ``exp`` stays in numpy, in :mod:`.hybrid`, which calls these. The random numbers are the
