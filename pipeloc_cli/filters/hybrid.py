@@ -392,10 +392,11 @@ class HybridFilter:
             w_all = np.empty(n)
             state = [np.empty(n, dtype=bool), np.empty(n, dtype=np.int64), np.empty(n), np.empty(n, dtype=np.int64),
                      np.empty(n) if self.drift else self.b]
-            tot = hybridstep.with_proposals(w, p_w, self.is_node, self.idx, self.x, self.d, self.b, p_node, p_d,
-                                            _NO_WEIGHTS if p_b is None else p_b, w_all, *state[:4],
-                                            state[4] if self.drift else _NO_WEIGHTS)
+            hybridstep.with_proposals(w, p_w, self.is_node, self.idx, self.x, self.d, self.b, p_node, p_d,
+                                      _NO_WEIGHTS if p_b is None else p_b, w_all, *state[:4],
+                                      state[4] if self.drift else _NO_WEIGHTS)
             w = w_all
+            tot = w.sum()  # numpy's, not jit.pairwise_sum in the kernel: the same sum, and less to compile
             if self.track_parents:
                 parents = np.concatenate([parents, p_parent])
         if not math.isfinite(tot) or tot <= 0:

@@ -276,7 +276,7 @@ def detection_arrivals(j, n_j, node, new_d, fwd, alpha, leave, halve_backward, r
 def with_proposals(w, p_w, is_node, idx, x, d, b, p_node, p_d, p_b, w_all, is_node_all, idx_all, x_all, d_all,
                    b_all):
     """The particles followed by the proposals (at their nodes, x = 0), the weights and the state each in one
-    array (the drift too unless ``b_all`` is empty); returns the weights' sum (numpy's pairwise order)."""
+    array (the drift too unless ``b_all`` is empty)."""
     m, P = len(w), len(p_w)
     for i in range(m):
         w_all[i], is_node_all[i], idx_all[i], x_all[i], d_all[i] = w[i], is_node[i], idx[i], x[i], d[i]
@@ -287,7 +287,6 @@ def with_proposals(w, p_w, is_node, idx, x, d, b, p_node, p_d, p_b, w_all, is_no
             b_all[i] = b[i]
         for r in range(P):
             b_all[m + r] = p_b[r]
-    return pairwise_sum(w_all)
 
 
 @jit
