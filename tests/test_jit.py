@@ -134,3 +134,24 @@ def test_the_demo_is_the_same_whichever_filter_a_job_compiles_first(tmp_path, mo
     cold = demo.run_demo(tmp_path / "cold", trajectories=2, steps=60, seed=3, workers=1)
     for a, b in zip(warm["estimates"], cold["estimates"]):
         assert a.read_bytes() == b.read_bytes()
+
+
+def test_the_demo_warm_up_steps_the_hybrid_filter_without_its_estimate():
+    """The demo's warm-up replaces a throwaway hybrid filter's _estimate_step, so that one worker compiles
+    its step's kernels while the other compiles its estimate's: every path of HybridFilter.step must end
+    in that method (a step then returns nothing), detections and steps past a node included."""
+    import numpy as np
+
+    from pipeloc_cli.filters import run as filtering
+    from pipeloc_cli.flows.simulate import simulate_in_memory
+    from pipeloc_cli.network.bundled import bundled_map
+    from pipeloc_cli.network.mapfile import read_map
+    from pipeloc_cli.scenario import filter_params, load_scenario
+
+    hmap, scenario = read_map(bundled_map()), load_scenario(None)
+    start, meas, _ = simulate_in_memory(hmap, scenario, np.random.default_rng(4), 300)
+    f = filtering.start(filtering.make("hybrid", hmap, filter_params(scenario, "hybrid"), np.random.default_rng(4)),
+                        "known", start)
+    f._estimate_step = lambda ll: None
+    assert any(m.z_node for m in meas)
+    assert all(f.step(m) is None for m in meas)

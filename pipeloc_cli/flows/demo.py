@@ -47,12 +47,16 @@ def _compile_first(ctx: _Context, j: int) -> None:
     The filters' compiled kernels (:mod:`pipeloc_cli.jit`) are cached on disk. On a fresh install
     every worker would compile the same kernels at the same moment, each for itself; started on
     different filters, the workers compile different kernels at once and load the rest from the cache
-    as the other worker writes them. Each filter has a generator of its own here: the demo's results
-    do not depend on this.
+    as the other worker writes them. The worker that begins with the other filter's estimate steps the
+    hybrid filter without its estimate at first: the hybrid estimate's mode kernels are the largest to
+    compile (docs/benchmarks.md, "The hybrid filter's node detections in kernels"), and the other
+    worker is compiling them. Each filter has a generator of its own here: the demo's results do not
+    depend on this.
     """
     import numpy as np
 
     from ..filters import run as filtering
+    from ..filters.hybrid import HybridFilter
     from ..network.model import HybridMap
     from ..scenario import filter_params
     from .simulate import simulate_in_memory
@@ -75,8 +79,12 @@ def _compile_first(ctx: _Context, j: int) -> None:
     # every filter's steps from the next one on: while one worker compiles an estimate, the other compiles
     # another filter's step.
     started(names[0]).estimate()
-    for name in names[1:] + names[:1]:
+    for k, name in enumerate(names[1:] + names[:1]):
         f = started(name)
+        if k == 0 and isinstance(f, HybridFilter):
+            # The hybrid filter's steps without their estimate (every one ends in _estimate_step), whose kernels
+            # the worker that began with it is compiling: else both compile the largest kernels at once.
+            f._estimate_step = lambda ll: None
         for m in meas:
             f.step(m)
 
