@@ -198,6 +198,23 @@ def remove_stale_parts(path) -> list[Path]:
     return removed
 
 
+_OWN_PARTS: dict[str, int] = {}  # atomic_output's temporary files while they are open: path -> the writer's pid
+
+
+def remove_own_parts() -> list[str]:
+    """Remove this process's open atomic_output temporary files -> their paths: for a worker that leaves
+    without unwinding (its main thread stuck past the grace period, or cut short where a termination
+    could not unwind). A forked child's copy of its parent's entries is not its own, and left alone."""
+    me, removed = os.getpid(), []
+    for tmp, pid in list(_OWN_PARTS.items()):
+        if pid == me:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+                removed.append(tmp)
+            _OWN_PARTS.pop(tmp, None)
+    return removed
+
+
 @contextlib.contextmanager
 def atomic_output(path, force: bool = False, mode: str = "wb"):
     """Open a temporary file beside ``path``; rename it over ``path`` only on success.
@@ -211,6 +228,7 @@ def atomic_output(path, force: bool = False, mode: str = "wb"):
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".part", dir=path.parent)
     except OSError as e:
         raise OutputError(f"cannot write in this folder: {os_error_text(e)}", path) from None
+    _OWN_PARTS[tmp] = os.getpid()
     ok = False
     try:
         try:
@@ -229,6 +247,7 @@ def atomic_output(path, force: bool = False, mode: str = "wb"):
         if not ok:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(tmp)
+        _OWN_PARTS.pop(tmp, None)
 
 
 def _umask() -> int:

@@ -24,6 +24,8 @@ import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
+from ..io import remove_own_parts
+
 WATCH_EVERY_S = 0.5  # the watchdog's period
 GRACE_S = 5.0  # after SIGTERM, time for a worker to remove its temporary files before it is cut short
 
@@ -74,6 +76,7 @@ def _die_with_parent(parent: int) -> None:
             time.sleep(WATCH_EVERY_S)
         os.kill(os.getpid(), signal.SIGTERM)  # unwind: atomic outputs remove their temporary files
         time.sleep(GRACE_S)
+        remove_own_parts()  # the main thread did not unwind in time (stuck in a long call): remove them here
         os._exit(128 + signal.SIGTERM)
 
     if gone():  # the parent died before prctl could take effect
@@ -92,7 +95,9 @@ def _call_in_worker(fn, item):
     try:
         return fn(_CONTEXT["ctx"], item)
     except SystemExit as e:
-        # Terminated: its temporary files are gone; leave now rather than take the next queued job.
+        # Terminated: its temporary files are gone (and any that a termination landing as one was being
+        # opened left, removed here); leave now rather than take the next queued job.
+        remove_own_parts()
         os._exit(e.code if isinstance(e.code, int) else 1)
 
 
