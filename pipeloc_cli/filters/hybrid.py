@@ -316,7 +316,8 @@ class HybridFilter:
             return np.ones(len(arr_row)), self._other_link(self._row_node[arr_row], arr_row)
         n, K = len(arr_row), max(self._maxdeg, 1)
         inv, leave = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
-        rows, valid, arg, alpha = np.empty((n, K), dtype=np.int64), np.empty((n, K), dtype=np.bool_), np.empty((n, K)), np.empty(n)
+        rows, valid = np.empty((n, K), dtype=np.int64), np.empty((n, K), dtype=np.bool_)
+        arg, alpha = np.empty((n, K)), np.empty(n)
         n_u = hybridstep.turn_exponents(np.ascontiguousarray(arr_row, dtype=np.int64), float(turn),
                                         self.turn_kernel_std(turn), self._row_node, self._deg, self._ptr, self._hout,
                                         inv, rows, valid, arg)
@@ -523,9 +524,10 @@ class HybridFilter:
         j, node, new_d, fwd, arr_fwd = self._det  # scratch: read only within the step
         w = np.empty(M)
         # eq. 19's transition by numpy's exp (outside the kernels, pipeloc_cli.jit), eq. 20's weights
-        n_j, n_f = hybridstep.detection_transitions(self._gen.of(self.rng), np.exp(arg), to_v, idx, d, passed, cross_arr,
-                                                    1.0 - self.beta_p, self.beta_p + self.epsilon_alpha, self._slot,
-                                                    self._row_node, self._row_k, w, j, node, new_d, fwd, arr_fwd)
+        n_j, n_f = hybridstep.detection_transitions(self._gen.of(self.rng), np.exp(arg), to_v, idx, d, passed,
+                                                    cross_arr, 1.0 - self.beta_p, self.beta_p + self.epsilon_alpha,
+                                                    self._slot, self._row_node, self._row_k, w, j, node, new_d, fwd,
+                                                    arr_fwd)
         if n_j:
             alpha, leave = self._turn_weights(arr_fwd[:n_f], turn) if n_f else (_NO_WEIGHTS, _NO_ROWS)
             hybridstep.detection_arrivals(j, n_j, node, new_d, fwd, alpha, leave, turn is not None, self._row_k, w,
@@ -561,8 +563,9 @@ class HybridFilter:
         p_node, p_d, p_w = np.empty(2 * P, dtype=np.int64), np.empty(2 * P, dtype=np.int64), np.empty(2 * P)
         p_b = np.empty(2 * P) if self.drift else None
         p_parent = np.empty(2 * P, dtype=np.int64) if self.track_parents else None
-        hybridstep.proposal_poses(rows, leave, share, alpha, 0.5 if turn is not None else 1.0, float(self.mixture_weight),
-                                  drift, parent, self._row_node, self._row_k, p_node, p_d, p_w,
+        back = 0.5 if turn is not None else 1.0  # eq. 23, d > 0
+        hybridstep.proposal_poses(rows, leave, share, alpha, back, float(self.mixture_weight), drift, parent,
+                                  self._row_node, self._row_k, p_node, p_d, p_w,
                                   _NO_WEIGHTS if p_b is None else p_b, _NO_ROWS if p_parent is None else p_parent)
         self.last_n_proposals = len(p_node)
         return p_node, p_d, p_w, p_b, p_parent

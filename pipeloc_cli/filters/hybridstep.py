@@ -281,7 +281,8 @@ def with_proposals(w, p_w, is_node, idx, x, d, b, p_node, p_d, p_b, w_all, is_no
     for i in range(m):
         w_all[i], is_node_all[i], idx_all[i], x_all[i], d_all[i] = w[i], is_node[i], idx[i], x[i], d[i]
     for r in range(P):
-        w_all[m + r], is_node_all[m + r], idx_all[m + r], x_all[m + r], d_all[m + r] = p_w[r], True, p_node[r], 0.0, p_d[r]
+        w_all[m + r], is_node_all[m + r], idx_all[m + r] = p_w[r], True, p_node[r]
+        x_all[m + r], d_all[m + r] = 0.0, p_d[r]
     if len(b_all):
         for i in range(m):
             b_all[i] = b[i]
