@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from ..jit import jit
+from ..jit import _block, jit
 
 
 def _direction_bounds(k: int) -> tuple[np.ndarray, float]:
@@ -56,7 +56,8 @@ _BLOCK = 256  # distances per block of an exact total
 def _total(xs, ys, w, i, buf):
     """sum_j w_j |p_i - p_j|, a block of ``len(buf)`` distances at a time: their square roots go four to an
     instruction where one loop of sums would take them one at a time, and the block's sum runs in eight
-    partial sums. Which point is least does not depend on this order of summation (D22)."""
+    partial sums (numpy's, :func:`pipeloc_cli.jit._block`). Which point is least does not depend on this
+    order of summation (D22)."""
     x, y = xs[i], ys[i]
     n = len(xs)
     size = len(buf)
@@ -67,20 +68,7 @@ def _total(xs, ys, w, i, buf):
             dx = xs[start + j] - x
             dy = ys[start + j] - y
             buf[j] = w[start + j] * math.sqrt(dx * dx + dy * dy)
-        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
-        end = m - m % 8
-        for j in range(0, end, 8):
-            a0 += buf[j]
-            a1 += buf[j + 1]
-            a2 += buf[j + 2]
-            a3 += buf[j + 3]
-            a4 += buf[j + 4]
-            a5 += buf[j + 5]
-            a6 += buf[j + 6]
-            a7 += buf[j + 7]
-        for j in range(end, m):
-            f += buf[j]
-        f += ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))
+        f += _block(buf, 0, m)
     return f
 
 
