@@ -9,7 +9,10 @@ default scenario on L-Town and stores every estimate field.
   of the options that are off by default (ESS resampling, KLD sampling,
   recovery, a smoother's parent tracking);
 - continuous: 100, 400 and 1000 particles, known and global start, Gaussian
-  and drift motion.
+  and drift motion;
+- grid: known and global start, then the smoothed and Viterbi estimates of
+  a run of each, and a global start of 100 steps on the rural map (about a
+  million cells that the belief keeps for hundreds of steps).
 
 ``--compare`` fails unless every array is equal, and prints the largest
 difference of those that are not.
@@ -41,6 +44,11 @@ FIELDS = ("is_node", "index", "x", "d", "gx", "gy", "theta", "spread", "confiden
 
 
 def cases(name: str):
+    if name == "grid":
+        for init in ("known", "global"):
+            yield f"{init}", {}, init, False
+            yield f"{init}-smooth", {}, init, True
+        return
     if name == "continuous":
         for n, init, motion in itertools.product((100, 400, 1000), ("known", "global"), ("gaussian", "drift")):
             yield f"M{n}-{init}-{motion}", dict(particles=n, motion=motion), init, False
@@ -64,19 +72,34 @@ def run(filter_name: str, trajectories: int, steps: int) -> dict:
         rows = []
         for t, (start, meas) in enumerate(logs):
             f = filtering.start(filtering.make(filter_name, hmap, params, np.random.default_rng(7 + t)), init, start)
-            sm = f.smoother() if parents else None
-            for i, m in enumerate(meas):
-                e = f.step(m)
-                rows.append([getattr(e, k) if getattr(e, k) is not None else np.nan for k in FIELDS])
-                if sm is not None:
-                    list(sm.record(i, m))
-            if sm is not None:
-                rows.extend([[getattr(e, k) if getattr(e, k) is not None else np.nan for k in FIELDS]
-                             for _, _, e in sm.finish()])
+            rows += estimates(f, meas, parents)
         arr = np.array(rows, dtype=np.float64)
         for j, k in enumerate(FIELDS):
             out[f"{name}/{k}"] = arr[:, j]
+    if filter_name == "grid":  # a belief of a million cells
+        rural = read_map(Path(__file__).resolve().parents[1] / "maps" / "rural.map")
+        start, meas = simulate_in_memory(rural, scenario, np.random.default_rng(100), 100)[:2]
+        f = filtering.start(filtering.make("grid", rural, filter_params(scenario, "grid"), np.random.default_rng(7)),
+                                 "global", start)
+        arr = np.array(estimates(f, meas, False), dtype=np.float64)
+        for j, k in enumerate(FIELDS):
+            out[f"rural-global/{k}"] = arr[:, j]
     return out
+
+
+def estimates(f, meas, smoother: bool) -> list:
+    """Every estimate field of every step, then of the smoother's estimates (grid: smoothed and Viterbi)."""
+    sm = (f.smoother(None, viterbi=True) if f.name == "grid" else f.smoother()) if smoother else None
+    rows = []
+    for i, m in enumerate(meas):
+        e = f.step(m)
+        rows.append([getattr(e, k) if getattr(e, k) is not None else np.nan for k in FIELDS])
+        if sm is not None:
+            list(sm.record(i, m))
+    if sm is not None:
+        rows.extend([[getattr(e, k) if getattr(e, k) is not None else np.nan for k in FIELDS]
+                     for _, _, e in sm.finish()])
+    return rows
 
 
 def main(argv=None):
@@ -84,7 +107,7 @@ def main(argv=None):
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--record")
     g.add_argument("--compare")
-    ap.add_argument("--filter", default="hybrid", choices=("hybrid", "continuous"))
+    ap.add_argument("--filter", default="hybrid", choices=("hybrid", "continuous", "grid"))
     ap.add_argument("--trajectories", type=int, default=5)
     ap.add_argument("--steps", type=int, default=300)
     a = ap.parse_args(argv)

@@ -113,7 +113,10 @@ def part(packed, i):
 
 @jit
 def pairwise_sum(a):
-    """``a.sum()`` bit for bit, for a 1-D float64 array: numpy adds the pairwise sum to the identity 0."""
+    """``a.sum()`` bit for bit, for a 1-D float64 array: numpy adds the pairwise sum to the identity 0.
+
+    (numpy 1.x sums more than 8192 values a buffer of 8192 at a time, and its sum of so many can differ from
+    this one in the last bit; numpy 2 sums them whole, as here.)"""
     return 0.0 + _pairwise(a, 0, len(a))
 
 

@@ -121,6 +121,22 @@ def test_adjoint_is_the_transpose():
         ax = op.forward(x.p, x.q)
         y = Belief(ax.cells, rng.random(len(ax.cells)), ax.rows, rng.random(len(ax.rows)))
         aty = op.adjoint(y)
+        # bit for bit the transposed step written with numpy's whole-buffer operations
+        out = np.concatenate([y.p, y.q])
+        mid = np.zeros(op.n_mid)
+        mid[: op.n_out] = out
+        if len(op.t_src):
+            mid += np.bincount(op.t_src, weights=op.t_coef * out[op.t_dst], minlength=op.n_mid)
+        b_mot = np.bincount(op.e_src, weights=op.e_coef * mid[op.e_dst], minlength=op.n_buf)
+        K = len(op.g)
+        corr0 = np.convolve(b_mot, op.g0[::-1])[K - 1 : K - 1 + op.n_buf]
+        corr = np.convolve(b_mot, op.g[::-1])[K - 1 : K - 1 + op.n_buf]
+        assert np.array_equal(aty[0], corr[op.pos_cells]) and np.array_equal(aty[1], corr0[op.pos_rows])
+        mot = _dense_motion(op, x.p, x.q)
+        fwd = np.bincount(op.e_dst, weights=op.e_coef * mot[op.e_src], minlength=op.n_mid)
+        fwd = fwd[: op.n_out] + (np.bincount(op.t_dst, weights=op.t_coef * fwd[op.t_src], minlength=op.n_out)
+                                 if len(op.t_src) else 0.0)
+        assert np.array_equal(np.concatenate([ax.p, ax.q]), fwd)
         lhs = float(np.dot(ax.p, y.p) + np.dot(ax.q, y.q))
         rhs = float(np.dot(x.p, aty[0]) + np.dot(x.q, aty[1]))
         assert lhs == pytest.approx(rhs, rel=1e-12)
@@ -215,3 +231,60 @@ def test_global_start_is_uniform_by_length():
     assert f.belief.p[link == 1].sum() == pytest.approx(30.5 / 40.5)
     assert f.belief.p[d > 0].sum() == pytest.approx(0.5)
     assert f.belief.total == pytest.approx(1.0)
+
+
+def _dense_motion(op, p, q):
+    """Eq. 18's motion as the two convolutions of whole buffers: the cells' with g and the rows' with g0."""
+    buf, buf0 = np.zeros(op.n_buf), np.zeros(op.n_buf)
+    buf[op.pos_cells], buf0[op.pos_rows] = p, q
+    return np.convolve(buf, op.g)[: op.n_buf] + np.convolve(buf0, op.g0)[: op.n_buf]
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(dx=st.floats(0, 12), sigma_psi=st.floats(0.02, 0.6), n_cells=st.integers(1, 120), n_rows=st.integers(0, 14),
+       seed=st.integers(0, 2**16))
+def test_motion_adds_each_rows_kernel_where_it_lands(dx, sigma_psi, n_cells, n_rows, seed):
+    """The rows' kernels are added where they land, not convolved over a buffer of zeros: bit for bit the two
+    convolutions, for supports of a few cells and for the whole map's layout (links of 0 to 30 m, dead ends)."""
+    m = HybridMap.from_parts([[0, 0], [30, 0], [30, 30], [0, 30], [60, 0], [60, 0.5], [31, 1]],
+                             [0, 1, 2, 3, 1, 4, 2], [1, 2, 3, 0, 4, 5, 6])
+    f = grid(m, sigma_psi=sigma_psi)
+    rng = np.random.default_rng(seed)
+    n_cells = min(n_cells, f.cells.n_cells)
+    cells = np.sort(rng.choice(f.cells.n_cells, n_cells, replace=False))
+    rows = np.sort(rng.choice(len(m.adj_link), min(n_rows, len(m.adj_link)), replace=False))
+    x = Belief(cells, rng.random(len(cells)), rows, rng.random(len(rows)))
+    op = f.operator(x, Measurement(dx, 0.0, None, False))
+    assert np.array_equal(op._motion(x.p, x.q), _dense_motion(op, x.p, x.q))
+
+
+def test_positions_sample_states_by_mass_beyond_the_exact_support():
+    """Beyond EXACT_SUPPORT states the spread's positions are the systematic sample by mass of every state's
+    position, cells and node states alike."""
+    from pipeloc_cli.filters.grid import EXACT_SUPPORT
+
+    m = chain([1500.0, 700.0, 900.0])
+    f = grid(m, cell=0.5)
+    rng = np.random.default_rng(3)
+    cells = np.sort(rng.choice(f.cells.n_cells, 3 * EXACT_SUPPORT, replace=False))
+    rows = np.arange(len(m.adj_link))
+    b = Belief(cells, rng.random(len(cells)), rows, 40.0 * rng.random(len(rows)))  # heavy rows: sampled too
+    xy, w = f._positions(b)
+    every = np.concatenate([f.cells.xy(b.cells), m.node_xy[f.cells.row_node[b.rows]]])
+    mass = np.concatenate([b.p, b.q])
+    u = (np.arange(EXACT_SUPPORT) + 0.5) / EXACT_SUPPORT * mass.sum()
+    pick = np.minimum(np.searchsorted(np.cumsum(mass), u), len(mass) - 1)
+    assert (pick >= len(cells)).any()
+    assert np.array_equal(xy, every[pick]) and np.array_equal(w, np.ones(EXACT_SUPPORT))
+
+
+def test_pruning_never_drops_the_whole_belief():
+    """At the largest prune (1e-3) a global start over more than a thousand states holds each below it: the
+    belief is kept whole, not emptied, and the filter goes on."""
+    f = grid(chain([800.0, 700.0]), prune=1e-3, epsilon_alpha=1.0)
+    f.init_global()
+    assert f.belief.p.max() < 1e-3
+    for _ in range(3):
+        e = f.step(Measurement(5.0, 0.0, None, False))
+        assert f.belief.size > 1000 and f.belief.total == pytest.approx(1.0) and math.isfinite(e.gx)
+    assert f.pruned == 0.0

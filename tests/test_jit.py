@@ -16,11 +16,19 @@ from pipeloc_cli.filters.mode import cell_mode
 from pipeloc_cli.jit import kth_smallest, pairwise_sum, stable_order
 
 
+# numpy 1.x sums beyond 8192 values a buffer at a time (pairwise_sum's docstring); numpy 2 sums them whole
+_WHOLE = int(np.__version__.split(".")[0]) >= 2
+
+
 @settings(max_examples=300, deadline=None, derandomize=True)
-@given(st.integers(0, 5000), st.integers(0, 2**32 - 1), st.sampled_from([1e-3, 1.0, 1e6]), st.integers(0, 40))
-def test_pairwise_sum_is_numpys_sum_bit_for_bit(n, seed, scale, lo):
-    a = np.random.default_rng(seed).standard_normal(n + lo) * scale
-    assert pairwise_sum(a[lo:]) == a[lo:].sum()
+@given(st.one_of(st.integers(0, 5000), st.integers(8100, 8300) if _WHOLE else st.integers(8000, 8192),
+                 st.integers(16300, 25000) if _WHOLE else st.just(8192)),
+       st.integers(0, 2**32 - 1), st.sampled_from([1e-3, 1.0, 1e6]), st.integers(0, 40), st.sampled_from([1, 3]))
+def test_pairwise_sum_is_numpys_sum_bit_for_bit(n, seed, scale, lo, stride):
+    """Contiguous and strided, and beyond 8192 values (numpy 2)."""
+    a = np.random.default_rng(seed).standard_normal((n + lo) * stride) * scale
+    v = a[lo * stride :: stride]
+    assert pairwise_sum(v) == v.sum()
     assert pairwise_sum(a[:0]) == 0.0
 
 

@@ -35,11 +35,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import noise
+from ..jit import jit, pairwise_sum
 from ..network.model import HybridMap, HybridPose
 from ..values import Number
 from .base import Estimate, Measurement, from_scenario, param, same_as, share_within, with_likelihood
 from .gridstep import Belief, StepOperator, Weights, cells_of
-from .mode import mode_cells
+from .mode import link_cell, mode_cells
 
 EXACT_SUPPORT = 4096  # spread over at most this many states, chosen by mass beyond
 
@@ -158,15 +159,11 @@ class GridFilter:
         tot = out.total
         if not (tot > 0 and math.isfinite(tot)):
             return belief, -math.inf, 0.0
-        return self._prune(out.scaled(1.0 / tot), tot)
-
-    def _prune(self, b: Belief, tot: float):
-        thr = float(self.params.prune)
-        keep_c, keep_r = b.p > thr, b.q > thr
-        share = float(b.p[~keep_c].sum() + b.q[~keep_r].sum())  # of a normalized belief: the share dropped
-        kept = float(b.p[keep_c].sum() + b.q[keep_r].sum())
-        b = Belief(b.cells[keep_c], b.p[keep_c] / kept, b.rows[keep_r], b.q[keep_r] / kept)
-        return b, math.log(tot), share
+        cells, p, rows, q, share = _normalize_prune(out.cells, out.p, out.rows, out.q, 1.0 / tot,
+                                                    float(self.params.prune))
+        if len(p) + len(q) == 0:  # spread over more than 1 / prune states, all below it: none is dropped
+            cells, p, rows, q, share = _normalize_prune(out.cells, out.p, out.rows, out.q, 1.0 / tot, -1.0)
+        return Belief(cells, p, rows, q), math.log(tot), share
 
     def step(self, m: Measurement) -> Estimate:
         new, ll, share = self.advance(self.belief, m)
@@ -198,27 +195,30 @@ class GridFilter:
     def estimate(self, belief: Belief | None = None) -> Estimate:
         """The mode of the posterior on the network (D13) and the weighted median distance to it."""
         b = self.belief if belief is None else belief
-        is_node, idx, x, d, w = self.poses(b)
-        mc = self._mode
-        cell = mc.cells(is_node, idx, x, bool(is_node.any()))
+        mc, c, t = self._mode, self.cells, self.cells._table()
+        n = b.size
+        cell, x, d, w = np.empty(n, dtype=np.int64), np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
+        _mode_states(b.cells, b.p, b.rows, b.q, t["link"], t["x"], t["d"], c.row_node, c.row_k, mc.off, mc.inv_h,
+                     mc.last, mc.n_link_cells, cell, x, d, w)
         est = mc.mode(cell, x, d, w)
         est = est + self.map.pose_at(*est)
-        xy, w = self._positions(b)
+        xy, w = self._positions(b, w)
         dist = np.hypot(xy[:, 0] - est[4], xy[:, 1] - est[5])
         order = np.argsort(dist)
         cw = np.cumsum(w[order])
         spread = float(dist[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(cw) - 1)])
         return Estimate(*est, spread=spread, confidence=share_within(dist, float(self.params.radius), w))
 
-    def _positions(self, b: Belief):
-        """Global positions and masses of the states (a systematic sample of EXACT_SUPPORT by mass beyond)."""
-        xy = np.concatenate([self.cells.xy(b.cells), self.map.node_xy[self.cells.row_node[b.rows]]])
-        w = np.concatenate([b.p, b.q])
+    def _positions(self, b: Belief, w: np.ndarray | None = None):
+        """Global positions and masses ``w`` of the states (a systematic sample of EXACT_SUPPORT by mass beyond)."""
+        w = np.concatenate([b.p, b.q]) if w is None else w
+        cells, rows = b.cells, b.rows
         if len(w) > EXACT_SUPPORT:
             u = (np.arange(EXACT_SUPPORT) + 0.5) / EXACT_SUPPORT * w.sum()
             pick = np.minimum(np.searchsorted(np.cumsum(w), u), len(w) - 1)
-            return xy[pick], np.ones(EXACT_SUPPORT)
-        return xy, w
+            nc = len(cells)
+            cells, rows, w = cells[pick[pick < nc]], rows[pick[pick >= nc] - nc], np.ones(EXACT_SUPPORT)
+        return np.concatenate([self.cells.xy(cells), self.map.node_xy[self.cells.row_node[rows]]]), w
 
     def smoother(self, lag: int | None = None, viterbi: bool = False):
         from .smoothing import GridSmoother
@@ -230,3 +230,57 @@ class GridFilter:
         is_node, idx, x, d, w = self.poses(self.belief)
         top = np.argsort(-w, kind="stable")[: n or len(w)]
         return self.map.to_global(is_node[top], idx[top], x[top], d[top])
+
+
+@jit
+def _mode_states(cells, p, rows, q, cell_link, cell_x, cell_d, row_node, row_k, off, inv_h, last, n_link_cells,
+                 cell, x, d, w):
+    """Each state of a belief as the mode takes it (GridFilter.poses, then ModeCells.cells) in one pass: its cell
+    of the mode, its distance from the link's start node, its direction and its mass; the cells, then the rows."""
+    nc = len(cells)
+    for i in range(nc):
+        k = cells[i]
+        link, xk = cell_link[k], cell_x[k]
+        cell[i] = link_cell(link, xk, off, inv_h, last)
+        x[i], d[i], w[i] = xk, cell_d[k], p[i]
+    for j in range(len(rows)):
+        r = rows[j]
+        cell[nc + j] = n_link_cells + row_node[r]
+        x[nc + j], d[nc + j], w[nc + j] = 0.0, row_k[r], q[j]
+
+
+@jit
+def _normalize_prune(cells, p, rows, q, c, thr):
+    """The belief scaled by ``c`` (to a total of 1), without its states of mass ``thr`` or less, scaled again to a
+    total of 1, and the share dropped: the sums of the states kept and dropped each as numpy's sum of them."""
+    n, m = len(p), len(q)
+    kc, kp = np.empty(n, dtype=np.int64), np.empty(n)
+    kr, kq = np.empty(m, dtype=np.int64), np.empty(m)
+    gone = np.empty(n + m)
+    a = b = g = 0
+    for i in range(n):
+        v = p[i] * c
+        if v > thr:
+            kc[a], kp[a] = cells[i], v
+            a += 1
+        else:
+            gone[g] = v
+            g += 1
+    g_p = g
+    for j in range(m):
+        v = q[j] * c
+        if v > thr:
+            kr[b], kq[b] = rows[j], v
+            b += 1
+        else:
+            gone[g] = v
+            g += 1
+    share = pairwise_sum(gone[:g_p]) + pairwise_sum(gone[g_p:g])
+    kept = pairwise_sum(kp[:a]) + pairwise_sum(kq[:b])
+    for i in range(a):
+        kp[i] /= kept
+    for j in range(b):
+        kq[j] /= kept
+    if 2 * a < n:  # most dropped: a copy, so a belief kept by the smoother does not hold the larger array
+        return kc[:a].copy(), kp[:a].copy(), kr[:b].copy(), kq[:b].copy(), share
+    return kc[:a], kp[:a], kr[:b].copy(), kq[:b].copy(), share

@@ -54,6 +54,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from ..errors import ScenarioError
+from ..jit import jit
 from ..network.model import HybridMap, wrap_angle
 from .groups import dense_unique, ragged_arange
 
@@ -126,7 +127,7 @@ class Cells:
         if key not in self.ops_cache:
             dls = np.arange(len(self.ncell), dtype=np.int64)
             ends = np.concatenate([np.zeros(len(dls), dtype=np.int64), self.ncell - 1])  # every cell of every link
-            self.ops_cache[key] = _layout(self, np.concatenate([dls, dls]), ends, K)
+            self.ops_cache[key] = _layout(self, np.concatenate([dls, dls]), ends, K).tabulate(self)
         return self.ops_cache[key]
 
     def _table(self):
@@ -242,14 +243,25 @@ class _Layout:
     q_cell: np.ndarray
     q_frac: np.ndarray
 
+    _cell_pos: np.ndarray | None = None  # of every cell of the map (the whole map's layout: built once)
+    _row_pos: np.ndarray | None = None
+
     def positions(self, c: "Cells", support: Belief) -> tuple[np.ndarray, np.ndarray]:
         """Buffer positions of the support's cells and of the links its node states leave by."""
-        def pos(dls, i):
-            k = np.searchsorted(self.seg, dls)
-            return self.seg_start[k] + i - self.lo[k]
-
+        if self._cell_pos is not None:
+            return self._cell_pos[support.cells], self._row_pos[support.rows]
         cdl = c.dl_of(support.cells)
-        return pos(cdl, support.cells - c.off[cdl]), pos(c.row_dl[support.rows], 0)
+        return self._pos(cdl, support.cells - c.off[cdl]), self._pos(c.row_dl[support.rows], 0)
+
+    def _pos(self, dls, i):
+        k = np.searchsorted(self.seg, dls)
+        return self.seg_start[k] + i - self.lo[k]
+
+    def tabulate(self, c: "Cells") -> "_Layout":
+        """Every cell's and row's position, for a layout reused step after step (the whole map's)."""
+        every = Belief(np.arange(c.n_cells, dtype=np.int64), np.zeros(0), np.arange(len(c.row_dl)), np.zeros(0))
+        self._cell_pos, self._row_pos = self.positions(c, every)
+        return self
 
 
 def _layout(c: "Cells", dls: np.ndarray, lo_all: np.ndarray, K: int) -> _Layout:
@@ -422,10 +434,17 @@ class StepOperator:
     def _motion(self, p, q, semiring="sum"):
         buf = np.zeros(self.n_buf)
         buf[self.pos_cells] = p
+        if semiring == "sum":
+            out = np.convolve(buf, self.g)[: self.n_buf]
+            if len(q):
+                # Mass leaving a node enters its link at position 0, the start of the link's window, which is at
+                # least K long: the kernels of two rows never overlap, so each position receives at most one
+                # row's term, and adding it there is the sum of convolving the rows' buffer (its other terms are
+                # zeros), bit for bit, without a pass over a buffer that is nearly all zeros.
+                out[self.pos_rows[:, None] + np.arange(len(self.g0))] += q[:, None] * self.g0
+            return out
         buf0 = np.zeros(self.n_buf)
         buf0[self.pos_rows] = q
-        if semiring == "sum":
-            return np.convolve(buf, self.g)[: self.n_buf] + np.convolve(buf0, self.g0)[: self.n_buf]
         out = np.zeros(self.n_buf)
         for k, (gk, g0k) in enumerate(zip(self.g, self.g0)):
             n = self.n_buf - k
@@ -436,7 +455,7 @@ class StepOperator:
     def forward(self, p: np.ndarray, q: np.ndarray) -> Belief:
         """The step applied to masses ``p`` (on the support's cells) and ``q`` (its rows): unnormalized."""
         mot = self._motion(p, q)
-        mid = np.bincount(self.e_dst, weights=self.e_coef * mot[self.e_src], minlength=self.n_mid)
+        mid = edge_sums(self.e_src, self.e_dst, self.e_coef, mot, self.n_mid)
         out = mid[: self.n_out]
         if len(self.t_src):
             out = out + np.bincount(self.t_dst, weights=self.t_coef * mid[self.t_src], minlength=self.n_out)
@@ -465,11 +484,23 @@ class StepOperator:
         mid[: self.n_out] = out
         if len(self.t_src):
             mid += np.bincount(self.t_src, weights=self.t_coef * out[self.t_dst], minlength=self.n_mid)
-        b_mot = np.bincount(self.e_src, weights=self.e_coef * mid[self.e_dst], minlength=self.n_buf)
+        b_mot = edge_sums(self.e_dst, self.e_src, self.e_coef, mid, self.n_buf)
         K = len(self.g)
         corr = np.convolve(b_mot, self.g[::-1])[K - 1 : K - 1 + self.n_buf]
-        corr0 = np.convolve(b_mot, self.g0[::-1])[K - 1 : K - 1 + self.n_buf]
-        return corr[self.pos_cells], corr0[self.pos_rows]
+        # The rows' correlation with g0 only where the rows are (a position's window holds its K values, see
+        # _motion): each the dot product the whole correlation takes there.
+        corr0 = np.array([np.dot(b_mot[r : r + K], self.g0) for r in self.pos_rows.tolist()])
+        return corr[self.pos_cells], corr0.reshape(len(self.pos_rows))
+
+
+@jit
+def edge_sums(src, dst, coef, x, n):
+    """``np.bincount(dst, weights=coef * x[src], minlength=n)`` without its two temporaries: each edge's product
+    added in edge order, as bincount adds its weights."""
+    out = np.zeros(n)
+    for i in range(len(src)):
+        out[dst[i]] += coef[i] * x[src[i]]
+    return out
 
 
 def _lookup(keys: np.ndarray, have: np.ndarray, values: np.ndarray) -> np.ndarray:

@@ -75,14 +75,19 @@ def cell_mode(cell, x, d, weights, has_next, cell_link, off, last, n_link_cells:
     return _mode(cell, x, d, w, weights is not None, has_next, cell_link, off, last, n_link_cells, max_degree)
 
 
+@jit(inline=True)
+def link_cell(l, x, off, inv_h, last):
+    """The cell of distance ``x`` along link ``l``: its offset in the link, truncated (the last cell holds the end)."""
+    return min(off[l] + np.int64(x * inv_h[l]), last[l])
+
+
 @jit
 def _cells(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, out):
     for i in range(len(idx)):
         if any_node and is_node[i]:
             out[i] = n_link_cells + idx[i]
         else:
-            l = idx[i]
-            out[i] = min(off[l] + np.int64(x[i] * inv_h[l]), last[l])  # the cell's offset, truncated
+            out[i] = link_cell(idx[i], x[i], off, inv_h, last)
 
 
 @jit
