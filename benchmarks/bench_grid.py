@@ -99,6 +99,7 @@ def speed(name: str, steps: int, global_steps: int, seed: int) -> dict:
         print(f"{name} grid {init}: median {1e3 * np.median(ts):.2f} ms/step, mean {1e3 * ts.mean():.2f}, "
               f"{n} steps in {total:.1f} s", flush=True)
     for fname in ("grid", "hybrid"):
+        whole_run(make(fname, "known"), meas[:100], True)  # untimed: kernels loaded, per-map tables built
         plain = whole_run(make(fname, "known"), meas, False)
         smoothed = whole_run(make(fname, "known"), meas, True)
         out[f"smooth_{fname}"] = {"filter_s": plain, "with_smoother_s": smoothed, "ratio": smoothed / plain}

@@ -129,3 +129,29 @@ def test_score_takes_a_smoothed_topic_as_one_more_filter(tmp_path):
 
     doc = json.loads(ok("score", est, "--json").output)
     assert set(doc["filters"]) == {"grid", "grid.smoothed", "grid.viterbi"}
+
+
+def test_grid_smoother_keeps_operators_without_changing_an_estimate(monkeypatch):
+    """The backward pass reuses the forward pass's operators of small supports: its estimates are bit for bit
+    those of operators built again, over a log that crosses checkpoints and has wide and narrow beliefs."""
+    import dataclasses
+
+    import pipeloc_cli.filters.smoothing as smoothing
+    from pipeloc_cli.flows.simulate import simulate_in_memory
+    from pipeloc_cli.network.mapfile import read_map
+    from pipeloc_cli.scenario import load_scenario
+
+    m = read_map("maps/tiny.map")
+    _, meas, _ = simulate_in_memory(m, load_scenario(), np.random.default_rng(5), 150)
+
+    def smoothed(keep):
+        monkeypatch.setattr(smoothing, "_KEEP_OPERATOR", keep)
+        f = filtering.start(filtering.make("grid", m, params("grid"), np.random.default_rng(0)), "global")
+        sm = smoothing.GridSmoother(f, None, viterbi=False, checkpoint=16)
+        for t, x in enumerate(meas):
+            f.step(x)
+            sm.record(t, x)
+        return [dataclasses.astuple(e) for _, _, e in sm.finish()]
+
+    kept, built = smoothed(10**9), smoothed(-1)
+    assert len(kept) == len(meas) and kept == built

@@ -153,9 +153,10 @@ class GridFilter:
         p = self.params
         return max(1.0 - p.beta_p, p.beta_p + p.epsilon_alpha) if m.z_node else max(1.0 - p.beta_n, p.beta_n + p.epsilon_alpha)
 
-    def advance(self, belief: Belief, m: Measurement) -> tuple[Belief, float, float]:
-        """One step from a normalized belief: (normalized, pruned belief, log-likelihood, share pruned)."""
-        out = self.operator(belief, m).forward(belief.p, belief.q)
+    def advance(self, belief: Belief, m: Measurement, op: StepOperator | None = None) -> tuple[Belief, float, float]:
+        """One step from a normalized belief: (normalized, pruned belief, log-likelihood, share pruned); ``op`` the
+        step's operator on ``belief`` where the caller has built it."""
+        out = (self.operator(belief, m) if op is None else op).forward(belief.p, belief.q)
         tot = out.total
         if not (tot > 0 and math.isfinite(tot)):
             return belief, -math.inf, 0.0

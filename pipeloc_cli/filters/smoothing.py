@@ -41,6 +41,10 @@ import numpy as np
 from .base import Measurement
 from .gridstep import Belief
 
+# A segment's operators are kept for its backward pass where their motion buffer is at most this long (a
+# localized belief: some tens of MB for a segment at most); a wider belief's are built again.
+_KEEP_OPERATOR = 32_768
+
 
 def _normalize(b: Belief) -> Belief:
     top = max(float(b.p.max()) if len(b.p) else 0.0, float(b.q.max()) if len(b.q) else 0.0)
@@ -95,12 +99,13 @@ class GridSmoother:
             out += self._viterbi()
         return out
 
-    def _back(self, before: Belief, after: Belief, m: Measurement, kept: bool, beta):
-        """beta on A[t + 1] -> beta on A[t], through step t's operator (the identity for a kept step)."""
+    def _back(self, before: Belief, after: Belief, m: Measurement, kept: bool, beta, op=None):
+        """beta on A[t + 1] -> beta on A[t], through step t's operator (``op`` where kept from the forward pass;
+        the identity for a kept step)."""
         if kept:
             return beta
         b_next = _normalize(Belief(after.cells, beta[0], after.rows, beta[1]))
-        return self.f.operator(before, m).adjoint(b_next)
+        return (self.f.operator(before, m) if op is None else op).adjoint(b_next)
 
     # --------------------------------------------------------- fixed lag
     def _flush(self, n_emit: int) -> list:
@@ -120,12 +125,19 @@ class GridSmoother:
         return out
 
     # ------------------------------------------------------- whole log
-    def _segment(self, a: int, b: int) -> list[Belief]:
-        """A[a] .. A[b], from the checkpoint at a, exactly as the forward pass had them."""
-        out = [self.checkpoints[a]]
+    def _segment(self, a: int, b: int) -> tuple[list[Belief], list]:
+        """A[a] .. A[b], from the checkpoint at a, exactly as the forward pass had them, and the operators of the
+        steps a .. b - 1 for the backward pass, those of small supports (None for the others: built again)."""
+        out, ops = [self.checkpoints[a]], []
         for t in range(a, b):
-            out.append(out[-1] if t in self.kept else self.f.advance(out[-1], self.meas[t])[0])
-        return out
+            op = None
+            if t in self.kept:
+                out.append(out[-1])
+            else:
+                op = self.f.operator(out[-1], self.meas[t])
+                out.append(self.f.advance(out[-1], self.meas[t], op)[0])
+            ops.append(op if op is not None and op.n_buf <= _KEEP_OPERATOR else None)
+        return out, ops
 
     def _smooth_all(self) -> list:
         T = len(self.meas)
@@ -133,13 +145,14 @@ class GridSmoother:
         beta = None
         for a in sorted((k for k in self.checkpoints if k < T), reverse=True):
             b = min(a + self.C, T)
-            alphas = self._segment(a, b)
+            alphas, ops = self._segment(a, b)
             for t in range(b - 1, a - 1, -1):
                 after, before = alphas[t + 1 - a], alphas[t - a]
                 if beta is None:
                     beta = (np.ones(len(after.cells)), np.ones(len(after.rows)))
                 out[t] = ("smoothed", t, self.f.estimate(_product(after, beta)))
-                beta = self._back(before, after, self.meas[t], t in self.kept, beta)
+                beta = self._back(before, after, self.meas[t], t in self.kept, beta, ops[t - a])
+                ops[t - a] = None
         return out
 
     def _viterbi(self) -> list:
