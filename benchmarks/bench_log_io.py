@@ -19,11 +19,16 @@ simulated to a file once. Then, in this process and in CPU time:
   with the filter and the reading left out.
 
     python benchmarks/bench_log_io.py                      # writes benchmarks/results/log_io.json
-    python benchmarks/bench_log_io.py --steps 2000 --repeat 1
+    python benchmarks/bench_log_io.py --steps 2000 --repeat 2
 
 Each figure is the best of ``--repeat`` runs (the machine's other jobs only
 ever add time), the kinds of run interleaved; ``log_io`` is the best
-``localize`` less the best ``filter``.
+``localize`` less the best ``filter``, and ``log_io_pairs`` the median of
+each run's ``localize`` less the ``filter`` run right after it, with its
+ratio to that filter (``log_io_per_filter``): the machine's speed swings
+by up to two times from one spell to the next, and a run and the one after
+it mostly share a spell. The first run loads the compiled kernels and is
+left out of the pairs.
 """
 
 from __future__ import annotations
@@ -56,11 +61,22 @@ clock = time.process_time
 
 
 def simulate_log(path: Path, steps: int) -> None:
+    """The log, written by ``pipeloc simulate`` in a process of its own: the process timed here reads a log as
+    ``pipeloc localize`` does, without a simulation's memory and state before it."""
+    import subprocess
+
+    args = ["simulate", "--seed", "3", "--steps", str(steps), "-o", str(path)]
+    exe = Path(sys.executable).parent / "pipeloc"
+    if exe.exists():
+        r = subprocess.run([str(exe), *args], capture_output=True, text=True)
+        if r.returncode != 0:
+            raise SystemExit(r.stderr)
+        return
     from click.testing import CliRunner
 
     from pipeloc_cli.cli import main
 
-    r = CliRunner().invoke(main, ["simulate", "--seed", "3", "--steps", str(steps), "-o", str(path)])
+    r = CliRunner().invoke(main, args)
     if r.exit_code != 0:
         raise SystemExit(r.output)
 
@@ -143,14 +159,14 @@ def time_write(path: Path, est_msg: dict) -> tuple[float, float]:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=10_000)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "log_io.json"))
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "run.mcap"
         simulate_log(path, a.steps)
         size = path.stat().st_size
-        best = {}
+        best, pairs = {}, []
         for _ in range(a.repeat):
             whole, n = time_localize(path)
             filt = time_filter(path)
@@ -163,8 +179,12 @@ def main(argv=None):
             run = {"localize_us": whole / n * 1e6, "filter_us": filt / n * 1e6, "log_io_us": (whole - filt) / n * 1e6,
                    "stub_us": stub / n * 1e6, "read_us": read / n * 1e6, "write_us": write / n * 1e6, "encode_us": encode / n * 1e6}
             best = {k: min(v, best.get(k, np.inf)) for k, v in run.items()}
+            pairs.append((run["log_io_us"], run["filter_us"]))
             print("  ".join(f"{k} {v:7.1f}" for k, v in run.items()), flush=True)
         best["log_io_us"] = best["localize_us"] - best["filter_us"]  # of the least disturbed runs of each
+        later = pairs[1:] or pairs
+        best["log_io_pairs_us"] = float(np.median([d for d, _ in later]))
+        best["log_io_per_filter"] = float(np.median([d / f for d, f in later]))
     doc = {
         "command": "python benchmarks/bench_log_io.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),

@@ -115,7 +115,16 @@ def test_compiled_kernels_load_from_their_cache(tmp_path):
 
 
 def test_commands_that_run_no_filter_do_not_import_numba(tmp_path):
-    """Kernels compile at first use: simulating a log and reading its summary never import numba (0.3 s, 56 MB)."""
+    """Kernels compile at first use: simulating a log, reading its summary and scoring it never import numba (0.3 s,
+    56 MB), nor scipy (0.2 s for scipy.spatial alone: imported where a map is simplified or a spatial index built)."""
+    from click.testing import CliRunner
+
+    from pipeloc_cli.cli import main
+
+    est = str(tmp_path / "est.mcap")
+    for args in (["simulate", "--seed", "2", "--steps", "30", "-o", str(tmp_path / "a.mcap")],
+                 ["localize", str(tmp_path / "a.mcap"), "--filter", "hybrid", "-o", est]):
+        assert CliRunner().invoke(main, args).exit_code == 0
     code = textwrap.dedent(f"""
         import sys
         from click.testing import CliRunner
@@ -123,13 +132,14 @@ def test_commands_that_run_no_filter_do_not_import_numba(tmp_path):
         log = {str(tmp_path / "run.mcap")!r}
         r = CliRunner().invoke(main, ["simulate", "--seed", "1", "--steps", "30", "-o", log])
         assert r.exit_code == 0, r.output
-        r = CliRunner().invoke(main, ["info", log])
-        assert r.exit_code == 0, r.output
-        print("numba" in sys.modules)
+        for args in (["info", log], ["score", {est!r}]):
+            r = CliRunner().invoke(main, args)
+            assert r.exit_code == 0, r.output
+        print(sorted({{m.split(".")[0] for m in sys.modules}} & {{"numba", "scipy"}}))
     """)
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert r.stdout.strip() == "False"
+    assert r.stdout.strip() == "[]"
 
 
 def test_the_demo_is_the_same_whichever_filter_a_job_compiles_first(tmp_path, monkeypatch):

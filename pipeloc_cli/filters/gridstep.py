@@ -51,7 +51,6 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import ndtr
 
 from ..errors import ScenarioError
 from ..jit import jit
@@ -217,6 +216,8 @@ def motion_kernels(mu: float, sigma: float, h: float):
         raise ReachError(f"a step of {mu:g} m with a motion std of {sigma:g} m reaches {reach:,.0f} m; the grid "
                          f"filter follows steps that reach at most {MAX_REACH_M:,.0f} m (mean + 6 std): use the hybrid "
                          "filter, or a smaller sigma_psi", "filters.grid")
+    from scipy.special import ndtr  # imported by the grid filter's first step, not with every command
+
     K = int(math.ceil(reach / h)) + 2
     k = np.arange(K + 1, dtype=np.float64)
     cdf_c = ndtr(((k + 0.5) * h - mu) / s)  # P(s < (k + 1/2) h): centre to centre, rounding to the nearest

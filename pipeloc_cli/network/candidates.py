@@ -55,7 +55,6 @@ import threading
 import weakref
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..jit import jit
 from .geometry import NodeIndex, inverse_sq_length, segment_projection
@@ -137,6 +136,8 @@ class CandidateGrid:
         self._cellmap[near] = np.arange(len(near))
         self.n_far = n_cells - len(near)
 
+        from scipy.spatial import cKDTree  # scipy.spatial takes 0.2 s to import: only where a grid is built
+
         tree = cKDTree(mid)
         parts_count, parts_elem = [], []
         for c0 in range(0, len(near), _BUILD_CHUNK):  # in chunks: memory O(chunk), not O(cells)
@@ -193,6 +194,8 @@ class CandidateGrid:
         if np.any(seg_len > 0):
             spacing = float(np.median(seg_len[seg_len > 0]))
         elif len(a) > 1:
+            from scipy.spatial import cKDTree
+
             d, _ = cKDTree(a).query(a, k=2)
             spacing = float(np.median(d[:, 1]))
         else:

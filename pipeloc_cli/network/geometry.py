@@ -18,7 +18,6 @@ Indexes, all exact (``tests/test_spatial.py`` checks each against brute force):
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 
 def segment_projection(px, py, ax, ay, abx, aby, inv_den):
@@ -42,6 +41,8 @@ def inverse_sq_length(ab):
 
 class NodeIndex:
     def __init__(self, node_xy: np.ndarray):
+        from scipy.spatial import cKDTree  # slow to import (0.2 s): only where an index is built
+
         self.tree = cKDTree(node_xy)
 
     def nearest(self, xy):
@@ -77,6 +78,8 @@ class SegmentIndex:
         # Half a piece of each owner: the exact radius that covers it.
         self.half = float((seg_len / n_pieces).max() / 2.0) if len(seg_len) else 0.0
         self.owner = owner
+        from scipy.spatial import cKDTree
+
         self.tree = cKDTree(mid) if len(mid) else None
         self.k = int(min(k, len(mid))) if len(mid) else 0
 

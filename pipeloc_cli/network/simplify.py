@@ -35,8 +35,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from ..errors import InputError
 from .lengths import length_agreement
@@ -87,6 +85,9 @@ class ImportReport:
 # ------------------------------------------------------------ array helpers
 def _components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Connected-component label of each of n nodes given edges a-b."""
+    from scipy.sparse import coo_matrix  # scipy imports only where a map is simplified, not with every command
+    from scipy.sparse.csgraph import connected_components
+
     g = coo_matrix((np.ones(len(a), dtype=np.int8), (a, b)), shape=(n, n))
     return connected_components(g, directed=False)[1]
 
