@@ -242,7 +242,9 @@ class LineageSmoother:
         for k in range(len(items) - 1, -1, -1):
             t, snap, parents = items[k]
             if k < n_emit:
-                idx, counts = np.unique(lineage, return_counts=True)
+                counts = np.bincount(lineage)  # np.unique(lineage, return_counts=True), without its sort
+                idx = np.flatnonzero(counts)
+                counts = counts[idx]
                 ests[k] = ("smoothed", t, self.f.estimate_of(tuple(a[idx] for a in snap), counts))
             lineage = parents[lineage]
         for _ in range(n_emit):
