@@ -131,10 +131,14 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
             return out
 
         if not smoothers:  # each block of steps is written as soon as its estimates are made
-            steps = reader.steps()
+            steps, filters = reader.steps(), list(runs.values())
+            with_parts, none = bool(spec.particles_topic), {}
             while block := list(islice(steps, BLOCK_STEPS)):
-                done = [(step, estimates, particles(estimates), events_of(estimates))
-                        for step, estimates in filtering.track(runs, block, step_measurement)]
+                done = []
+                for step, estimates in filtering.track(runs, block, step_measurement):
+                    # a filter's events are those of its last step: read now, before the next (nearly always none)
+                    events = events_of(estimates) if any(f.events for f in filters) else ()
+                    done.append((step, estimates, particles(estimates) if with_parts else none, events))
                 for step, estimates, parts, events in done:
                     if n_steps == 0:  # messages at time 0 are read with the first step
                         copy_preamble()
