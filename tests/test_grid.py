@@ -288,3 +288,51 @@ def test_pruning_never_drops_the_whole_belief():
         e = f.step(Measurement(5.0, 0.0, None, False))
         assert f.belief.size > 1000 and f.belief.total == pytest.approx(1.0) and math.isfinite(e.gx)
     assert f.pruned == 0.0
+
+
+def _passage_by_numpy(c, j, o, r, max_in_flight, max_landed):
+    """The passage through nodes (gridstep.passage) as whole-array numpy passes: the specification."""
+    from pipeloc_cli.filters.gridstep import _MIN_SHARE
+
+    share = np.ones(len(j))
+    q = [], [], [], []
+    landed = 0
+    while len(j):
+        a, e, n_exits = c.exits(r)
+        j, o, r_in, share = j[a], o[a], r[a], share[a] / n_exits[a]
+        dl2 = c.row_dl[e]
+        L2 = c.dl_len[dl2]
+        land = o < L2
+        i2 = np.minimum((o[land] / c.h).astype(np.int64), c.ncell[dl2[land]] - 1)
+        for lst, v in zip(q, (j[land], r_in[land], c.off[dl2[land]] + i2, share[land])):
+            lst.append(v)
+        go = ~land & (share > _MIN_SHARE)
+        j, o, r, share = j[go], o[go] - L2[go], c.end_row[dl2[go]], share[go]
+        landed += int(land.sum())
+        if landed >= max_landed:
+            break
+        if len(j) > max_in_flight:  # the largest shares, equal ones by their order
+            keep = np.sort(np.argsort(-share, kind="stable")[:max_in_flight])
+            j, o, r, share = j[keep], o[keep], r[keep], share[keep]
+    return [np.concatenate(v) if v else np.zeros(0) for v in q]
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**16), n=st.integers(0, 40), reach=st.floats(0.0, 150.0), cap=st.integers(1, 60),
+       landed=st.integers(1, 400))
+def test_passage_through_nodes_is_the_pass_by_pass_numpy_one(seed, n, reach, cap, landed):
+    """Shares crossing nodes, on a map of short links (0 to 31 m: many passes), a loop and dead ends: the same
+    positions, rows, cells and shares in the same order as the numpy passes, with the in-flight and landed
+    budgets at small values so that both bind."""
+    from pipeloc_cli.filters.gridstep import passage
+
+    m = HybridMap.from_parts([[0, 0], [30, 0], [30, 30], [0, 30], [60, 0], [60, 0.5], [31, 1]],
+                             [0, 1, 2, 3, 1, 4, 2], [1, 2, 3, 0, 4, 5, 6])
+    c = grid(m).cells
+    rng = np.random.default_rng(seed)
+    j = np.sort(rng.choice(10**6, n, replace=False)).astype(np.int64)
+    o = rng.random(n) * reach
+    r = rng.integers(0, len(m.adj_link), n).astype(np.int64)
+    got = passage(j, o, r, c.h, c.ptr, c.deg, c.row_node, c.row_dl, c.dl_len, c.end_row, c.off, c.ncell, cap, landed)
+    want = _passage_by_numpy(c, j, o, r, cap, landed)
+    assert all(np.array_equal(a, b) for a, b in zip(got, want))

@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ScenarioError
-from ..jit import jit
+from ..jit import jit, kth_smallest
 from ..network.model import HybridMap, wrap_angle
 from .groups import dense_unique, ragged_arange
 
@@ -282,32 +282,89 @@ def _layout(c: "Cells", dls: np.ndarray, lo_all: np.ndarray, K: int) -> _Layout:
     # passage: overflow positions cross the end node, on into each other link, as often as needed
     j = np.flatnonzero(~inside)
     o = (bi[j] + 0.5) * c.h - c.dl_len[bdl[j]]  # distance beyond the end node
-    r = c.end_row[bdl[j]]
-    share = np.ones(len(j))
-    q = [], [], [], []
-    landed = 0
-    for _ in range(_MAX_PASSES):
-        if len(j) == 0:
-            break
-        a, e, n_exits = c.exits(r)
-        j, o, r_in, share = j[a], o[a], r[a], share[a] / n_exits[a]
-        dl2 = c.row_dl[e]
-        L2 = c.dl_len[dl2]
-        land = o < L2
-        i2 = np.minimum((o[land] / c.h).astype(np.int64), c.ncell[dl2[land]] - 1)
-        for lst, v in zip(q, (j[land], r_in[land], c.off[dl2[land]] + i2, share[land])):
-            lst.append(v)
-        go = ~land & (share > _MIN_SHARE)  # a cycle of zero-length links halves a share on every pass
-        j, o, r, share = j[go], o[go] - L2[go], c.end_row[dl2[go]], share[go]
-        landed += int(land.sum())
-        if landed >= _MAX_LANDED:
-            break
-        if len(j) > _MAX_IN_FLIGHT:  # keep the largest shares (a selection, deterministic for the same input)
-            keep = np.sort(np.argpartition(-share, _MAX_IN_FLIGHT - 1)[:_MAX_IN_FLIGHT])
-            j, o, r, share = j[keep], o[keep], r[keep], share[keep]
-    q_src, q_row, q_cell, q_frac = (np.concatenate(v) if v else np.zeros(0, dtype=t)
-                                    for v, t in zip(q, (np.int64, np.int64, np.int64, np.float64)))
+    q_src, q_row, q_cell, q_frac = passage(j, o, c.end_row[bdl[j]], c.h, c.ptr, c.deg, c.row_node, c.row_dl,
+                                           c.dl_len, c.end_row, c.off, c.ncell, _MAX_IN_FLIGHT, _MAX_LANDED)
     return _Layout(n_buf, seg, start[:-1], lo, ins, c.off[bdl[ins]] + bi[ins], q_src, q_row, q_cell, q_frac)
+
+
+@jit
+def passage(j, o, r, h, ptr, deg, row_node, row_dl, dl_len, end_row, off, ncell, max_in_flight, max_landed):
+    """Mass run past the end of its link, at buffer positions ``j``, ``o`` beyond the node it arrives at by row
+    ``r``: it crosses the node into each other link with an equal share (back at a dead end), and on through the
+    next node while it runs past that link's end too, pass by pass. Returns, in pass order and within a pass in
+    the order of the arrivals and their exits, where each share lands: (position j, the row it arrived by at the
+    last node it crossed, the cell it lands in, the share). Shares below _MIN_SHARE stop (only a cycle of
+    zero-length links makes them); beyond ``max_in_flight`` paths in flight the largest shares go on (equal shares
+    by their order), and a step stops passing mass on once ``max_landed`` shares have landed (D20)."""
+    n = len(j)
+    share = np.ones(n)
+    cap = max(16, 2 * n)
+    q_src, q_row, q_cell = np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64)
+    q_frac = np.empty(cap)
+    m = 0
+    for _ in range(_MAX_PASSES):
+        if n == 0:
+            break
+        total = 0
+        for i in range(n):
+            dg = deg[row_node[r[i]]]
+            total += dg - 1 if dg > 1 else 1
+        nj, no, nr, ns = np.empty(total, dtype=np.int64), np.empty(total), np.empty(total, dtype=np.int64), np.empty(total)
+        if m + total > cap:  # room for every share of the pass to land (arrays rebound in the loop below would
+            cap = max(2 * cap, m + total)  # cost a reference count at every share)
+            q_src, q_row, q_cell, q_frac = _grown(q_src, cap), _grown(q_row, cap), _grown(q_cell, cap), _grown(q_frac, cap)
+        k = 0
+        for i in range(n):
+            ri = r[i]
+            node = row_node[ri]
+            dg = deg[node]
+            sh = share[i] / (dg - 1 if dg > 1 else 1)
+            for e in range(ptr[node], ptr[node] + dg):
+                if e == ri and dg > 1:
+                    continue
+                dl2 = row_dl[e]
+                L2 = dl_len[dl2]
+                if o[i] < L2:  # lands in this link
+                    q_src[m], q_row[m] = j[i], ri
+                    q_cell[m] = off[dl2] + min(np.int64(o[i] / h), ncell[dl2] - 1)
+                    q_frac[m] = sh
+                    m += 1
+                elif sh > _MIN_SHARE:  # runs past its end too: on through the next node
+                    nj[k], no[k], nr[k], ns[k] = j[i], o[i] - L2, end_row[dl2], sh
+                    k += 1
+        j, o, r, share, n = nj[:k], no[:k], nr[:k], ns[:k], k
+        if m >= max_landed:
+            break
+        if n > max_in_flight:
+            j, o, r, share = _largest(j, o, r, share, max_in_flight)
+            n = max_in_flight
+    return q_src[:m].copy(), q_row[:m].copy(), q_cell[:m].copy(), q_frac[:m].copy()
+
+
+@jit
+def _grown(a, cap):
+    out = np.empty(cap, dtype=a.dtype)
+    out[: len(a)] = a
+    return out
+
+
+@jit
+def _largest(j, o, r, share, k):
+    """The ``k`` paths of the largest shares, in their order; of shares equal to the k-th largest, the first."""
+    thr = kth_smallest(-share, k - 1)  # minus the k-th largest share
+    above = 0
+    for i in range(len(share)):
+        above += -share[i] < thr
+    ties = k - above
+    keep = np.empty(k, dtype=np.int64)
+    n = 0
+    for i in range(len(share)):
+        if -share[i] < thr or (-share[i] == thr and ties > 0):
+            if -share[i] == thr:
+                ties -= 1
+            keep[n] = i
+            n += 1
+    return j[keep], o[keep], r[keep], share[keep]
 
 
 @dataclass
