@@ -255,33 +255,30 @@ def _normalize_prune(cells, p, rows, q, c, thr):
     """The belief scaled by ``c`` (to a total of 1), without its states of mass ``thr`` or less, scaled again to a
     total of 1, and the share dropped: the sums of the states kept and dropped each as numpy's sum of them."""
     n, m = len(p), len(q)
-    kc, kp = np.empty(n, dtype=np.int64), np.empty(n)
-    kr, kq = np.empty(m, dtype=np.int64), np.empty(m)
-    gone = np.empty(n + m)
-    a = b = g = 0
-    for i in range(n):
-        v = p[i] * c
+    kc, kp, gone_p = np.empty(n, dtype=np.int64), np.empty(n), np.empty(n)
+    kr, kq, gone_q = np.empty(m, dtype=np.int64), np.empty(m), np.empty(m)
+    a, g_p = _split(cells, p, c, thr, kc, kp, gone_p)
+    b, g_q = _split(rows, q, c, thr, kr, kq, gone_q)
+    share = pairwise_sum(gone_p[:g_p]) + pairwise_sum(gone_q[:g_q])
+    kept = pairwise_sum(kp[:a]) + pairwise_sum(kq[:b])
+    kp[:a] /= kept
+    kq[:b] /= kept
+    if 2 * a < n:  # most dropped: a copy, so a belief kept by the smoother does not hold the larger array
+        return kc[:a].copy(), kp[:a].copy(), kr[:b].copy(), kq[:b].copy(), share
+    return kc[:a], kp[:a], kr[:b].copy(), kq[:b].copy(), share
+
+
+@jit(inline=True)
+def _split(ids, mass, c, thr, kept_ids, kept, gone):
+    """``mass * c`` into the states kept (above ``thr``, with their ids) and the values dropped, each in order;
+    returns how many of each."""
+    a = g = 0
+    for i in range(len(mass)):
+        v = mass[i] * c
         if v > thr:
-            kc[a], kp[a] = cells[i], v
+            kept_ids[a], kept[a] = ids[i], v
             a += 1
         else:
             gone[g] = v
             g += 1
-    g_p = g
-    for j in range(m):
-        v = q[j] * c
-        if v > thr:
-            kr[b], kq[b] = rows[j], v
-            b += 1
-        else:
-            gone[g] = v
-            g += 1
-    share = pairwise_sum(gone[:g_p]) + pairwise_sum(gone[g_p:g])
-    kept = pairwise_sum(kp[:a]) + pairwise_sum(kq[:b])
-    for i in range(a):
-        kp[i] /= kept
-    for j in range(b):
-        kq[j] /= kept
-    if 2 * a < n:  # most dropped: a copy, so a belief kept by the smoother does not hold the larger array
-        return kc[:a].copy(), kp[:a].copy(), kr[:b].copy(), kq[:b].copy(), share
-    return kc[:a], kp[:a], kr[:b].copy(), kq[:b].copy(), share
+    return a, g
