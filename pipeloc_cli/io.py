@@ -20,7 +20,6 @@ import contextlib
 import errno
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 from .errors import InputError, OutputError, os_error_text
@@ -224,19 +223,17 @@ def atomic_output(path, force: bool = False, mode: str = "wb"):
     """
     path = check_output(path, force)
     remove_stale_parts(path)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".part", dir=path.parent)
-    except OSError as e:
-        raise OutputError(f"cannot write in this folder: {os_error_text(e)}", path) from None
-    _OWN_PARTS[tmp] = os.getpid()
+    made: list[str] = []  # the temporary file's name, known before the file exists
     ok = False
     try:
+        fd = _create_part(path, made)
+        tmp = made[-1]
         try:
             with os.fdopen(fd, mode) as f:
                 yield f
                 f.flush()
                 os.fsync(f.fileno())
-            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp made it 0600: give it the mode open() would
+            os.chmod(tmp, 0o666 & ~_umask())  # created 0600: give it the mode open() would
             os.replace(tmp, path)
         except OSError as e:
             if e.errno in _WRITE_ERRNOS or e.filename in (tmp, os.fspath(path)):
@@ -244,10 +241,34 @@ def atomic_output(path, force: bool = False, mode: str = "wb"):
             raise
         ok = True
     finally:
-        if not ok:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-        _OWN_PARTS.pop(tmp, None)
+        for tmp in made:
+            if not ok:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(tmp)
+            _OWN_PARTS.pop(tmp, None)
+
+
+_PART_FLAGS = os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+
+
+def _create_part(path: Path, made: list) -> int:
+    """Create atomic_output's temporary file beside ``path`` (``.NAME.PID.RANDOM.part``) -> its descriptor.
+
+    Its name goes into ``made`` and _OWN_PARTS before the file exists: a termination that lands as the file
+    is being created (mkstemp's few steps after the open) still finds it there to remove."""
+    me, folder = os.getpid(), os.path.abspath(path.parent)
+    for _ in range(100):
+        tmp = os.path.join(folder, f".{path.name}.{me}.{os.urandom(5).hex()}.part")
+        made.append(tmp)
+        _OWN_PARTS[tmp] = me
+        try:
+            return os.open(tmp, _PART_FLAGS, 0o600)
+        except FileExistsError:  # not ours: leave it
+            made.pop()
+            _OWN_PARTS.pop(tmp, None)
+        except OSError as e:
+            raise OutputError(f"cannot write in this folder: {os_error_text(e)}", path) from None
+    raise OutputError("cannot write in this folder: no free temporary name", path)
 
 
 def _umask() -> int:

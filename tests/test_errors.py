@@ -240,6 +240,23 @@ def test_a_worker_that_cannot_unwind_removes_its_open_temporary_file_and_no_othe
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_termination_as_the_temporary_file_is_created_leaves_none(tmp_path, monkeypatch):
+    """A SIGTERM's SystemExit that lands just after the temporary file is created, before its name is back in
+    atomic_output, still finds it there to remove: nothing is left in the folder."""
+    real_open = os.open
+
+    def open_then_terminated(*args, **kw):
+        real_open(*args, **kw)
+        raise SystemExit(143)
+
+    monkeypatch.setattr(os, "open", open_then_terminated)
+    with pytest.raises(SystemExit):
+        with atomic_output(tmp_path / "a.bin") as f:
+            f.write(b"never")
+    monkeypatch.undo()
+    assert list(tmp_path.iterdir()) == []
+
+
 # --------------------------------------------------------------------- YAML
 @pytest.mark.parametrize("text, line, key", [
     ("robot:\n  dx: 5\n  dx: 6\n", 3, "dx"),
