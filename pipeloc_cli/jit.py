@@ -39,6 +39,8 @@ the cached kernels in a second process.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -220,6 +222,70 @@ def stable_order(keys):
         a, b = b, a
         width *= 2
     return a
+
+
+@jit
+def weighted_median(v, w):
+    """The weighted median of ``v`` with weights ``w`` >= 0: in increasing order of ``v`` (equal values in
+    index order), the first value at which the running sum of the weights reaches half their total; the
+    last value if none does (a NaN total). numpy's ``v[o][searchsorted(cumsum(w[o]), cumsum(w[o])[-1] / 2)]``
+    with ``o`` a stable argsort.
+
+    Integer weights (a smoother's copy counts) sum exactly in any order, so the order of equal values
+    cannot matter and a selection finds the same value without the sort (:func:`_weighted_select`)."""
+    n = len(v)
+    integral = True
+    big = 0.0
+    for i in range(n):
+        integral = integral and w[i] == math.floor(w[i])
+        big += abs(w[i])
+    if integral and big <= 9007199254740992.0:  # 2^53: every partial sum exact
+        return _weighted_select(v, w, 0.5 * big)
+    o = stable_order(v)
+    total = 0.0
+    for i in range(n):
+        total += w[o[i]]
+    half = 0.5 * total
+    run = 0.0
+    for i in range(n):
+        run += w[o[i]]
+        if run >= half:
+            return v[o[i]]
+    return v[o[n - 1]]
+
+
+@jit
+def _weighted_select(v, w, half):
+    """weighted_median for exact sums: three-way partitions (quickselect) of the values with their weights,
+    keeping the part where the running sum first reaches ``half``."""
+    a, b = v.copy(), w.copy()
+    lo, hi = 0, len(a)
+    while lo < hi:
+        pivot = a[(lo + hi) // 2]
+        lt, i, gt = lo, lo, hi
+        w_lt, w_eq = 0.0, 0.0
+        while i < gt:
+            if a[i] < pivot:
+                a[lt], a[i] = a[i], a[lt]
+                b[lt], b[i] = b[i], b[lt]
+                w_lt += b[lt]
+                lt += 1
+                i += 1
+            elif a[i] > pivot:
+                gt -= 1
+                a[gt], a[i] = a[i], a[gt]
+                b[gt], b[i] = b[i], b[gt]
+            else:
+                w_eq += b[i]
+                i += 1
+        if lt > lo and w_lt >= half:
+            hi = lt
+        elif w_lt + w_eq >= half:
+            return pivot
+        else:
+            half -= w_lt + w_eq
+            lo = gt
+    return a.max()  # not reached: the weights' total reaches its half
 
 
 @jit

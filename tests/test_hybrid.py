@@ -438,3 +438,46 @@ def test_turn_kernel_of_each_arrival_is_its_rows_own(seed, n, distinct):
         _, _, r1, v1, a1 = exponents(arr[i:i + 1])
         assert np.array_equal(rows[inv[i]], r1[0]) and np.array_equal(valid[inv[i]], v1[0])
         assert np.array_equal(arg[inv[i]], a1[0])
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(st.integers(1, 3000), st.integers(0, 2**32 - 1), st.booleans())
+def test_the_weighted_estimate_is_its_definition(M, seed, counts):
+    """A smoother's copy counts (zeros left out) and ESS weights: the weighted mode (D13), its pose (eq. 2),
+    the weighted median distance and weighted share within the radius of at most 1024 particles, evenly
+    strided, each at the centre of its 1 m cell (numpy's stable cumulative sum)."""
+    from pipeloc_cli.filters.base import share_within
+    from pipeloc_cli.filters.hybrid import _strided
+    from pipeloc_cli.network.bundled import bundled_map
+    from pipeloc_cli.network.mapfile import read_map
+
+    hmap = read_map(bundled_map())
+    rng = np.random.default_rng(seed)
+    f = HybridFilter(hmap, hparams(M), rng)
+    f.init_global()
+    f.is_node[rng.random(M) < 0.2] = True  # some at nodes
+    f.idx[f.is_node] = rng.integers(0, hmap.n_nodes, int(f.is_node.sum()))
+    snap = f.snapshot()
+    if counts:
+        w = rng.integers(0, 3, M)
+        w[0] = max(w[0], 1)
+        got = f.estimate_of_counts(snap, w)
+        keep = np.flatnonzero(w)
+    else:
+        w = rng.random(M) * (rng.random(M) < 0.9)
+        w[0] = max(w[0], 0.1)
+        got = f.estimate_of(snap, w)
+        keep = np.arange(M)
+    is_node, idx, x, d = (a[keep] for a in snap)
+    ww = np.asarray(w, dtype=np.float64)[keep]
+    est = f._cells_of.pose_mode(is_node, idx, x, d, ww, True)
+    gx, gy, _ = hmap.pose_at(*est)
+    s = _strided(len(idx), 1024)
+    c = f._fine.cells(is_node[s], idx[s], x[s], True)
+    dist = np.sqrt((f._fine.cx[c] - gx) ** 2 + (f._fine.cy[c] - gy) ** 2)
+    o = np.argsort(dist, kind="stable")
+    cw = np.cumsum(ww[s][o])
+    assert (got.is_node, got.index, got.x, got.d) == tuple(est)
+    assert (got.gx, got.gy) == (gx, gy)
+    assert got.spread == dist[o][min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(cw) - 1)]
+    assert got.confidence == share_within(dist, f.radius, ww[s])

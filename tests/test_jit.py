@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from pipeloc_cli.filters.median import median_particle
 from pipeloc_cli.filters.mode import cell_mode
-from pipeloc_cli.jit import kth_smallest, pairwise_sum, stable_order
+from pipeloc_cli.jit import kth_smallest, pairwise_sum, stable_order, weighted_median
 
 
 # numpy 1.x sums beyond 8192 values a buffer at a time (pairwise_sum's docstring); numpy 2 sums them whole
@@ -42,6 +42,23 @@ def test_stable_order_and_kth_smallest_are_numpys(n, seed, span):
         v = np.round(rng.normal(size=n), int(rng.integers(0, 3)))  # rounded: many equal values
         k = int(rng.integers(0, n))
         assert kth_smallest(v, k) == np.partition(v, k)[k]
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.integers(1, 3000), st.integers(0, 2**32 - 1), st.sampled_from(["counts", "floats", "zeros"]))
+def test_weighted_median_is_numpys_cumulative_sum_in_stable_order(n, seed, kind):
+    """Counts take the selection, float weights the sort; values rounded so that many are equal."""
+    rng = np.random.default_rng(seed)
+    v = np.round(rng.normal(size=n) * 10, int(rng.integers(0, 2)))
+    if kind == "counts":
+        w = rng.integers(0, 4, n).astype(np.float64)
+    elif kind == "floats":
+        w = rng.random(n) * (rng.random(n) < 0.9)
+    else:
+        w = np.zeros(n)
+    o = np.argsort(v, kind="stable")
+    cw = np.cumsum(w[o])
+    assert weighted_median(v, w) == v[o][min(int(np.searchsorted(cw, 0.5 * cw[-1])), n - 1)]
 
 
 @settings(max_examples=200, deadline=None, derandomize=True)
@@ -96,7 +113,7 @@ def test_compiled_kernels_load_from_their_cache(tmp_path):
     """The second process loads what the first compiled (numba cannot load some functions, e.g. recursive ones)."""
     code = textwrap.dedent("""
         import numpy as np
-        from pipeloc_cli.jit import kth_smallest, pairwise_sum, stable_order
+        from pipeloc_cli.jit import kth_smallest, pairwise_sum, stable_order, weighted_median
         from pipeloc_cli.filters.median import median_particle
         a = np.random.default_rng(0).random(10_000)
         assert pairwise_sum(a) == a.sum()

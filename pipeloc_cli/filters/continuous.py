@@ -409,6 +409,11 @@ class ContinuousFilter:
         spread = float(dist[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(cw) - 1)])
         return self._pose_estimate(x[k], y[k], theta[k], spread, share_within(dist, self.radius, w))
 
+    def estimate_of_counts(self, particles, counts) -> Estimate:
+        """estimate_of the particles of non-zero ``counts`` (a smoother's copies of each particle of a snapshot)."""
+        rows = np.flatnonzero(counts)
+        return self.estimate_of(tuple(a[rows] for a in particles), np.asarray(counts)[rows])
+
     def smoother(self, lag: int | None = None, viterbi: bool = False):
         from .smoothing import LineageSmoother
 

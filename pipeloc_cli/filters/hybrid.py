@@ -67,7 +67,7 @@ import numpy as np
 from .. import draws, noise
 from ..network.model import HybridMap, HybridPose
 from ..values import Flag, Integer, Number, OneOf, bounded
-from .base import Estimate, Measurement, from_scenario, param, share_within
+from .base import Estimate, Measurement, from_scenario, param
 from .groups import group_sum
 from . import hybridstep
 from .mode import _NO_WEIGHTS, PoseSpread, mode_cells
@@ -578,24 +578,20 @@ class HybridFilter:
     def estimate_of(self, particles, counts=None, any_node: bool = True, log_likelihood=None) -> Estimate:
         """The estimate of particles ``(is_node, idx, x, d)`` with multiplicities ``counts`` (None: one each)."""
         is_node, idx, x, d = particles
-        mc, fc = self._cells_of, self._fine
         w = None if counts is None else np.asarray(counts, dtype=np.float64)
         # Spread and confidence: the (weighted) median distance of (at most 1024) particles to the estimate and
         # their share within the radius, each particle at the centre of its 1 m cell.
         if w is None:
             return Estimate(*self._pose_spread(is_node, idx, x, d, bool(any_node), self._sub(len(idx)), self.radius),
                             log_likelihood=log_likelihood)
-        est = mc.pose_mode(is_node, idx, x, d, w, any_node)
-        est = est + self.map.pose_at(*est)
-        s = _strided(len(idx), 1024)
-        c1 = fc.cells(is_node[s], idx[s], x[s], any_node)
-        dx, dy = fc.cx[c1] - est[4], fc.cy[c1] - est[5]
-        dist = np.sqrt(dx * dx + dy * dy)  # as the kernel's (D24)
-        ws = w[s]
-        order = np.argsort(dist)
-        cw = np.cumsum(ws[order])
-        spread = float(dist[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(cw) - 1)])
-        return Estimate(*est, spread=spread, confidence=share_within(dist, self.radius, ws), log_likelihood=log_likelihood)
+        return Estimate(*self._pose_spread.weighted(is_node, idx, x, d, w, any_node, self.radius),
+                        log_likelihood=log_likelihood)
+
+    def estimate_of_counts(self, particles, counts) -> Estimate:
+        """estimate_of the particles of non-zero ``counts`` (a smoother's copies of each particle of a snapshot)."""
+        is_node, idx, x, d = particles
+        return Estimate(*self._pose_spread.weighted(is_node, idx, x, d, np.asarray(counts, dtype=np.float64), True,
+                                                    self.radius, drop_zeros=True))
 
     def snapshot(self) -> tuple:
         """The particles after the last step (for the smoother): copies of (is_node, idx, x, d)."""

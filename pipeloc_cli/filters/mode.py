@@ -18,7 +18,7 @@ import weakref
 
 import numpy as np
 
-from ..jit import jit, kth_smallest, pack, pairwise_sum, part, stable_order
+from ..jit import jit, kth_smallest, pack, pairwise_sum, part, stable_order, weighted_median
 from ..network.model import HybridMap, pose_on
 from .groups import _DENSE_FACTOR, _DENSE_MIN
 
@@ -300,6 +300,14 @@ class PoseSpread:
         return _pose_spread(is_node, idx, x, d, any_node, sub, self.ints, self.floats, self.has_next, self.cx, self.cy,
                             self.sizes, radius)
 
+    def weighted(self, is_node, idx, x, d, w, any_node: bool, radius: float, drop_zeros: bool = False,
+                 limit: int = 1024) -> tuple:
+        """The same of weighted particles (float64 weights ``w``; ``drop_zeros``: those of weight 0 left out):
+        the weighted mode, and the weighted median distance and the share of the weight within ``radius`` of
+        at most ``limit`` of them, evenly strided."""
+        return _pose_spread_weighted(is_node, idx, x, d, w, bool(drop_zeros), bool(any_node), self.ints, self.floats,
+                                     self.has_next, self.cx, self.cy, self.sizes, float(radius), int(limit))
+
 
 _pose_on = jit(pose_on)  # the map's own eq. 2, compiled
 
@@ -324,6 +332,56 @@ def _pose_spread(is_node, idx, x, d, any_node, sub, ints, floats, m_next, f_cx, 
     else:
         spread, share = _spread(is_node, idx, x, any_node, f_off, f_inv_h, f_last, sizes[1], f_cx, f_cy, gx, gy,
                                 radius)
+    return est[0], est[1], est[2], est[3], gx, gy, h, spread, share
+
+
+@jit
+def _pose_spread_weighted(is_node, idx, x, d, w, drop_zeros, any_node, ints, floats, m_next, f_cx, f_cy, sizes,
+                          radius, limit):
+    m_off, m_last, m_link = part(ints, 0), part(ints, 1), part(ints, 2)
+    f_off, f_last, geom_ptr, adj_ptr = part(ints, 3), part(ints, 4), part(ints, 5), part(ints, 6)
+    m_inv_h, f_inv_h = part(floats, 0), part(floats, 1)
+    # The particles: all, or those of non-zero weight (a smoother's copy counts over a whole population)
+    n = 0
+    for i in range(len(w)):
+        n += (w[i] > 0) or not drop_zeros
+    rows = np.empty(n, dtype=np.int64)
+    n = 0
+    for i in range(len(w)):
+        if (w[i] > 0) or not drop_zeros:
+            rows[n] = i
+            n += 1
+    is_node, idx, x, d, w = is_node[rows], idx[rows], x[rows], d[rows], w[rows]
+    cell = np.empty(n, dtype=np.int64)
+    _cells(is_node, idx, x, any_node, m_off, m_inv_h, m_last, sizes[0], cell)
+    est = _mode(cell, x, d, w, n > 0, m_next, m_link, m_off, m_last, sizes[0], sizes[2])  # n > 0: True, not a literal
+    gx, gy, h = _pose_on(geom_ptr, part(floats, 2), part(floats, 3), part(floats, 4), part(floats, 5),
+                         part(floats, 6), part(floats, 7), adj_ptr, part(floats, 8), part(floats, 9),
+                         part(floats, 10), est[0], est[1], est[2], est[3])
+    # The spread of at most ``limit`` of them, evenly strided (numpy.linspace(0, n - 1, limit) truncated), each at
+    # the centre of its fine cell as in _spread: the weighted median distance and the weight within the radius.
+    k = min(n, limit)
+    step = (n - 1) / (limit - 1) if n > limit else 1.0
+    dist, ws = np.empty(k), np.empty(k)
+    for r in range(k):
+        i = r if n <= limit else (n - 1 if r == k - 1 else np.int64(r * step))
+        if any_node and is_node[i]:  # the fine cell of particle i, _cells' rule
+            c = sizes[1] + idx[i]
+        else:
+            c = link_cell(idx[i], x[i], f_off, f_inv_h, f_last)
+        dx, dy = f_cx[c] - gx, f_cy[c] - gy
+        dist[r] = math.sqrt(dx * dx + dy * dy)  # D24, as _spread
+        ws[r] = w[i]
+    spread = weighted_median(dist, ws)
+    # share_within's: the weight within the radius over the total, each summed in numpy's pairwise order
+    near = np.empty(k)
+    m = 0
+    for r in range(k):
+        if dist[r] <= radius:
+            near[m] = ws[r]
+            m += 1
+    total = pairwise_sum(ws)
+    share = pairwise_sum(near[:m]) / total if total > 0 else 0.0
     return est[0], est[1], est[2], est[3], gx, gy, h, spread, share
 
 

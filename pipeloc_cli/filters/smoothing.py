@@ -216,7 +216,8 @@ class LineageSmoother:
 
     The filter provides ``snapshot()`` (its particles after the step, as a
     tuple of arrays), ``last_parents`` (each particle's index at the previous
-    step) and ``estimate_of(snapshot, counts)``.
+    step) and ``estimate_of_counts(snapshot, counts)``, the estimate of the snapshot's particles with
+    ``counts`` copies of each (0: not in the set).
     """
 
     kinds = ("smoothed",)
@@ -241,11 +242,8 @@ class LineageSmoother:
         ests = [None] * n_emit
         for k in range(len(items) - 1, -1, -1):
             t, snap, parents = items[k]
-            if k < n_emit:
-                counts = np.bincount(lineage)  # np.unique(lineage, return_counts=True), without its sort
-                idx = np.flatnonzero(counts)
-                counts = counts[idx]
-                ests[k] = ("smoothed", t, self.f.estimate_of(tuple(a[idx] for a in snap), counts))
+            if k < n_emit:  # the copies of each particle of step t among the ancestors
+                ests[k] = ("smoothed", t, self.f.estimate_of_counts(snap, np.bincount(lineage)))
             lineage = parents[lineage]
         for _ in range(n_emit):
             self.items.popleft()
