@@ -20,6 +20,7 @@ import contextlib
 import errno
 import os
 import sys
+import threading
 from pathlib import Path
 
 from .errors import InputError, OutputError, os_error_text
@@ -198,12 +199,40 @@ def remove_stale_parts(path) -> list[Path]:
 
 
 _OWN_PARTS: dict[str, int] = {}  # atomic_output's temporary files while they are open: path -> the writer's pid
+# Held while a temporary file is created and while a leaving process removes its own: once it has removed them
+# (close_own_parts), none can appear after, whatever its main thread is still doing.
+_PARTS_LOCK = threading.Lock()
+_CLOSED = [False]  # close_own_parts ran in this process: no atomic_output may create a file any more
+
+
+def _after_fork():
+    global _PARTS_LOCK
+    _PARTS_LOCK = threading.Lock()  # a thread of the parent may have held it at the fork
+    _CLOSED[0] = False
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork)
 
 
 def remove_own_parts() -> list[str]:
     """Remove this process's open atomic_output temporary files -> their paths: for a worker that leaves
     without unwinding (its main thread stuck past the grace period, or cut short where a termination
     could not unwind). A forked child's copy of its parent's entries is not its own, and left alone."""
+    with _PARTS_LOCK:
+        return _remove_own()
+
+
+def close_own_parts() -> list[str]:
+    """remove_own_parts, and no atomic_output of this process may create a file after it: for a process
+    about to leave by os._exit while its main thread may still be running (a termination it swallowed,
+    raised inside a finalizer, lets it go on to the next job)."""
+    with _PARTS_LOCK:
+        _CLOSED[0] = True
+        return _remove_own()
+
+
+def _remove_own() -> list[str]:
     me, removed = os.getpid(), []
     for tmp, pid in list(_OWN_PARTS.items()):
         if pid == me:
@@ -259,15 +288,18 @@ def _create_part(path: Path, made: list) -> int:
     me, folder = os.getpid(), os.path.abspath(path.parent)
     for _ in range(100):
         tmp = os.path.join(folder, f".{path.name}.{me}.{os.urandom(5).hex()}.part")
-        made.append(tmp)
-        _OWN_PARTS[tmp] = me
-        try:
-            return os.open(tmp, _PART_FLAGS, 0o600)
-        except FileExistsError:  # not ours: leave it
-            made.pop()
-            _OWN_PARTS.pop(tmp, None)
-        except OSError as e:
-            raise OutputError(f"cannot write in this folder: {os_error_text(e)}", path) from None
+        with _PARTS_LOCK:
+            if _CLOSED[0]:
+                raise OutputError("the process is stopping", path)
+            made.append(tmp)
+            _OWN_PARTS[tmp] = me
+            try:
+                return os.open(tmp, _PART_FLAGS, 0o600)
+            except FileExistsError:  # not ours: leave it
+                made.pop()
+                _OWN_PARTS.pop(tmp, None)
+            except OSError as e:
+                raise OutputError(f"cannot write in this folder: {os_error_text(e)}", path) from None
     raise OutputError("cannot write in this folder: no free temporary name", path)
 
 

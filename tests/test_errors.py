@@ -240,6 +240,35 @@ def test_a_worker_that_cannot_unwind_removes_its_open_temporary_file_and_no_othe
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_leaving_worker_removes_its_temporary_files_and_can_make_no_more(tmp_path):
+    """A worker about to leave by os._exit while its main thread may still run (close_own_parts): its open
+    temporary file is removed and a later atomic_output creates nothing, so none can be left by the exit."""
+    from pipeloc_cli.errors import OutputError
+    from pipeloc_cli.io import close_own_parts
+
+    child = os.fork()
+    if child == 0:  # pragma: no cover - the child's exit status says it
+        code = 1
+        try:
+            with atomic_output(tmp_path / "a.bin") as f:
+                f.write(b"half")
+                (part,) = tmp_path.glob(".a.bin.*.part")
+                if close_own_parts() == [str(part)] and not part.exists():
+                    try:
+                        with atomic_output(tmp_path / "b.bin") as g:
+                            g.write(b"next job")
+                    except OutputError:
+                        code = 0 if list(tmp_path.iterdir()) == [] else 1
+        except OutputError:  # a.bin's temporary file is gone: it cannot be put in place
+            pass
+        os._exit(code)
+    assert os.waitstatus_to_exitcode(os.waitpid(child, 0)[1]) == 0
+    assert list(tmp_path.iterdir()) == []
+    with atomic_output(tmp_path / "c.bin") as f:  # this process is not closed
+        f.write(b"ok")
+    assert [p.name for p in tmp_path.iterdir()] == ["c.bin"]
+
+
 def test_a_termination_as_the_temporary_file_is_created_leaves_none(tmp_path, monkeypatch):
     """A SIGTERM's SystemExit that lands just after the temporary file is created, before its name is back in
     atomic_output, still finds it there to remove: nothing is left in the folder."""

@@ -24,7 +24,7 @@ import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-from ..io import remove_own_parts
+from ..io import close_own_parts
 
 WATCH_EVERY_S = 0.5  # the watchdog's period
 GRACE_S = 5.0  # after SIGTERM, time for a worker to remove its temporary files before it is cut short
@@ -76,7 +76,9 @@ def _die_with_parent(parent: int) -> None:
             time.sleep(WATCH_EVERY_S)
         os.kill(os.getpid(), signal.SIGTERM)  # unwind: atomic outputs remove their temporary files
         time.sleep(GRACE_S)
-        remove_own_parts()  # the main thread did not unwind in time (stuck in a long call): remove them here
+        # The main thread did not unwind in time (stuck in a long call, or it swallowed the termination inside a
+        # finalizer and went on): remove them here, and let it make no more before the exit.
+        close_own_parts()
         os._exit(128 + signal.SIGTERM)
 
     if gone():  # the parent died before prctl could take effect
@@ -97,7 +99,7 @@ def _call_in_worker(fn, item):
     except SystemExit as e:
         # Terminated: its temporary files are gone (and any that a termination landing as one was being
         # opened left, removed here); leave now rather than take the next queued job.
-        remove_own_parts()
+        close_own_parts()
         os._exit(e.code if isinstance(e.code, int) else 1)
 
 
