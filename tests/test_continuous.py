@@ -125,9 +125,12 @@ def test_spread_and_confidence_are_the_median_distance_and_the_share_within_the_
     for m in (1, 2, 5, 400, 1001):
         xy = rng.normal(0, 20, (m, 2)) + 2000.0
         xy[rng.integers(0, m, m // 3)] = xy[0]  # copies: equal distances
+        xy[rng.integers(0, m, m // 4)] = xy[-1]
+        pts, inverse, counts = np.unique(xy, axis=0, return_inverse=True, return_counts=True)
         for k in (0, m - 1):
             dist = np.hypot(*(xy - xy[k]).T)
-            spread, near = _spread_near(xy, k, 25.0)
+            # the particles as the step has them: each distinct one once, with its copies' count
+            spread, near = _spread_near(pts, counts.astype(np.float64), int(inverse.reshape(-1)[k]), 25.0)
             assert spread == pytest.approx(float(np.median(dist)), rel=1e-15, abs=1e-12)
             assert near == int(np.sum(dist <= 25.0))
 
@@ -411,18 +414,20 @@ def test_drift_motion_follows_eq4_and_survives_resampling():
     assert all(pairs[x] == b for x, b in zip(np.round(f.xy[:, 0], 9), np.round(f.b, 12)))
 
 
+@pytest.mark.parametrize("far", [False, True])
 @pytest.mark.parametrize("z_node", [False, True])
 @pytest.mark.parametrize("motion", ["gaussian", "drift"])
-def test_a_step_is_predict_weigh_resample_and_estimate(z_node, motion):
-    """step() moves and weighs in one kernel call (without drift), and resamples, gathers and finds the runs
-    of copies in another: the same particles, log-weights, draws, ancestors and estimate as predict(),
-    weigh(), resample() and the estimate of the ancestors on the same generator, also for particles beyond
-    the distance grid (their distances from the exact index)."""
+def test_a_step_is_predict_weigh_resample_and_estimate(z_node, motion, far):
+    """step() moves, weighs, resamples, gathers and finds the runs of copies in one kernel call (without
+    drift): the same particles, log-weights, draws, ancestors and estimate as predict(), weigh(), resample()
+    and the estimate of the ancestors on the same generator, also with particles beyond the distance grid
+    (their distances from the exact index, then the resampling in a call of its own)."""
     hmap, _ = corner_and_curve_map()
     rng = np.random.default_rng(11)
     m = 300
     xyt = np.column_stack([rng.uniform(-5, 30, m), rng.uniform(-5, 25, m), rng.uniform(-np.pi, np.pi, m)])
-    xyt[:40, :2] += 5e4  # far off the map: off the grid
+    if far:
+        xyt[:40, :2] += 5e4  # far off the map: off the grid
     p = cparams(dict(sigma_psi=0.1, sigma_omega=0.05, sigma_omega_min=0.02, sigma_l=2.0, sigma_n=3.0, motion=motion,
                      u_psi=0.5, k_psi=0.5), m)
     a, b = (ContinuousFilter(hmap, p, np.random.default_rng(3)) for _ in range(2))
@@ -432,7 +437,8 @@ def test_a_step_is_predict_weigh_resample_and_estimate(z_node, motion):
     estimate = a.step(meas)
     b.predict(meas.dx, meas.bend, meas.turn)
     ll = b._weigh(z_node)
-    assert np.isfinite(b.log_weights[:40]).all() and (b.log_weights[:40] < -1e6).all()  # far, but exact
+    if far:
+        assert np.isfinite(b.log_weights[:40]).all() and (b.log_weights[:40] < -1e6).all()  # far, but exact
     np.testing.assert_array_equal(a.log_weights, b.log_weights)
     np.testing.assert_array_equal(a.weights, b.weights)
     parents = b.resample()
@@ -441,3 +447,21 @@ def test_a_step_is_predict_weigh_resample_and_estimate(z_node, motion):
     np.testing.assert_array_equal(a.b, b.b)
     assert len(np.unique(parents)) > 1  # the median of several distinct particles
     assert estimate == b._estimate(parents, ll)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.integers(1, 3000), st.integers(0, 2**32 - 1), st.booleans())
+def test_the_steps_sort_of_uniforms_is_numpys(n, seed, ties):
+    """Multinomial resampling's uniforms sorted inside the step's kernel: numpy.sort's array, also for
+    equal values and for values next to 0 and 1 (the first and last buckets)."""
+    from pipeloc_cli.filters.continuousstep import _sort_unit
+
+    rng = np.random.default_rng(seed)
+    u = rng.random(n)
+    if ties:
+        u = np.round(u, 2)
+    u[rng.integers(0, n, n // 10)] = np.nextafter(1.0, 0.0)
+    u[rng.integers(0, n, n // 10)] = 0.0
+    out = np.empty(n)
+    _sort_unit(u, np.empty(n + 1, dtype=np.int64), out)
+    assert np.array_equal(out, np.sort(u))

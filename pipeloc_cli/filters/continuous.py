@@ -88,7 +88,7 @@ from ..network.candidates import map_distance
 from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
 from ..values import Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within
-from .continuousstep import _eq16, _gather_runs, _move, _move_weigh, _runs, _spread_near
+from .continuousstep import _eq16, _gather_runs, _move, _move_weigh, _runs, _spread_near, _step_runs
 from .hybrid import MOTIONS
 from .resampling import SCHEMES, multinomial
 
@@ -170,6 +170,7 @@ class ContinuousFilter:
         self.log_weights = np.zeros(0)  # eq. 16 log-likelihoods of the last step (before resampling)
         self.weights = np.zeros(0)  # their normalised weights, the eq. 17 resampling distribution
         self._scratch = None  # _predict_weigh's buffers, made with the particles
+        self._runs_scratch = None  # _step_runs's
         self.events: list = []  # (kind, detail) of the last step (this filter reports none)
         self.n_recoveries = 0  # steps whose weights collapsed and were replaced by uniform weights
         self.last_estimate: Estimate | None = None
@@ -225,6 +226,10 @@ class ContinuousFilter:
         m = self.n_particles
         # _predict_weigh's buffers: the normals, and the nearest element, its t and the cell of each particle
         self._scratch = (np.empty(2 * m), np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=np.int64))
+        # _step_runs's: the moved headings, the squared distances, the uniforms, their buckets and sorted, the
+        # runs (first copy, count, position)
+        self._runs_scratch = (np.empty(m), np.empty(m), np.empty(m), np.empty(m + 1, dtype=np.int64), np.empty(m),
+                              np.empty(m, dtype=np.int64), np.empty(m), np.empty((m, 2)))
         self.b = np.zeros(m)  # the robot's drift starts at v_0 = 0 (eq. 4)
         self.log_weights = np.zeros(m)
         self.weights = np.full(m, 1.0 / m)
@@ -279,28 +284,38 @@ class ContinuousFilter:
 
     def _predict_weigh(self, m: Measurement) -> float:
         """predict() then _weigh() in one kernel call, without drift (whose uniforms numpy draws between)."""
+        z_node, grid, sigma, move = self._move_args(m)
+        if grid is None or self._scratch is None:  # no such element (_weigh says so), or not yet initialised
+            self.predict(m.dx, m.bend, m.turn)
+            return self._weigh(z_node)
         n = self.n_particles
+        normals, elem, t, cell = self._scratch
+        theta, d2, logw, w = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        top, total, n_off = _move_weigh(self._gen.of(self.rng), normals, *move, self.xy, self.theta, theta,
+                                        *grid.tables, elem, t, d2, cell, sigma, logw, w)
+        self.theta = theta
+        if n_off:
+            return self._off_grid(z_node, d2, sigma, logw, w)
+        return self._normalise(z_node, logw, w, top, total)
+
+    def _move_args(self, m: Measurement):
+        """(z_node, the distance grid of the measured element or None, its sigma, the move's scalars for the
+        kernels: the std of psi, dx, cos(bend / 2), bend / 2, bend + turn, the std of omega)."""
         bend = 0.0 if m.bend is None else float(m.bend)
         turn = 0.0 if m.turn is None else float(m.turn)
         dx = float(m.dx)
         z_node = bool(m.z_node)
         sd_omega = noise.heading_std(self.sigma_omega, self.sigma_omega_min, (bend, turn), self.std_reading)
         grid, sigma = (self._dist.nodes, self.sigma_n) if z_node else (self._dist.links, self.sigma_l)
-        if grid is None or self._scratch is None:  # no such element (_weigh says so), or not yet initialised
-            self.predict(m.dx, m.bend, m.turn)
-            return self._weigh(z_node)
-        normals, elem, t, cell = self._scratch
-        theta, d2, logw, w = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
         scale = noise.std(self.sigma_psi, abs(dx), self.std_reading)
-        top, total, n_off = _move_weigh(self._gen.of(self.rng), normals, scale, dx, float(np.cos(0.5 * bend)),
-                                        0.5 * bend, bend + turn, float(sd_omega), self.xy, self.theta, theta,
-                                        *grid.tables, elem, t, d2, cell, sigma, logw, w)
-        self.theta = theta
-        if n_off:  # points off the grid: their exact distances from the KD-tree, then eq. 16 again
-            off = d2 < 0
-            d2[off] = (self._dist._far_node_sq if z_node else self._dist._far_link_sq)(self.xy[off])
-            top, total = _eq16(d2, sigma, logw, w)
-        return self._normalise(z_node, logw, w, top, total)
+        return z_node, grid, sigma, (scale, dx, float(np.cos(0.5 * bend)), 0.5 * bend, bend + turn, float(sd_omega))
+
+    def _off_grid(self, z_node: bool, d2, sigma, logw, w) -> float:
+        """The predicted particles' weights where some are off the distance grid (``d2`` -1): their exact
+        distances from the KD-tree, then eq. 16 again."""
+        off = d2 < 0
+        d2[off] = (self._dist._far_node_sq if z_node else self._dist._far_link_sq)(self.xy[off])
+        return self._normalise(z_node, logw, w, *_eq16(d2, sigma, logw, w))
 
     def _normalise(self, z_node: bool, logw, w, top, total) -> float:
         self.log_weights = logw
@@ -310,11 +325,15 @@ class ContinuousFilter:
         else:
             w /= total
         self.weights = w
+        return self._likelihood(z_node, top, total)
+
+    def _likelihood(self, z_node: bool, top, total) -> float:
+        """log p(z_t | z_1..t-1) of eq. 16's weights ``exp(logw - top)`` with sum ``total``."""
         if not math.isfinite(top):
             return -math.inf
         sigma = self.sigma_n if z_node else self.sigma_l
         norm = -math.log(sigma * math.sqrt(2.0 * math.pi)) if sigma > 0 else 0.0
-        return top + math.log(total / len(logw)) + norm
+        return top + math.log(total / self.n_particles) + norm
 
     def resample(self) -> np.ndarray:
         """Eq. 17: draw M ancestors from the weights and copy them; returns the ancestor indices."""
@@ -327,7 +346,15 @@ class ContinuousFilter:
 
     def step(self, m: Measurement) -> Estimate:
         """One time step: prediction, weighting, resampling, estimation (section III, 1-4)."""
-        if self.drift:
+        if not self.drift and self._resample is multinomial:
+            runs = self._step_runs(m)
+            if isinstance(runs, tuple):
+                log_likelihood, a, distinct, first, counts = runs
+                self.last_parents = a
+                self.last_estimate = self._estimate_from(first, counts, log_likelihood, distinct)
+                return self.last_estimate
+            log_likelihood = runs  # predicted and weighed; the resampling below
+        elif self.drift:
             self.predict(m.dx, m.bend, m.turn)
             log_likelihood = self._weigh(bool(m.z_node))
         else:
@@ -341,6 +368,31 @@ class ContinuousFilter:
         self.last_parents = a
         self.last_estimate = self._estimate(a, log_likelihood)
         return self.last_estimate
+
+    def _step_runs(self, m: Measurement):
+        """Prediction, weighting and multinomial resampling in one kernel call (:func:`_step_runs`) ->
+        (log-likelihood, ancestors, the distinct particles' positions, their first copies and counts); or,
+        where some particles are off the distance grid (their distances from the KD-tree) or there is no
+        grid, the log-likelihood of the particles predicted and weighed, not yet resampled."""
+        z_node, grid, sigma, move = self._move_args(m)
+        if grid is None or self._scratch is None:
+            return self._predict_weigh(m)
+        n = self.n_particles
+        normals, elem, t, cell = self._scratch
+        theta, d2, u, count, su, first, counts, distinct = self._runs_scratch
+        logw, w, a = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
+        xy, theta_next = np.empty((n, 2)), np.empty(n)
+        top, total, n_off, k = _step_runs(self._gen.of(self.rng), normals, *move, self.xy, self.theta, theta,
+                                          *grid.tables, elem, t, d2, cell, sigma, logw, w, LOG_TINY, u, count, su, a,
+                                          xy, theta_next, first, counts, distinct)
+        if n_off:
+            self.theta = theta.copy()  # theta is scratch
+            return self._off_grid(z_node, d2, sigma, logw, w)
+        self.log_weights, self.weights = logw, w
+        if not top >= LOG_TINY:
+            self.n_recoveries += 1
+        self.xy, self.theta = xy, theta_next
+        return self._likelihood(z_node, top, total), a, distinct[:k], first[:k], counts[:k]
 
     def _resample_runs(self):
         """resample() with multinomial's sorted uniforms, and the runs of copies _estimate takes, in one
@@ -375,11 +427,10 @@ class ContinuousFilter:
 
     def _estimate_from(self, first: np.ndarray, counts: np.ndarray, log_likelihood: float | None = None,
                        distinct=None) -> Estimate:
-        if len(first) > 1:
-            k = first[self._median(np.take(self.xy, first, axis=0) if distinct is None else distinct, counts)]
-        else:
-            k = first[0]
-        spread, near = _spread_near(self.xy, int(k), self.radius)
+        pts = np.take(self.xy, first, axis=0) if distinct is None else distinct
+        i = self._median(pts, counts) if len(first) > 1 else 0
+        spread, near = _spread_near(pts, counts, i, self.radius)
+        k = first[i]
         return self._pose_estimate(self.xy[k, 0], self.xy[k, 1], self.theta[k], spread, near / len(self.xy),
                                    log_likelihood)
 

@@ -1,6 +1,7 @@
 """The continuous filter's step as compiled loops (:mod:`pipeloc_cli.jit`): eq. 14's move with the bend
 mid-step, eq. 7's distances and eq. 16's weights in one call, eq. 17's walk with the gather of the
-survivors and their runs of copies, and the estimate's spread.
+survivors and their runs of copies, all of it in one call without drift (:func:`_step_runs`), and the
+estimate's spread.
 
 :mod:`.continuous` calls these; its module docstring says what each equation is. The distances are the
 candidate grid's own kernel (:func:`pipeloc_cli.network.candidates._nearest`), the walk resampling's
@@ -13,8 +14,8 @@ import math
 
 import numpy as np
 
-from ..draws import fill_normal
-from ..jit import jit, pairwise_sum, select
+from ..draws import fill_normal, fill_uniform
+from ..jit import _weighted_select, jit, pairwise_sum
 from ..network.candidates import _nearest
 from ..network.model import TWO_PI
 from .resampling import _walk
@@ -115,24 +116,81 @@ def _runs(a, first, counts):
 
 
 @jit
-def _spread_near(xy, k, radius):
-    """The median distance of the particles to particle ``k`` (numpy.median: the mean of the middle two of
-    an even count), and how many are within ``radius`` of it. ``sqrt(dx^2 + dy^2)``: a quarter of the cost
-    of libm's hypot, which it matches within an ulp."""
-    m = len(xy)
-    dist = np.empty(m)
-    near = 0
-    x, y = xy[k, 0], xy[k, 1]
-    for i in range(m):
-        dx, dy = xy[i, 0] - x, xy[i, 1] - y
+def _sort_unit(u, count, out):
+    """``out[:] = numpy.sort(u)`` for values in [0, 1) (uniforms): a bucket per value by ``floor(u n)``, in
+    order, then an insertion sort, which has only each bucket's few values to order. Sorted values are the
+    same whatever the algorithm. ``count``: n + 1 integers of scratch."""
+    n = len(u)
+    count[:] = 0
+    for i in range(n):
+        count[min(np.int64(u[i] * n), n - 1) + 1] += 1
+    for b in range(n):
+        count[b + 1] += count[b]
+    for i in range(n):
+        b = min(np.int64(u[i] * n), n - 1)  # monotone in u: a lower bucket holds only lower values
+        out[count[b]] = u[i]
+        count[b] += 1
+    for i in range(1, n):
+        v = out[i]
+        j = i - 1
+        while j >= 0 and out[j] > v:
+            out[j + 1] = out[j]
+            j -= 1
+        out[j + 1] = v
+
+
+@jit
+def _step_runs(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
+               frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w, log_tiny, u, count,
+               su, a, xy_out, theta_next, first, counts, distinct):
+    """A step without drift in one call: :func:`_move_weigh`; the weights normalised (uniform where none is
+    above ``log_tiny``: the collapse); multinomial resampling's sorted uniforms (``rng.random(n)``, sorted);
+    :func:`_gather_runs` into ``xy_out``, ``theta_next``. Returns (top, sum, 0, the number of runs), or
+    (0, 0, the number of particles off the grid, 0) right after the move and distances, as _move_weigh."""
+    top, total, n_off = _move_weigh(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy,
+                                    theta, theta_out, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2,
+                                    cell, sigma, logw, w)
+    if n_off:
+        return top, total, n_off, 0
+    n = len(w)
+    if not top >= log_tiny:  # also NaN and -inf: ContinuousFilter._normalise
+        for i in range(n):
+            w[i] = 1.0 / n
+    else:
+        for i in range(n):
+            w[i] = w[i] / total
+    fill_uniform(gen, u)
+    _sort_unit(u, count, su)
+    none = xy_out[:0, 0]  # no drift to gather
+    k = _gather_runs(su, w, xy, theta_out, none, a, xy_out, theta_next, none, first, counts, distinct)
+    return top, total, 0, k
+
+
+@jit
+def _spread_near(pts, counts, k, radius):
+    """The median distance of the particles to distinct particle ``k`` (numpy.median of all of them: the mean
+    of the middle two of an even count), and how many are within ``radius`` of it: the distinct particles
+    ``pts`` with their copy ``counts``, which sum exactly, so the ranks are a selection's. ``sqrt(dx^2 + dy^2)``:
+    a quarter of the cost of libm's hypot, which it matches within an ulp."""
+    n = len(pts)
+    dist = np.empty(n)
+    near = 0.0
+    m = 0.0
+    x, y = pts[k, 0], pts[k, 1]
+    for i in range(n):
+        dx, dy = pts[i, 0] - x, pts[i, 1] - y
         dist[i] = math.sqrt(dx * dx + dy * dy)
-    for i in range(m):
-        near += dist[i] <= radius
-    half = m // 2
-    mid = select(dist, half)  # then no distance before half is larger: the one below is their largest
-    if m % 2:
+        if dist[i] <= radius:
+            near += counts[i]
+        m += counts[i]
+    half = np.floor(0.5 * m)
+    mid = _weighted_select(dist, counts, half + 1.0)  # the value of rank half, from 0
+    if m - 2.0 * half:
         return mid, near
-    below = dist[0]
-    for i in range(1, half):
-        below = max(below, dist[i])
-    return 0.5 * (below + mid), near
+    # The value of rank half - 1: mid again if fewer than half lie below it, else the largest below it.
+    below, n_below = -np.inf, 0.0
+    for i in range(n):
+        if dist[i] < mid:
+            n_below += counts[i]
+            below = max(below, dist[i])
+    return 0.5 * ((mid if n_below < half else below) + mid), near
