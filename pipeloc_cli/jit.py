@@ -285,7 +285,10 @@ def _weighted_select(v, w, half):
         else:
             half -= w_lt + w_eq
             lo = gt
-    return a.max()  # not reached: the weights' total reaches its half
+    top = -np.inf  # not reached (the weights' total reaches its half): the largest value
+    for i in range(len(a)):
+        top = max(top, a[i])
+    return top
 
 
 @jit

@@ -125,12 +125,9 @@ def test_spread_and_confidence_are_the_median_distance_and_the_share_within_the_
     for m in (1, 2, 5, 400, 1001):
         xy = rng.normal(0, 20, (m, 2)) + 2000.0
         xy[rng.integers(0, m, m // 3)] = xy[0]  # copies: equal distances
-        xy[rng.integers(0, m, m // 4)] = xy[-1]
-        pts, inverse, counts = np.unique(xy, axis=0, return_inverse=True, return_counts=True)
         for k in (0, m - 1):
             dist = np.hypot(*(xy - xy[k]).T)
-            # the particles as the step has them: each distinct one once, with its copies' count
-            spread, near = _spread_near(pts, counts.astype(np.float64), int(inverse.reshape(-1)[k]), 25.0)
+            spread, near = _spread_near(xy, k, 25.0)
             assert spread == pytest.approx(float(np.median(dist)), rel=1e-15, abs=1e-12)
             assert near == int(np.sum(dist <= 25.0))
 

@@ -427,10 +427,11 @@ class ContinuousFilter:
 
     def _estimate_from(self, first: np.ndarray, counts: np.ndarray, log_likelihood: float | None = None,
                        distinct=None) -> Estimate:
-        pts = np.take(self.xy, first, axis=0) if distinct is None else distinct
-        i = self._median(pts, counts) if len(first) > 1 else 0
-        spread, near = _spread_near(pts, counts, i, self.radius)
-        k = first[i]
+        if len(first) > 1:
+            k = first[self._median(np.take(self.xy, first, axis=0) if distinct is None else distinct, counts)]
+        else:
+            k = first[0]
+        spread, near = _spread_near(self.xy, int(k), self.radius)
         return self._pose_estimate(self.xy[k, 0], self.xy[k, 1], self.theta[k], spread, near / len(self.xy),
                                    log_likelihood)
 

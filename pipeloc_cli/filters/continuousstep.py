@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from ..draws import fill_normal, fill_uniform
-from ..jit import _weighted_select, jit, pairwise_sum
+from ..jit import jit, pairwise_sum, select
 from ..network.candidates import _nearest
 from ..network.model import TWO_PI
 from .resampling import _walk
@@ -167,30 +167,24 @@ def _step_runs(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change
 
 
 @jit
-def _spread_near(pts, counts, k, radius):
-    """The median distance of the particles to distinct particle ``k`` (numpy.median of all of them: the mean
-    of the middle two of an even count), and how many are within ``radius`` of it: the distinct particles
-    ``pts`` with their copy ``counts``, which sum exactly, so the ranks are a selection's. ``sqrt(dx^2 + dy^2)``:
-    a quarter of the cost of libm's hypot, which it matches within an ulp."""
-    n = len(pts)
-    dist = np.empty(n)
-    near = 0.0
-    m = 0.0
-    x, y = pts[k, 0], pts[k, 1]
-    for i in range(n):
-        dx, dy = pts[i, 0] - x, pts[i, 1] - y
+def _spread_near(xy, k, radius):
+    """The median distance of the particles to particle ``k`` (numpy.median: the mean of the middle two of
+    an even count), and how many are within ``radius`` of it. ``sqrt(dx^2 + dy^2)``: a quarter of the cost
+    of libm's hypot, which it matches within an ulp."""
+    m = len(xy)
+    dist = np.empty(m)
+    near = 0
+    x, y = xy[k, 0], xy[k, 1]
+    for i in range(m):
+        dx, dy = xy[i, 0] - x, xy[i, 1] - y
         dist[i] = math.sqrt(dx * dx + dy * dy)
-        if dist[i] <= radius:
-            near += counts[i]
-        m += counts[i]
-    half = np.floor(0.5 * m)
-    mid = _weighted_select(dist, counts, half + 1.0)  # the value of rank half, from 0
-    if m - 2.0 * half:
+    for i in range(m):
+        near += dist[i] <= radius
+    half = m // 2
+    mid = select(dist, half)  # then no distance before half is larger: the one below is their largest
+    if m % 2:
         return mid, near
-    # The value of rank half - 1: mid again if fewer than half lie below it, else the largest below it.
-    below, n_below = -np.inf, 0.0
-    for i in range(n):
-        if dist[i] < mid:
-            n_below += counts[i]
-            below = max(below, dist[i])
-    return 0.5 * ((mid if n_below < half else below) + mid), near
+    below = dist[0]
+    for i in range(1, half):
+        below = max(below, dist[i])
+    return 0.5 * (below + mid), near
