@@ -347,7 +347,7 @@ class ContinuousFilter:
     def step(self, m: Measurement) -> Estimate:
         """One time step: prediction, weighting, resampling, estimation (section III, 1-4)."""
         if not self.drift and self._resample is multinomial:
-            runs = self._step_runs(m)
+            runs = self._one_call(m)
             if isinstance(runs, tuple):
                 log_likelihood, a, distinct, first, counts = runs
                 self.last_parents = a
@@ -369,7 +369,7 @@ class ContinuousFilter:
         self.last_estimate = self._estimate(a, log_likelihood)
         return self.last_estimate
 
-    def _step_runs(self, m: Measurement):
+    def _one_call(self, m: Measurement):
         """Prediction, weighting and multinomial resampling in one kernel call (:func:`_step_runs`) ->
         (log-likelihood, ancestors, the distinct particles' positions, their first copies and counts); or,
         where some particles are off the distance grid (their distances from the KD-tree) or there is no
