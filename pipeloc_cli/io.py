@@ -215,31 +215,21 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_after_fork)
 
 
-def remove_own_parts() -> list[str]:
-    """Remove this process's open atomic_output temporary files -> their paths: for a worker that leaves
-    without unwinding (its main thread stuck past the grace period, or cut short where a termination
-    could not unwind). A forked child's copy of its parent's entries is not its own, and left alone."""
-    with _PARTS_LOCK:
-        return _remove_own()
-
-
 def close_own_parts() -> list[str]:
-    """remove_own_parts, and no atomic_output of this process may create a file after it: for a process
-    about to leave by os._exit while its main thread may still be running (a termination it swallowed,
-    raised inside a finalizer, lets it go on to the next job)."""
+    """Remove this process's open atomic_output temporary files -> their paths, and let no atomic_output of
+    this process create a file after: for a worker about to leave by os._exit without unwinding (its main
+    thread stuck past the grace period, or cut short where a termination could not unwind, or going on
+    after a termination it swallowed, raised inside a finalizer). A forked child's copy of its parent's
+    entries is not its own, and left alone."""
+    me, removed = os.getpid(), []
     with _PARTS_LOCK:
         _CLOSED[0] = True
-        return _remove_own()
-
-
-def _remove_own() -> list[str]:
-    me, removed = os.getpid(), []
-    for tmp, pid in list(_OWN_PARTS.items()):
-        if pid == me:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-                removed.append(tmp)
-            _OWN_PARTS.pop(tmp, None)
+        for tmp, pid in list(_OWN_PARTS.items()):
+            if pid == me:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
+                    removed.append(tmp)
+                _OWN_PARTS.pop(tmp, None)
     return removed
 
 

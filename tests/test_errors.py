@@ -222,22 +222,21 @@ def test_an_atomic_output_names_its_writer(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["a.bin"]
 
 
-def test_a_worker_that_cannot_unwind_removes_its_open_temporary_file_and_no_other(tmp_path):
-    """A worker that leaves without unwinding (stuck past its grace period) removes its open temporary files
-    first (remove_own_parts), and a forked child's record of its parent's is not its own."""
-    from pipeloc_cli.errors import OutputError
-    from pipeloc_cli.io import remove_own_parts
+def test_a_leaving_worker_removes_no_temporary_file_of_its_parent(tmp_path):
+    """A forked child's record of its parent's open temporary file is not its own: close_own_parts in the child
+    leaves it, and the parent's output is put in place whole."""
+    from pipeloc_cli.io import close_own_parts
 
-    with pytest.raises(OutputError):  # its temporary file gone, the output cannot be put in place
-        with atomic_output(tmp_path / "a.bin") as f:
-            f.write(b"half")
-            (part,) = tmp_path.glob(".a.bin.*.part")
-            child = os.fork()
-            if child == 0:  # pragma: no cover - the child's exit status says it
-                os._exit(0 if remove_own_parts() == [] and part.exists() else 1)
-            assert os.waitstatus_to_exitcode(os.waitpid(child, 0)[1]) == 0
-            assert remove_own_parts() == [str(part)] and not part.exists()
-    assert list(tmp_path.iterdir()) == []
+    with atomic_output(tmp_path / "a.bin") as f:
+        f.write(b"half")
+        (part,) = tmp_path.glob(".a.bin.*.part")
+        child = os.fork()
+        if child == 0:  # pragma: no cover - the child's exit status says it
+            os._exit(0 if close_own_parts() == [] and part.exists() else 1)
+        assert os.waitstatus_to_exitcode(os.waitpid(child, 0)[1]) == 0
+        f.write(b" and the rest")
+    assert [p.name for p in tmp_path.iterdir()] == ["a.bin"]
+    assert (tmp_path / "a.bin").read_bytes() == b"half and the rest"
 
 
 def test_a_leaving_worker_removes_its_temporary_files_and_can_make_no_more(tmp_path):
