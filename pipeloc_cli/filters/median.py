@@ -30,7 +30,7 @@ def _direction_bounds(k: int) -> tuple[np.ndarray, float]:
 
 
 _DIRS: dict[int, tuple[np.ndarray, float]] = {}
-BRUTE_BELOW = 128  # up to this many points every total is computed: fewer operations than the bounds' sorts
+BRUTE_BELOW = 40  # up to this many points every total is computed: sooner than the bounds (docs/benchmarks.md)
 _TIE = 1e-12  # relative: totals this close are equal, and the smallest index wins
 _PER_BIN = 4  # points per bin of a projection, on average
 _CROWD = 32 * _PER_BIN  # more points than this in one bin, and the bound sorts the projections instead
