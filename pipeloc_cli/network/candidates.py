@@ -269,22 +269,31 @@ def _nearest(xy, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, ce
         # truncation = floor inside the grid
         c = cellmap[np.int64(gy) * nx + np.int64(gx)] if 0.0 <= gx < nx and 0.0 <= gy < ny else -1
         cell[i] = c
-        best, best_t, best_j = -1.0, 0.0, -1
+        j0, j1 = 0, 0
         if c >= 0:
-            for j in range(ptr[c], ptr[c + 1]):
+            j0, j1 = ptr[c], ptr[c + 1]
+        if j0 < j1:
+            # The first candidate outside the loop: most cells have one, and a loop that usually stops
+            # after one pass mispredicts its end less than one whose passes vary from one to three.
+            r = j0 if direct else cand[j0]
+            apx, apy = x - seg[r, 0], y - seg[r, 1]
+            tj = apx * seg[r, 4] + apy * seg[r, 5]
+            tj = min(max(tj, 0.0), 1.0)
+            ex, ey = apx - tj * seg[r, 2], apy - tj * seg[r, 3]
+            best, best_t, best_j = ex * ex + ey * ey, tj, j0
+            for j in range(j0 + 1, j1):
                 r = j if direct else cand[j]
                 apx, apy = x - seg[r, 0], y - seg[r, 1]
                 tj = apx * seg[r, 4] + apy * seg[r, 5]
                 tj = min(max(tj, 0.0), 1.0)
                 ex, ey = apx - tj * seg[r, 2], apy - tj * seg[r, 3]
                 dj = ex * ex + ey * ey
-                if dj < best or dj != dj or best_j < 0:  # a NaN wins, as in numpy.minimum
+                if dj < best or dj != dj:  # a NaN wins, as in numpy.minimum
                     best, best_t, best_j = dj, tj, j
-        if best_j < 0:  # off the grid, in a far cell, or a cell without candidates
+            elem[i], t[i], d2[i] = cand[best_j], best_t, best
+        else:  # off the grid, in a far cell, or a cell without candidates
             elem[i], t[i], d2[i] = -1, 0.0, -1.0
             n_off += 1
-        else:
-            elem[i], t[i], d2[i] = cand[best_j], best_t, best
     return n_off
 
 
@@ -304,6 +313,7 @@ class MapDistance:
         self.nodes = CandidateGrid(hmap.node_xy, hmap.node_xy, cell=cell_nodes) if hmap.n_nodes else None
         self.links = CandidateGrid(xy[seg_end - 1], xy[seg_end], cell=cell_links) if len(seg_end) else None
         self._node_index = None
+        self._link_table = None
 
     # Points off the grids: exact KD-tree indexes (rare, so built on first use).
     def _far_node_sq(self, xy):
@@ -348,14 +358,20 @@ class MapDistance:
             link, xa, dist, seg = self.locate(np.array([[x, y]]))
             return int(link[0]), float(xa[0]), float(dist[0]), int(seg[0])
         e, t, dist = hit
-        h = self.hmap
-        seg = int(self.seg_end[e])
-        link = int(h.seg_link[seg])
-        s0 = float(h.geom_s[seg - 1])
-        s = s0 + t * (float(h.geom_s[seg]) - s0)
-        poly = float(h.poly_length[link])
-        xa = s * float(h.link_length[link]) / poly if poly > 0 else 0.0
-        return link, xa, dist, seg
+        link, xa, _ = _on_link(self.link_table, e, t)
+        return int(link), xa, dist, int(self.seg_end[e])
+
+    @property
+    def link_table(self) -> np.ndarray:
+        """Each link element's row for :func:`_on_link` (a kernel's locate of a point the link grid found): its
+        link, the arc length s at its segment's start and end, the link's length, its polyline's length, and
+        the segment's heading."""
+        if self._link_table is None:
+            h, seg = self.hmap, self.seg_end
+            link = h.seg_link[seg]
+            self._link_table = np.column_stack([link, h.geom_s[seg - 1], h.geom_s[seg], h.link_length[link],
+                                                h.poly_length[link], h.seg_heading[seg]]).astype(np.float64)
+        return self._link_table
 
     def locate(self, xy):
         """Nearest point of the network (link, x along it, distance), as HybridMap.locate, exact.
@@ -374,6 +390,17 @@ class MapDistance:
             seg, dist = self.seg_end[e], np.sqrt(d2)
         link, x = h.segment_position(seg, t)
         return link, x, dist, seg
+
+
+@jit
+def _on_link(table, e, t):
+    """(link, x along it, the heading there) of the point at ``t`` along link element ``e`` of a
+    :attr:`MapDistance.link_table`: the arc length at t, scaled from the polyline's length to the link's."""
+    s0 = table[e, 1]
+    s = s0 + t * (table[e, 2] - s0)
+    poly = table[e, 4]
+    x = s * table[e, 3] / poly if poly > 0 else 0.0
+    return np.int64(table[e, 0]), x, table[e, 5]
 
 
 _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
