@@ -321,3 +321,60 @@ def select(a, k):
         else:
             break
     return a[k]
+
+
+_SELECT_BUCKETS = 2048  # select_pair's buckets at most: their counts stay in cache
+
+
+@jit
+def select_pair(a, k, top):
+    """(the (k-1)-th, the k-th smallest of ``a``), both the k-th for k = 0, for values in [0, ``top``] with
+    ``top`` their largest; ``a`` is left as it is.
+
+    Quickselect's branches follow the data, and mispredicted they cost more than its comparisons. Here the
+    values are counted in B buckets (B = n, at most 2048) by ``floor(a_i B / top)``, which is monotone, so the
+    buckets hold the values in order; then quickselect (:func:`select`) orders only the values of the buckets
+    the two ranks fall in, a few where the values spread. Where they crowd (a far outlier), that is most of
+    them: no slower than quickselect. Selection returns values of ``a``, so the pair is the same whatever the
+    method. A NaN or an infinite ``top``: quickselect on all of them.
+    """
+    n = len(a)
+    if not top < np.inf:  # NaN or inf
+        b = a.copy()
+        hi = select(b, k)
+        lo = hi
+        if k > 0:
+            lo = b[0]
+            for i in range(1, k):
+                lo = max(lo, b[i])
+        return lo, hi
+    nb = min(n, _SELECT_BUCKETS)
+    scale = nb / top if top > 0.0 else 0.0
+    count = np.zeros(nb, dtype=np.int64)
+    for i in range(n):
+        count[min(max(np.int64(a[i] * scale), 0), nb - 1)] += 1
+    lo_rank = k - 1 if k > 0 else 0
+    run, b = 0, 0
+    while run + count[b] <= lo_rank:
+        run += count[b]
+        b += 1
+    b_lo, start = b, run  # the rank of the first value of bucket b_lo
+    while run + count[b] <= k:
+        run += count[b]
+        b += 1
+    b_hi = b
+    c = np.empty(n)
+    m = 0
+    for i in range(n):  # no branch: each value written, kept if its bucket is one of them
+        b = min(max(np.int64(a[i] * scale), 0), nb - 1)
+        c[m] = a[i]
+        m += b_lo <= b and b <= b_hi
+    c = c[:m]
+    r = k - start
+    hi = select(c, r)
+    lo = hi
+    if r > 0:
+        lo = c[0]
+        for i in range(1, r):
+            lo = max(lo, c[i])
+    return lo, hi

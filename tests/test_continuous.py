@@ -13,7 +13,8 @@ from scipy import stats
 
 from pipeloc_cli.filters.base import Measurement
 from pipeloc_cli.filters.continuous import ContinuousFilter
-from pipeloc_cli.filters.median import _direction_bounds, _median_particle, median_particle, total_distance
+from pipeloc_cli.filters.median import (BRUTE_BELOW, _KS, _direction_bounds, _median_particle, direction_table,
+                                        median_in_kernel, median_particle, total_distance)
 from pipeloc_cli.network.model import HybridMap, HybridPose, wrap_angle
 
 from conftest import params
@@ -193,6 +194,36 @@ def test_median_particle_is_the_brute_force_argmin(case):
     i = median_particle(xy, counts, n_directions=k, brute_below=0)  # the bounds at every size
     assert total[i] <= total.min() * (1 + 1e-12) + 1e-9
     assert median_particle(xy, counts, n_directions=k, brute_below=len(xy)) == i  # every total: the same point
+
+
+@settings(max_examples=80, deadline=None, derandomize=True)
+@given(point_sets())
+def test_the_step_kernels_median_particle_is_the_brute_force_argmin(case):
+    """median_in_kernel, the step kernel's own median particle, with K chosen from the table of every K by the
+    number of points: the point of least total with D22's ties (every total computed), or -1 where the bins
+    crowd, and then only."""
+    from pipeloc_cli.filters.median import _bound_binned
+
+    xy, counts, _ = case
+    w = np.ones(len(xy)) if counts is None else counts.astype(float)
+    dirs, c_max = direction_table()
+    i = median_in_kernel(np.ascontiguousarray(xy), w, dirs, c_max, BRUTE_BELOW)
+    if i < 0:
+        assert len(xy) > BRUTE_BELOW
+        assert all(_bound_binned(xy, w, *_direction_bounds(k))[0] == -1 for k in _KS)
+        return
+    assert i == median_particle(xy, counts, brute_below=len(xy))
+
+
+def test_the_direction_table_holds_each_k_in_turn():
+    dirs, c_max = direction_table()
+    assert len(dirs) == sum(_KS) and len(c_max) == len(_KS)
+    lo = 0
+    for q, k in enumerate(_KS):
+        u, c = _direction_bounds(k)
+        np.testing.assert_array_equal(dirs[lo : lo + k], u)
+        assert c_max[q] == c
+        lo += k
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
@@ -411,30 +442,38 @@ def test_drift_motion_follows_eq4_and_survives_resampling():
     assert all(pairs[x] == b for x, b in zip(np.round(f.xy[:, 0], 9), np.round(f.b, 12)))
 
 
-@pytest.mark.parametrize("far", [False, True])
+@pytest.mark.parametrize("layout", ["spread", "far", "crowd"])
 @pytest.mark.parametrize("z_node", [False, True])
 @pytest.mark.parametrize("motion", ["gaussian", "drift"])
-def test_a_step_is_predict_weigh_resample_and_estimate(z_node, motion, far):
-    """step() moves, weighs, resamples, gathers and finds the runs of copies in one kernel call (without
-    drift): the same particles, log-weights, draws, ancestors and estimate as predict(), weigh(), resample()
-    and the estimate of the ancestors on the same generator, also with particles beyond the distance grid
-    (their distances from the exact index, then the resampling in a call of its own)."""
+def test_a_step_is_predict_weigh_resample_and_estimate(z_node, motion, layout):
+    """step() moves, weighs, resamples, gathers, finds the runs of copies and makes the estimate in one kernel
+    call (without drift): the same particles, log-weights, draws, ancestors and estimate as predict(), weigh(),
+    resample() and the estimate of the ancestors on the same generator. Also with particles beyond the
+    distance grid (their distances from the exact index, then the resampling in a call of its own), and with
+    a blob and a few particles far along the map, which crowd the median's bins (its sorted bounds then)."""
     hmap, _ = corner_and_curve_map()
     rng = np.random.default_rng(11)
-    m = 300
+    m = 2000 if layout == "crowd" else 300
     xyt = np.column_stack([rng.uniform(-5, 30, m), rng.uniform(-5, 25, m), rng.uniform(-np.pi, np.pi, m)])
-    if far:
+    if layout == "far":
         xyt[:40, :2] += 5e4  # far off the map: off the grid
+    elif layout == "crowd":
+        xyt[20:] = [2.0, 0.0, 0.0] + rng.normal(0, 0.01, (m - 20, 3))  # a blob on A -> B, heading east
+        xyt[:20, :2] = [20.0, 10.0]  # and a few at C
     p = cparams(dict(sigma_psi=0.1, sigma_omega=0.05, sigma_omega_min=0.02, sigma_l=2.0, sigma_n=3.0, motion=motion,
                      u_psi=0.5, k_psi=0.5), m)
     a, b = (ContinuousFilter(hmap, p, np.random.default_rng(3)) for _ in range(2))
     for f in (a, b):
         f.init_particles(xyt)
     meas = Measurement(DX, 0.2, 1.0 if z_node else None, z_node)
+    crowded = []
+    a._estimate_from = lambda *args, _f=a._estimate_from: crowded.append(1) or _f(*args)
     estimate = a.step(meas)
     b.predict(meas.dx, meas.bend, meas.turn)
     ll = b._weigh(z_node)
-    if far:
+    if layout == "crowd" and motion == "gaussian":  # the kernel's median declined: the bins crowd
+        assert crowded
+    if layout == "far":
         assert np.isfinite(b.log_weights[:40]).all() and (b.log_weights[:40] < -1e6).all()  # far, but exact
     np.testing.assert_array_equal(a.log_weights, b.log_weights)
     np.testing.assert_array_equal(a.weights, b.weights)

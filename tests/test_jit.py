@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from pipeloc_cli.filters.median import median_particle
 from pipeloc_cli.filters.mode import cell_mode
-from pipeloc_cli.jit import kth_smallest, pairwise_sum, stable_order, weighted_median
+from pipeloc_cli.jit import kth_smallest, pairwise_sum, select_pair, stable_order, weighted_median
 
 
 # numpy 1.x sums beyond 8192 values a buffer at a time (pairwise_sum's docstring); numpy 2 sums them whole
@@ -42,6 +42,36 @@ def test_stable_order_and_kth_smallest_are_numpys(n, seed, span):
         v = np.round(rng.normal(size=n), int(rng.integers(0, 3)))  # rounded: many equal values
         k = int(rng.integers(0, n))
         assert kth_smallest(v, k) == np.partition(v, k)[k]
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.one_of(st.integers(1, 600), st.integers(2040, 2060), st.integers(5000, 9000)), st.integers(0, 2**32 - 1),
+       st.sampled_from(["spread", "ties", "zeros", "outlier", "inf", "nan"]))
+def test_select_pair_is_the_sorted_pair(n, seed, kind):
+    """The (k-1)-th and k-th smallest of non-negative values, by their buckets (fewer buckets than values
+    beyond 2048): those of numpy's sort, with many equal values, all zeros, a far outlier that crowds the
+    rest into the first bucket, and an infinite top; with a NaN, the quickselect's of every value."""
+    rng = np.random.default_rng(seed)
+    if kind == "spread":
+        v = np.abs(rng.normal(0, 10, n))
+    elif kind == "ties":  # copies of the same particle: equal distances
+        v = np.abs(np.round(rng.normal(0, 3, n), 0))
+    elif kind == "zeros":
+        v = np.zeros(n)
+    else:
+        v = np.abs(rng.normal(0, 10, n))
+        v[rng.integers(0, n)] = {"outlier": 1e9, "inf": np.inf, "nan": np.nan}[kind]
+    before = v.copy()
+    k = int(rng.integers(0, n))
+    top = np.nan if kind == "nan" else float(v.max())
+    lo, hi = select_pair(v, k, top)
+    np.testing.assert_array_equal(v, before)  # left as it was
+    if kind == "nan":
+        w = v.copy()
+        assert hi == kth_smallest(w, k) or (np.isnan(hi) and np.isnan(kth_smallest(w, k)))
+        return
+    s = np.sort(v)
+    assert (lo, hi) == (s[max(k - 1, 0)], s[k])
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)

@@ -88,7 +88,7 @@ from ..network.candidates import map_distance
 from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
 from ..values import Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within
-from .continuousstep import _eq16, _gather_runs, _move, _move_weigh, _runs, _spread_near, _step_runs
+from .continuousstep import _eq16, _gather_runs, _move, _move_weigh, _runs, _spread_near, _step_estimate, scratch
 from .hybrid import MOTIONS
 from .resampling import SCHEMES, multinomial
 
@@ -136,7 +136,7 @@ class ContinuousFilter:
     resampling = "multinomial"  # sequential importance resampling, eq. 17
 
     def __init__(self, hmap: HybridMap, params: ContinuousParams, rng: np.random.Generator):
-        from .median import median_particle
+        from .median import BRUTE_BELOW, direction_table, median_particle
 
         p = params
         for k in ("sigma_psi", "sigma_omega", "sigma_omega_min", "sigma_l", "sigma_n"):
@@ -158,13 +158,23 @@ class ContinuousFilter:
         self.sigma_l = float(p.sigma_l)
         self.sigma_n = float(p.sigma_n)
         self.radius = float(p.radius)
+        # eq. 16's constant -log(sigma sqrt(2 pi)) of each measurement, for the step's likelihood
+        self._norm_link, self._norm_node = (-math.log(sg * math.sqrt(2.0 * math.pi)) if sg > 0 else 0.0
+                                            for sg in (self.sigma_l, self.sigma_n))
         self.std_reading = noise.is_std(p.noise_reading)
         self.drift = p.uses_drift()
+        # eq. 14's heading noise and cos(bend / 2) of a step without bend or turn (_move_args)
+        self._straight = (float(noise.heading_std(self.sigma_omega, self.sigma_omega_min, (0.0, 0.0), self.std_reading)),
+                          float(np.cos(0.0)))
         self.u_psi, self.k_psi, self.step_dx = float(p.u_psi), float(p.k_psi), float(p.step_dx)
         self.b = np.zeros(0)  # eq. 4 drift of each particle (under drift motion)
         self._resample = SCHEMES[self.resampling]
         self._dist = map_distance(hmap)
         self._median = median_particle
+        # The kernel's estimate: the median's directions, when it computes every total, the confidence's radius,
+        # the link grid and its table (the estimate's nearest point of the links).
+        self._estimate_args = (*direction_table(), BRUTE_BELOW, self.radius, *self._dist.links.tables,
+                               self._dist.link_table)
         self.xy = np.zeros((0, 2))
         self.theta = np.zeros(0)
         self.log_weights = np.zeros(0)  # eq. 16 log-likelihoods of the last step (before resampling)
@@ -225,11 +235,12 @@ class ContinuousFilter:
     def _reset_weights(self):
         m = self.n_particles
         # _predict_weigh's buffers: the normals, and the nearest element, its t and the cell of each particle
-        self._scratch = (np.empty(2 * m), np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=np.int64))
+        self._buffers = (np.empty(10 * m), np.empty(4 * m + 1, dtype=np.int64))
+        normals, theta, t, d2, u, su, counts, distinct, elem, cell, first, count = scratch(*self._buffers, m)
+        self._scratch = (normals, elem, t, cell)
         # _step_runs's: the moved headings, the squared distances, the uniforms, their buckets and sorted, the
         # runs (first copy, count, position)
-        self._runs_scratch = (np.empty(m), np.empty(m), np.empty(m), np.empty(m + 1, dtype=np.int64), np.empty(m),
-                              np.empty(m, dtype=np.int64), np.empty(m), np.empty((m, 2)))
+        self._runs_scratch = (theta, d2, u, count, su, first, counts, distinct)
         self.b = np.zeros(m)  # the robot's drift starts at v_0 = 0 (eq. 4)
         self.log_weights = np.zeros(m)
         self.weights = np.full(m, 1.0 / m)
@@ -305,10 +316,14 @@ class ContinuousFilter:
         turn = 0.0 if m.turn is None else float(m.turn)
         dx = float(m.dx)
         z_node = bool(m.z_node)
-        sd_omega = noise.heading_std(self.sigma_omega, self.sigma_omega_min, (bend, turn), self.std_reading)
+        if bend == 0.0 and turn == 0.0:  # a straight step, most of them: the values of (0, 0), computed once
+            sd_omega, cos_half_bend = self._straight
+        else:
+            sd_omega = float(noise.heading_std(self.sigma_omega, self.sigma_omega_min, (bend, turn), self.std_reading))
+            cos_half_bend = float(np.cos(0.5 * bend))
         grid, sigma = (self._dist.nodes, self.sigma_n) if z_node else (self._dist.links, self.sigma_l)
         scale = noise.std(self.sigma_psi, abs(dx), self.std_reading)
-        return z_node, grid, sigma, (scale, dx, float(np.cos(0.5 * bend)), 0.5 * bend, bend + turn, float(sd_omega))
+        return z_node, grid, sigma, (scale, dx, cos_half_bend, 0.5 * bend, bend + turn, sd_omega)
 
     def _off_grid(self, z_node: bool, d2, sigma, logw, w) -> float:
         """The predicted particles' weights where some are off the distance grid (``d2`` -1): their exact
@@ -331,9 +346,7 @@ class ContinuousFilter:
         """log p(z_t | z_1..t-1) of eq. 16's weights ``exp(logw - top)`` with sum ``total``."""
         if not math.isfinite(top):
             return -math.inf
-        sigma = self.sigma_n if z_node else self.sigma_l
-        norm = -math.log(sigma * math.sqrt(2.0 * math.pi)) if sigma > 0 else 0.0
-        return top + math.log(total / self.n_particles) + norm
+        return top + math.log(total / self.n_particles) + (self._norm_node if z_node else self._norm_link)
 
     def resample(self) -> np.ndarray:
         """Eq. 17: draw M ancestors from the weights and copy them; returns the ancestor indices."""
@@ -347,13 +360,10 @@ class ContinuousFilter:
     def step(self, m: Measurement) -> Estimate:
         """One time step: prediction, weighting, resampling, estimation (section III, 1-4)."""
         if not self.drift and self._resample is multinomial:
-            runs = self._one_call(m)
-            if isinstance(runs, tuple):
-                log_likelihood, a, distinct, first, counts = runs
-                self.last_parents = a
-                self.last_estimate = self._estimate_from(first, counts, log_likelihood, distinct)
+            log_likelihood = self._one_call(m)
+            if log_likelihood is None:
                 return self.last_estimate
-            log_likelihood = runs  # predicted and weighed; the resampling below
+            # predicted and weighed; the resampling below
         elif self.drift:
             self.predict(m.dx, m.bend, m.turn)
             log_likelihood = self._weigh(bool(m.z_node))
@@ -370,29 +380,39 @@ class ContinuousFilter:
         return self.last_estimate
 
     def _one_call(self, m: Measurement):
-        """Prediction, weighting and multinomial resampling in one kernel call (:func:`_step_runs`) ->
-        (log-likelihood, ancestors, the distinct particles' positions, their first copies and counts); or,
-        where some particles are off the distance grid (their distances from the KD-tree) or there is no
-        grid, the log-likelihood of the particles predicted and weighed, not yet resampled."""
+        """The whole step in one kernel call (:func:`_step_estimate`): prediction, weighting, multinomial
+        resampling and the estimate; returns None. Where some particles are off the distance grid (their
+        distances from the KD-tree) or there is no grid: the log-likelihood of the particles predicted and
+        weighed, not yet resampled."""
         z_node, grid, sigma, move = self._move_args(m)
         if grid is None or self._scratch is None:
             return self._predict_weigh(m)
         n = self.n_particles
-        normals, elem, t, cell = self._scratch
-        theta, d2, u, count, su, first, counts, distinct = self._runs_scratch
         logw, w, a = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
         xy, theta_next = np.empty((n, 2)), np.empty(n)
-        top, total, n_off, k = _step_runs(self._gen.of(self.rng), normals, *move, self.xy, self.theta, theta,
-                                          *grid.tables, elem, t, d2, cell, sigma, logw, w, LOG_TINY, u, count, su, a,
-                                          xy, theta_next, first, counts, distinct)
+        top, total, n_off, k, j, spread, near, link, x, heading = _step_estimate(
+            self._gen.of(self.rng), *self._buffers, *move, self.xy, self.theta, *grid.tables, sigma, logw, w, LOG_TINY,
+            a, xy, theta_next, *self._estimate_args)
         if n_off:
+            theta, d2 = self._runs_scratch[:2]
             self.theta = theta.copy()  # theta is scratch
             return self._off_grid(z_node, d2, sigma, logw, w)
         self.log_weights, self.weights = logw, w
         if not top >= LOG_TINY:
             self.n_recoveries += 1
         self.xy, self.theta = xy, theta_next
-        return self._likelihood(z_node, top, total), a, distinct[:k], first[:k], counts[:k]
+        self.last_parents = a
+        log_likelihood = self._likelihood(z_node, top, total)
+        if j < 0:  # the median's bins crowd: median_particle sorts
+            first, counts, distinct = self._runs_scratch[5:]
+            self.last_estimate = self._estimate_from(first[:k], counts[:k], log_likelihood, distinct[:k])
+        elif link < 0:  # the median particle is off the link grid
+            self.last_estimate = self._pose_estimate(xy[j, 0], xy[j, 1], theta_next[j], spread, near / n,
+                                                     log_likelihood)
+        else:
+            self.last_estimate = self._estimate_at(float(xy[j, 0]), float(xy[j, 1]), float(theta_next[j]), link, x,
+                                                   heading, spread, near / n, log_likelihood)
+        return None
 
     def _resample_runs(self):
         """resample() with multinomial's sorted uniforms, and the runs of copies _estimate takes, in one
@@ -437,10 +457,18 @@ class ContinuousFilter:
 
     def _pose_estimate(self, px, py, theta, spread, confidence, log_likelihood=None) -> Estimate:
         px, py = float(px), float(py)
-        theta = (float(theta) + math.pi) % TWO_PI - math.pi  # wrap_angle's operations, on a float
         link, x, _, seg = self._dist.locate_point(px, py)
+        return self._estimate_at(px, py, float(theta), link, x, float(self.map.seg_heading[seg]), spread, confidence,
+                                 log_likelihood)
+
+    @staticmethod
+    def _estimate_at(px: float, py: float, theta: float, link: int, x: float, heading: float, spread, confidence,
+                     log_likelihood) -> Estimate:
+        """The estimate of the median particle at (px, py, theta), whose nearest point of the map is ``x`` along
+        ``link``, where the link's forward heading is ``heading``."""
+        theta = (theta + math.pi) % TWO_PI - math.pi  # wrap_angle's operations, on a float
         # d: the median particle's heading against the link's forward heading at the nearest point.
-        d = 1 if math.cos(theta - float(self.map.seg_heading[seg])) >= 0.0 else -1
+        d = 1 if math.cos(theta - heading) >= 0.0 else -1
         return Estimate(is_node=False, index=link, x=x, d=d, gx=px, gy=py, theta=theta, spread=spread,
                         confidence=confidence, log_likelihood=None if log_likelihood is None else float(log_likelihood))
 

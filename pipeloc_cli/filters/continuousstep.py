@@ -15,9 +15,10 @@ import math
 import numpy as np
 
 from ..draws import fill_normal, fill_uniform
-from ..jit import jit, pairwise_sum, select
-from ..network.candidates import _nearest
+from ..jit import jit, pairwise_sum, select_pair
+from ..network.candidates import _nearest, _on_link
 from ..network.model import TWO_PI
+from .median import median_in_kernel
 from .resampling import _walk
 
 
@@ -167,24 +168,72 @@ def _step_runs(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change
 
 
 @jit
+def scratch(fs, ints, m):
+    """The step's buffers for ``m`` particles as views of two arrays, so that a kernel call takes two arguments
+    for twelve: of ``fs`` (10 m floats) the normals (2 m), the moved headings, t, the squared distances, the
+    uniforms, the sorted uniforms, the runs' counts and the distinct particles (m, 2); of ``ints`` (4 m + 1)
+    the nearest elements, the cells, the runs' first copies and the sort's buckets (m + 1)."""
+    return (fs[0 : 2 * m], fs[2 * m : 3 * m], fs[3 * m : 4 * m], fs[4 * m : 5 * m], fs[5 * m : 6 * m],
+            fs[6 * m : 7 * m], fs[7 * m : 8 * m], fs[8 * m : 10 * m].reshape((m, 2)), ints[0:m], ints[m : 2 * m],
+            ints[2 * m : 3 * m], ints[3 * m : 4 * m + 1])
+
+
+@jit
+def _step_estimate(gen, fs, ints, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, frame,
+                   nx, ny, cellmap, ptr, cand, direct, seg, sigma, logw, w, log_tiny, a, xy_out, theta_next, dirs,
+                   c_max, brute_below, radius, lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, link_table):
+    """:func:`_step_runs` with the buffers of :func:`scratch`, then section III-4's estimate of the resampled
+    particles: the median particle of the distinct ones with their copy counts
+    (:func:`~pipeloc_cli.filters.median.median_in_kernel`), its spread and the particles near it
+    (:func:`_spread_near`), and its nearest point of the links (the link grid ``lframe ... lseg`` and its
+    ``link_table``, :func:`~pipeloc_cli.network.candidates._on_link`).
+
+    Returns (top, sum, particles off the grid, runs, the median particle's index in ``xy_out``, spread, near,
+    link, x along it, the heading there). The index is -1 where the particles are off the grid (as
+    _step_runs) or the median's bins crowd, and the link -1 where the median particle is off the link grid:
+    the caller finds those."""
+    normals, theta_out, t, d2, u, su, counts, distinct, elem, cell, first, count = scratch(fs, ints, len(theta))
+    top, total, n_off, k = _step_runs(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega,
+                                      xy, theta, theta_out, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t,
+                                      d2, cell, sigma, logw, w, log_tiny, u, count, su, a, xy_out, theta_next, first,
+                                      counts, distinct)
+    if n_off:
+        return top, total, n_off, k, -1, 0.0, 0, -1, 0.0, 0.0
+    i = median_in_kernel(distinct[:k], counts[:k], dirs, c_max, brute_below)
+    if i < 0:
+        return top, total, 0, k, -1, 0.0, 0, -1, 0.0, 0.0
+    j = first[i]
+    spread, near = _spread_near(xy_out, j, radius)
+    if _nearest(xy_out[j : j + 1], lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, elem[:1], t[:1], d2[:1],
+                cell[:1]):
+        return top, total, 0, k, j, spread, near, -1, 0.0, 0.0
+    link, x, heading = _on_link(link_table, elem[0], t[0])
+    return top, total, 0, k, j, spread, near, link, x, heading
+
+
+@jit
 def _spread_near(xy, k, radius):
     """The median distance of the particles to particle ``k`` (numpy.median: the mean of the middle two of
-    an even count), and how many are within ``radius`` of it. ``sqrt(dx^2 + dy^2)``: a quarter of the cost
-    of libm's hypot, which it matches within an ulp."""
+    an even count, :func:`~pipeloc_cli.jit.select_pair`), and how many are within ``radius`` of it.
+    ``sqrt(dx^2 + dy^2)``: a quarter of the cost of libm's hypot, which it matches within an ulp."""
     m = len(xy)
     dist = np.empty(m)
     near = 0
+    top = 0.0
+    nan = False
     x, y = xy[k, 0], xy[k, 1]
     for i in range(m):
         dx, dy = xy[i, 0] - x, xy[i, 1] - y
         dist[i] = math.sqrt(dx * dx + dy * dy)
     for i in range(m):
-        near += dist[i] <= radius
+        d = dist[i]
+        near += d <= radius
+        top = max(top, d)
+        nan = nan or d != d
+    if nan:
+        top = np.nan
     half = m // 2
-    mid = select(dist, half)  # then no distance before half is larger: the one below is their largest
+    below, mid = select_pair(dist, half, top)
     if m % 2:
         return mid, near
-    below = dist[0]
-    for i in range(1, half):
-        below = max(below, dist[i])
     return 0.5 * (below + mid), near

@@ -30,6 +30,10 @@ def _direction_bounds(k: int) -> tuple[np.ndarray, float]:
 
 
 _DIRS: dict[int, tuple[np.ndarray, float]] = {}
+# K, the number of directions: _KS[q] for the first of _K_BELOW a count of points is below. The point found does
+# not depend on K, only the time does (docs/benchmarks.md, "The median particle's directions").
+_KS = (6, 8, 16, 32)
+_K_BELOW = (1000, 3000, 30000)
 BRUTE_BELOW = 40  # up to this many points every total is computed: sooner than the bounds (docs/benchmarks.md)
 _TIE = 1e-12  # relative: totals this close are equal, and the smallest index wins
 _PER_BIN = 4  # points per bin of a projection, on average
@@ -99,8 +103,8 @@ def median_particle(xy, counts=None, n_directions: int | None = None, brute_belo
     (2 % for K = 8, 0.5 % for K = 16, 0.12 % for K = 32). The points it
     cannot rule out are those whose total is within that factor of the
     least, a share of the M points that falls as 1 / K^2, so the best K
-    grows as M^(1/3): by default K = 8 below 3000 points, 16 below 30 000
-    and 32 from there.
+    grows as M^(1/3): by default K = 6 below 1000 points, 8 below 3000, 16
+    below 30 000 and 32 from there (_KS, _K_BELOW).
     Branch and bound: the point of the least bound is evaluated first, then
     every point in index order whose bound is not above the least total
     found so far; every minimiser's bound is at most the minimum, so all of
@@ -122,7 +126,7 @@ def _median_particle(xy, counts, n_directions, brute_below=None):
         raise ValueError("no points")
     w = np.ones(n) if counts is None else np.ascontiguousarray(counts, dtype=np.float64).reshape(-1)
     if n_directions is None:
-        n_directions = 8 if n < 3000 else (16 if n < 30000 else 32)
+        n_directions = _KS[sum(n >= b for b in _K_BELOW)]
     if n_directions not in _DIRS:
         _DIRS[n_directions] = _direction_bounds(n_directions)
     if n <= (BRUTE_BELOW if brute_below is None else brute_below):
@@ -140,6 +144,32 @@ def _median_particle(xy, counts, n_directions, brute_below=None):
         keys.sort(axis=1)
         i, n_exact = _bound_sorted(xy, w, keys, np.uint64((1 << b) - 1), 2.0 ** (b - 52), c_max)
     return int(i), int(n_exact)
+
+
+def direction_table() -> tuple[np.ndarray, np.ndarray]:
+    """The directions of each K of _KS in one array, in turn (rows 0-5 for K = 6, then 6-13, ...), and their
+    c_max, for :func:`median_in_kernel`."""
+    for k in _KS:
+        if k not in _DIRS:
+            _DIRS[k] = _direction_bounds(k)
+    return np.concatenate([_DIRS[k][0] for k in _KS]), np.array([_DIRS[k][1] for k in _KS])
+
+
+@jit
+def median_in_kernel(xy, w, dirs, c_max, brute_below):
+    """median_particle for a kernel's caller, with K chosen as there (``dirs, c_max``: :func:`direction_table`);
+    -1 where the bins crowd, for the caller to call median_particle, which sorts then."""
+    n = len(xy)
+    if n == 1:
+        return 0
+    if n <= brute_below:
+        return _least_total(xy, w)
+    q, lo = 0, 0
+    while q < len(_K_BELOW) and n >= _K_BELOW[q]:
+        lo += _KS[q]
+        q += 1
+    i, _ = _bound_binned(xy, w, dirs[lo : lo + _KS[q]], c_max[q])
+    return i
 
 
 @jit
@@ -208,10 +238,8 @@ def _bound_binned(xy, w, u, c_max):
             lo, hi = min(lo, v), max(hi, v)
         big = max(big, max(abs(lo), abs(hi)))
         scale = B / (hi - lo) if hi > lo else 0.0
-        wb[:] = 0.0
-        sb[:] = 0.0
-        cb[:] = 0
-        crowd = 0
+        for b in range(B):
+            wb[b], sb[b], cb[b] = 0.0, 0.0, 0
         for j in range(n):
             # Monotone in s[j], so a lower bin holds only lower projections; a NaN's bin is 0.
             b = np.int64((s[j] - lo) * scale)
@@ -220,14 +248,15 @@ def _bound_binned(xy, w, u, c_max):
             wb[b] += w[j]
             sb[b] += w[j] * s[j]
             cb[b] += 1
-            crowd = max(crowd, cb[b])
-        if crowd > _CROWD:
-            return -1, -1
+        crowd = 0
         cw, cs = 0.0, 0.0
         for b in range(B):
+            crowd = max(crowd, cb[b])
             wl[b], sl[b] = cw, cs
             cw += wb[b]
             cs += sb[b]
+        if crowd > _CROWD:
+            return -1, -1
         for j in range(n):
             # The exact 1-D distances to the points of the other bins, s_j W_left - S_left + S_right - s_j W_right,
             # with the right's sums the totals (cw, cs) less the left's and the bin's.
