@@ -200,8 +200,8 @@ def test_median_particle_is_the_brute_force_argmin(case):
 @given(point_sets())
 def test_the_step_kernels_median_particle_is_the_brute_force_argmin(case):
     """median_in_kernel, the step kernel's own median particle, with K chosen from the table of every K by the
-    number of points: the point of least total with D22's ties (every total computed), or -1 where the bins
-    crowd, and then only."""
+    number of points: the point of least total with D22's ties (every total computed), or -1 where
+    median_particle computes every total or the bins crowd, and then only."""
     from pipeloc_cli.filters.median import _bound_binned
 
     xy, counts, _ = case
@@ -209,8 +209,7 @@ def test_the_step_kernels_median_particle_is_the_brute_force_argmin(case):
     dirs, c_max = direction_table()
     i = median_in_kernel(np.ascontiguousarray(xy), w, dirs, c_max, BRUTE_BELOW)
     if i < 0:
-        assert len(xy) > BRUTE_BELOW
-        assert all(_bound_binned(xy, w, *_direction_bounds(k))[0] == -1 for k in _KS)
+        assert len(xy) <= BRUTE_BELOW or all(_bound_binned(xy, w, *_direction_bounds(k))[0] == -1 for k in _KS)
         return
     assert i == median_particle(xy, counts, brute_below=len(xy))
 

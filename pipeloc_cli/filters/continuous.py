@@ -88,7 +88,7 @@ from ..network.candidates import map_distance
 from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
 from ..values import Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within
-from .continuousstep import _eq16, _gather_runs, _move, _move_weigh, _runs, _spread_near, _step_estimate, scratch
+from .continuousstep import _eq16, _gather_runs, _move, _move_weigh, _runs, _spread_near, _step_estimate
 from .hybrid import MOTIONS
 from .resampling import SCHEMES, multinomial
 
@@ -180,7 +180,7 @@ class ContinuousFilter:
         self.log_weights = np.zeros(0)  # eq. 16 log-likelihoods of the last step (before resampling)
         self.weights = np.zeros(0)  # their normalised weights, the eq. 17 resampling distribution
         self._scratch = None  # _predict_weigh's buffers, made with the particles
-        self._runs_scratch = None  # _step_runs's
+        self._runs_scratch = None  # _step_estimate's
         self.events: list = []  # (kind, detail) of the last step (this filter reports none)
         self.n_recoveries = 0  # steps whose weights collapsed and were replaced by uniform weights
         self.last_estimate: Estimate | None = None
@@ -235,12 +235,11 @@ class ContinuousFilter:
     def _reset_weights(self):
         m = self.n_particles
         # _predict_weigh's buffers: the normals, and the nearest element, its t and the cell of each particle
-        self._buffers = (np.empty(10 * m), np.empty(4 * m + 1, dtype=np.int64))
-        normals, theta, t, d2, u, su, counts, distinct, elem, cell, first, count = scratch(*self._buffers, m)
-        self._scratch = (normals, elem, t, cell)
-        # _step_runs's: the moved headings, the squared distances, the uniforms, their buckets and sorted, the
+        self._scratch = (np.empty(2 * m), np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=np.int64))
+        # _step_estimate's: the moved headings, the squared distances, the uniforms, their buckets and sorted, the
         # runs (first copy, count, position)
-        self._runs_scratch = (theta, d2, u, count, su, first, counts, distinct)
+        self._runs_scratch = (np.empty(m), np.empty(m), np.empty(m), np.empty(m + 1, dtype=np.int64), np.empty(m),
+                              np.empty(m, dtype=np.int64), np.empty(m), np.empty((m, 2)))
         self.b = np.zeros(m)  # the robot's drift starts at v_0 = 0 (eq. 4)
         self.log_weights = np.zeros(m)
         self.weights = np.full(m, 1.0 / m)
@@ -388,13 +387,14 @@ class ContinuousFilter:
         if grid is None or self._scratch is None:
             return self._predict_weigh(m)
         n = self.n_particles
+        normals, elem, t, cell = self._scratch
+        theta, d2, u, count, su, first, counts, distinct = self._runs_scratch
         logw, w, a = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
         xy, theta_next = np.empty((n, 2)), np.empty(n)
         top, total, n_off, k, j, spread, near, link, x, heading = _step_estimate(
-            self._gen.of(self.rng), *self._buffers, *move, self.xy, self.theta, *grid.tables, sigma, logw, w, LOG_TINY,
-            a, xy, theta_next, *self._estimate_args)
+            self._gen.of(self.rng), normals, *move, self.xy, self.theta, theta, *grid.tables, elem, t, d2, cell, sigma,
+            logw, w, LOG_TINY, u, count, su, a, xy, theta_next, first, counts, distinct, *self._estimate_args)
         if n_off:
-            theta, d2 = self._runs_scratch[:2]
             self.theta = theta.copy()  # theta is scratch
             return self._off_grid(z_node, d2, sigma, logw, w)
         self.log_weights, self.weights = logw, w
@@ -403,8 +403,7 @@ class ContinuousFilter:
         self.xy, self.theta = xy, theta_next
         self.last_parents = a
         log_likelihood = self._likelihood(z_node, top, total)
-        if j < 0:  # the median's bins crowd: median_particle sorts
-            first, counts, distinct = self._runs_scratch[5:]
+        if j < 0:  # few distinct particles, or the median's bins crowd: median_particle
             self.last_estimate = self._estimate_from(first[:k], counts[:k], log_likelihood, distinct[:k])
         elif link < 0:  # the median particle is off the link grid
             self.last_estimate = self._pose_estimate(xy[j, 0], xy[j, 1], theta_next[j], spread, near / n,

@@ -1,7 +1,7 @@
 """The continuous filter's step as compiled loops (:mod:`pipeloc_cli.jit`): eq. 14's move with the bend
 mid-step, eq. 7's distances and eq. 16's weights in one call, eq. 17's walk with the gather of the
-survivors and their runs of copies, all of it in one call without drift (:func:`_step_runs`), and the
-estimate's spread.
+survivors and their runs of copies, the estimate's spread, and all of it with the estimate in one call
+without drift (:func:`_step_estimate`).
 
 :mod:`.continuous` calls these; its module docstring says what each equation is. The distances are the
 candidate grid's own kernel (:func:`pipeloc_cli.network.candidates._nearest`), the walk resampling's
@@ -141,64 +141,38 @@ def _sort_unit(u, count, out):
 
 
 @jit
-def _step_runs(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
-               frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w, log_tiny, u, count,
-               su, a, xy_out, theta_next, first, counts, distinct):
+def _step_estimate(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
+                   frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w, log_tiny, u,
+                   count, su, a, xy_out, theta_next, first, counts, distinct, dirs, c_max, brute_below, radius,
+                   lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, link_table):
     """A step without drift in one call: :func:`_move_weigh`; the weights normalised (uniform where none is
     above ``log_tiny``: the collapse); multinomial resampling's sorted uniforms (``rng.random(n)``, sorted);
-    :func:`_gather_runs` into ``xy_out``, ``theta_next``. Returns (top, sum, 0, the number of runs), or
-    (0, 0, the number of particles off the grid, 0) right after the move and distances, as _move_weigh."""
-    top, total, n_off = _move_weigh(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy,
-                                    theta, theta_out, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2,
-                                    cell, sigma, logw, w)
-    if n_off:
-        return top, total, n_off, 0
-    n = len(w)
-    if not top >= log_tiny:  # also NaN and -inf: ContinuousFilter._normalise
-        for i in range(n):
-            w[i] = 1.0 / n
-    else:
-        for i in range(n):
-            w[i] = w[i] / total
-    fill_uniform(gen, u)
-    _sort_unit(u, count, su)
-    none = xy_out[:0, 0]  # no drift to gather
-    k = _gather_runs(su, w, xy, theta_out, none, a, xy_out, theta_next, none, first, counts, distinct)
-    return top, total, 0, k
-
-
-@jit
-def scratch(fs, ints, m):
-    """The step's buffers for ``m`` particles as views of two arrays, so that a kernel call takes two arguments
-    for twelve: of ``fs`` (10 m floats) the normals (2 m), the moved headings, t, the squared distances, the
-    uniforms, the sorted uniforms, the runs' counts and the distinct particles (m, 2); of ``ints`` (4 m + 1)
-    the nearest elements, the cells, the runs' first copies and the sort's buckets (m + 1)."""
-    return (fs[0 : 2 * m], fs[2 * m : 3 * m], fs[3 * m : 4 * m], fs[4 * m : 5 * m], fs[5 * m : 6 * m],
-            fs[6 * m : 7 * m], fs[7 * m : 8 * m], fs[8 * m : 10 * m].reshape((m, 2)), ints[0:m], ints[m : 2 * m],
-            ints[2 * m : 3 * m], ints[3 * m : 4 * m + 1])
-
-
-@jit
-def _step_estimate(gen, fs, ints, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, frame,
-                   nx, ny, cellmap, ptr, cand, direct, seg, sigma, logw, w, log_tiny, a, xy_out, theta_next, dirs,
-                   c_max, brute_below, radius, lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, link_table):
-    """:func:`_step_runs` with the buffers of :func:`scratch`, then section III-4's estimate of the resampled
+    :func:`_gather_runs` into ``xy_out``, ``theta_next``; then section III-4's estimate of the resampled
     particles: the median particle of the distinct ones with their copy counts
     (:func:`~pipeloc_cli.filters.median.median_in_kernel`), its spread and the particles near it
     (:func:`_spread_near`), and its nearest point of the links (the link grid ``lframe ... lseg`` and its
     ``link_table``, :func:`~pipeloc_cli.network.candidates._on_link`).
 
     Returns (top, sum, particles off the grid, runs, the median particle's index in ``xy_out``, spread, near,
-    link, x along it, the heading there). The index is -1 where the particles are off the grid (as
-    _step_runs) or the median's bins crowd, and the link -1 where the median particle is off the link grid:
-    the caller finds those."""
-    normals, theta_out, t, d2, u, su, counts, distinct, elem, cell, first, count = scratch(fs, ints, len(theta))
-    top, total, n_off, k = _step_runs(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega,
-                                      xy, theta, theta_out, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t,
-                                      d2, cell, sigma, logw, w, log_tiny, u, count, su, a, xy_out, theta_next, first,
-                                      counts, distinct)
+    link, x along it, the heading there). Where particles are off the grid, it returns right after the move
+    and distances, as _move_weigh, with index -1; the index is -1 too where the median particle is the
+    caller's to find (median_in_kernel), and the link -1 where the median particle is off the link grid."""
+    top, total, n_off = _move_weigh(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy,
+                                    theta, theta_out, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2,
+                                    cell, sigma, logw, w)
     if n_off:
-        return top, total, n_off, k, -1, 0.0, 0, -1, 0.0, 0.0
+        return top, total, n_off, 0, -1, 0.0, 0, -1, 0.0, 0.0
+    n = len(w)
+    if not top >= log_tiny:  # also NaN and -inf: ContinuousFilter._normalise
+        for q in range(n):
+            w[q] = 1.0 / n
+    else:
+        for q in range(n):
+            w[q] = w[q] / total
+    fill_uniform(gen, u)
+    _sort_unit(u, count, su)
+    none = xy_out[:0, 0]  # no drift to gather
+    k = _gather_runs(su, w, xy, theta_out, none, a, xy_out, theta_next, none, first, counts, distinct)
     i = median_in_kernel(distinct[:k], counts[:k], dirs, c_max, brute_below)
     if i < 0:
         return top, total, 0, k, -1, 0.0, 0, -1, 0.0, 0.0

@@ -34,6 +34,7 @@ _DIRS: dict[int, tuple[np.ndarray, float]] = {}
 # not depend on K, only the time does (docs/benchmarks.md, "The median particle's directions").
 _KS = (6, 8, 16, 32)
 _K_BELOW = (1000, 3000, 30000)
+assert len(_KS) == len(_K_BELOW) + 1 == 4  # median_in_kernel's choice of K
 BRUTE_BELOW = 40  # up to this many points every total is computed: sooner than the bounds (docs/benchmarks.md)
 _TIE = 1e-12  # relative: totals this close are equal, and the smallest index wins
 _PER_BIN = 4  # points per bin of a projection, on average
@@ -157,17 +158,17 @@ def direction_table() -> tuple[np.ndarray, np.ndarray]:
 
 @jit
 def median_in_kernel(xy, w, dirs, c_max, brute_below):
-    """median_particle for a kernel's caller, with K chosen as there (``dirs, c_max``: :func:`direction_table`);
-    -1 where the bins crowd, for the caller to call median_particle, which sorts then."""
+    """median_particle by the binned bounds for a kernel's caller, with K chosen as there (``dirs, c_max``:
+    :func:`direction_table`); -1 where median_particle would compute every total (up to ``brute_below``
+    points) or the bins crowd (it sorts then), for the caller to call it: neither is common, and compiling
+    them into every caller costs more than the call."""
     n = len(xy)
     if n == 1:
         return 0
     if n <= brute_below:
-        return _least_total(xy, w)
-    q, lo = 0, 0
-    while q < len(_K_BELOW) and n >= _K_BELOW[q]:
-        lo += _KS[q]
-        q += 1
+        return -1
+    q = (n >= _K_BELOW[0]) + (n >= _K_BELOW[1]) + (n >= _K_BELOW[2])  # K = _KS[q], in rows lo ... lo + K
+    lo = _KS[0] * (q > 0) + _KS[1] * (q > 1) + _KS[2] * (q > 2)
     i, _ = _bound_binned(xy, w, dirs[lo : lo + _KS[q]], c_max[q])
     return i
 
