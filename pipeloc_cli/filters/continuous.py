@@ -57,7 +57,7 @@ paper's four steps, all vectorized over the M particles:
    resampled set. Resampling makes copies, so the total is taken over the
    distinct ancestors with their copy counts, and the argmin is found by
    :func:`pipeloc_cli.filters.median.median_particle`: lower bounds for
-   all particles from 8, 16 or 32 projections (bins and prefix sums each,
+   all particles from 6, 8, 16 or 32 projections (bins and prefix sums each,
    O(M), or a sort where the bins crowd), then exact totals only for the few particles whose bound does
    not rule them out (a few per cent). Exact, with no M x M matrix, and far
    less than O(M^2) time in practice (benchmarks/bench_filters_speed.py
