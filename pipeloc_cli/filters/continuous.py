@@ -164,8 +164,8 @@ class ContinuousFilter:
         self.std_reading = noise.is_std(p.noise_reading)
         self.drift = p.uses_drift()
         # eq. 14's heading noise and cos(bend / 2) of a step without bend or turn (_move_args)
-        self._straight = (float(noise.heading_std(self.sigma_omega, self.sigma_omega_min, (0.0, 0.0), self.std_reading)),
-                          float(np.cos(0.0)))
+        straight_sd = noise.heading_std(self.sigma_omega, self.sigma_omega_min, (0.0, 0.0), self.std_reading)
+        self._straight = (float(straight_sd), float(np.cos(0.0)))
         self.u_psi, self.k_psi, self.step_dx = float(p.u_psi), float(p.k_psi), float(p.step_dx)
         self.b = np.zeros(0)  # eq. 4 drift of each particle (under drift motion)
         self._resample = SCHEMES[self.resampling]

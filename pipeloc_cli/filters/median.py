@@ -31,7 +31,7 @@ def _direction_bounds(k: int) -> tuple[np.ndarray, float]:
 
 _DIRS: dict[int, tuple[np.ndarray, float]] = {}
 # K, the number of directions: _KS[q] for the first of _K_BELOW a count of points is below. The point found does
-# not depend on K, only the time does (docs/benchmarks.md, "The median particle's directions").
+# not depend on K, only the time does (docs/benchmarks.md, "The continuous step with its estimate in one call").
 _KS = (6, 8, 16, 32)
 _K_BELOW = (1000, 3000, 30000)
 assert len(_KS) == len(_K_BELOW) + 1 == 4  # median_in_kernel's choice of K
