@@ -441,6 +441,36 @@ def test_drift_motion_follows_eq4_and_survives_resampling():
     assert all(pairs[x] == b for x, b in zip(np.round(f.xy[:, 0], 9), np.round(f.b, 12)))
 
 
+def test_the_kernels_estimate_on_the_links_is_locate_points():
+    """The step's kernel places its median particle on the links with the link grid and its table; where the
+    grid does not cover the particle, the filter locates it in Python (locate_point). A filter given the grid
+    of the map moved ten kilometres away takes that path at every step: the same estimates and particles as
+    the kernel's, on L-Town's trajectory."""
+    from pipeloc_cli.flows.simulate import simulate_in_memory
+    from pipeloc_cli.network.bundled import bundled_map
+    from pipeloc_cli.network.candidates import MapDistance
+    from pipeloc_cli.network.mapfile import read_map
+    from pipeloc_cli.scenario import load_scenario
+
+    hmap = read_map(bundled_map())
+    start, meas, _ = simulate_in_memory(hmap, load_scenario(None), np.random.default_rng(6), 40)
+    far = HybridMap.from_parts(hmap.node_xy + 1e4, hmap.link_u, hmap.link_v,
+                               geometries=[hmap.geom_xy[hmap.geom_ptr[k] : hmap.geom_ptr[k + 1]] + 1e4
+                                           for k in range(hmap.n_links)])
+    moved = MapDistance(far)
+    p = cparams(dict(motion="gaussian"), 300)
+    a, b = (ContinuousFilter(hmap, p, np.random.default_rng(9)) for _ in range(2))
+    b._estimate_args = (*b._estimate_args[:-9], *moved.links.tables, moved.link_table)
+    located = {a: [], b: []}
+    for f in (a, b):
+        f._pose_estimate = lambda *args, _f=f._pose_estimate, _n=located[f]: _n.append(1) or _f(*args)
+        f.init_known(start)
+    for m in meas:
+        assert a.step(m) == b.step(m)
+        np.testing.assert_array_equal(a.particles_xyt(), b.particles_xyt())
+    assert (len(located[a]), len(located[b])) == (0, len(meas))  # the kernel's locate, and locate_point
+
+
 @pytest.mark.parametrize("layout", ["spread", "far", "crowd"])
 @pytest.mark.parametrize("z_node", [False, True])
 @pytest.mark.parametrize("motion", ["gaussian", "drift"])

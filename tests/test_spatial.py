@@ -123,6 +123,9 @@ def test_locate_is_a_nearest_point(case, large_layout):
     link, x, dist, seg = md.locate(pts)
     one = [md.locate_point(float(px), float(py)) for px, py in pts]
     np.testing.assert_allclose([o[2] for o in one], dist, rtol=0, atol=1e-9 * max(1.0, float(np.abs(pts).max())))
+    for (px, py), o in zip(pts, one):  # a point's own locate: the same element, so the same link, x and segment
+        l1, x1, d1, s1 = md.locate(np.array([[px, py]]))
+        assert (o[0], o[1], o[3]) == (int(l1[0]), float(x1[0]), int(s1[0]))
     a, b, _ = segments_of(hmap)
     scale = max(1.0, float(np.abs(pts).max()))
     np.testing.assert_allclose(dist, brute_segments(pts, a, b).min(axis=1), rtol=0, atol=1e-9 * scale)
