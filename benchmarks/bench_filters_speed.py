@@ -4,7 +4,9 @@ One trajectory of the default scenario (Tables I and II) is simulated once,
 in memory; each filter then runs over its measurements at each particle
 count from the known start, and every ``step`` is timed on its own. The
 median over steps, divided by the particle count, is the time per
-particle-step. Constructing and initialising a filter happens before the
+particle-step; each filter runs ``--repeat`` times (3), the filters
+alternating, and the least of the runs' medians counts (the machine's other
+work only ever adds time), each run's kept beside it with each pair's ratio. Constructing and initialising a filter happens before the
 clock starts (``construct_seconds``; per-map indexes such as the continuous
 filter's candidate grid are built by the first construction on a map and
 shared by the later ones). For the continuous filter the exact
@@ -67,6 +69,9 @@ def time_median_particle(snapshots) -> dict:
             "distinct_particles": float(np.median(n_unique)), "snapshots": len(snapshots)}
 
 
+MEDOID_KEYS = ("median_particle_ms", "brute_force_ms", "distinct_particles", "snapshots")
+
+
 def time_filter(name: str, hmap, scenario, start: HybridPose, meas, n: int, seed: int, every: int = 0) -> dict:
     t0 = time.perf_counter()
     params = dataclasses.replace(filter_params(scenario, name), particles=n)
@@ -107,24 +112,37 @@ def main(argv=None):
     ap.add_argument("--set", dest="overrides", nargs="*", default=[])
     ap.add_argument("--medoid-every", type=int, default=100,
                     help="time the continuous filter's median particle against brute force every N steps (0: never)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs of each filter at each count, the filters alternating; the least median step counts")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "filters_speed.json"))
     a = ap.parse_args(argv)
     map_path = Path(a.map) if a.map else bundled_map()
     hmap = read_map(map_path)
     scenario = load_scenario(None, tuple(a.overrides))
     start, meas = simulate(hmap, scenario, a.seed, a.steps)
-    rows = []
-    # The filters at one particle count back to back: their ratio is taken within a minute or two, where this
-    # machine's speed drifts by up to 2x over an hour.
+    rows, pairs = [], []
+    # The filters at one particle count back to back, alternating: their ratio is taken within a minute or two,
+    # where this machine's speed drifts by up to 2x over an hour; the least of the runs' medians is the one the
+    # machine's other work disturbed least.
     for n in a.particles:
+        runs = {name: [] for name in a.filters}
+        for rep in range(max(1, a.repeat)):
+            for name in a.filters:
+                every = a.medoid_every if name == "continuous" and rep == 0 else 0
+                runs[name].append(time_filter(name, hmap, scenario, start, meas, n, a.seed + 1, every))
         for name in a.filters:
-            every = a.medoid_every if name == "continuous" else 0
-            r = time_filter(name, hmap, scenario, start, meas, n, a.seed + 1, every)
+            r = dict(min(runs[name], key=lambda x: x["median_step_us"]))
+            r.update({k: v for k, v in runs[name][0].items() if k in MEDOID_KEYS})
+            r["runs_median_step_us"] = [x["median_step_us"] for x in runs[name]]
             rows.append(r)
             medoid = (f"  (median particle {r['median_particle_ms']:.2f} ms, brute force {r['brute_force_ms']:.1f} ms)"
                       if "median_particle_ms" in r else "")
             print(f"{name:11s} M={n:6d}  median step {r['median_step_us']:9.1f} us  "
-                  f"{r['ns_per_particle_step']:7.1f} ns/particle-step{medoid}", flush=True)
+                  f"{r['ns_per_particle_step']:7.1f} ns/particle-step{medoid}  (runs: "
+                  + ", ".join(f"{v:.1f}" for v in r["runs_median_step_us"]) + " us)", flush=True)
+        if "hybrid" in runs and "continuous" in runs:
+            pairs.append({"particles": n, "hybrid_over_continuous": [
+                h["median_step_us"] / c["median_step_us"] for h, c in zip(runs["hybrid"], runs["continuous"])]})
     by = {(r["filter"], r["particles"]): r for r in rows}
     ratios = [
         {"particles": n, "hybrid_over_continuous": by[("hybrid", n)]["median_step_us"] / by[("continuous", n)]["median_step_us"]}
@@ -137,15 +155,16 @@ def main(argv=None):
                     "numpy": np.__version__},
         "map": str(map_path.name), "map_links": hmap.n_links, "map_nodes": hmap.n_nodes,
         "steps": a.steps, "seed": a.seed, "overrides": a.overrides, "init": "known",
-        "results": rows, "ratios": ratios,
+        "repeat": a.repeat, "results": rows, "ratios": ratios, "ratios_of_each_run": pairs,
     }
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(out.suffix + ".tmp")
     tmp.write_text(json.dumps(doc, indent=2) + "\n")
     tmp.replace(out)
-    for r in ratios:
-        print(f"hybrid / continuous step time at M={r['particles']}: {r['hybrid_over_continuous']:.2f}")
+    for r, q in zip(ratios, pairs):
+        print(f"hybrid / continuous step time at M={r['particles']}: {r['hybrid_over_continuous']:.2f} (each run's: "
+              + ", ".join(f"{v:.2f}" for v in q["hybrid_over_continuous"]) + ")")
     print(f"-> {out}")
 
 
