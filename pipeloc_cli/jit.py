@@ -29,17 +29,23 @@ A kernel is compiled at its first use (so a command that runs no filter never
 imports numba) and the compiled code is cached on disk (``cache=True``:
 ``__pycache__`` beside the module, or numba's user-wide cache where that is
 not writable), so only the first run on a machine pays the compilation; ``NUMBA_DISABLE_JIT=1`` runs the
-same kernels as plain Python, for debugging. A kernel's cache is keyed by its
-own file: after editing a kernel that kernels in other files call (this
-module's), delete the ``*.nbi`` and ``*.nbc`` files under ``pipeloc_cli``, or
-those callers keep the old code. Numba cannot load a recursive function from
-its cache (the process crashes), so no kernel recurses; tests/test_jit.py runs
-the cached kernels in a second process.
+same kernels as plain Python, for debugging. Numba keys a kernel's cache by
+its own file, but links the kernels it calls, and the constants it reads,
+from other files into the cached code: a kernel's cache here is keyed by the
+source of every module kernels are made of too (:func:`kernels_stamp`), so
+that editing one, or updating the package in place, compiles them afresh
+rather than running a callee's old code (or crashing, where its arguments
+changed). Numba cannot load a recursive function from its cache (the process
+crashes), so no kernel recurses; tests/test_jit.py runs the cached kernels in
+a second process.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -76,12 +82,40 @@ class _Kernel(Lazy):
                 self.dispatcher = numba.njit(cache=True, nogil=True, **self.options)(self.fn)
             except RuntimeError:  # "cannot cache function ...: no locator available": compile in every process
                 self.dispatcher = numba.njit(nogil=True, **self.options)(self.fn)
+            else:
+                _key_by_kernels(self.dispatcher)
             if g.get(self.fn.__name__) is self:
                 g[self.fn.__name__] = self.dispatcher
         return self.dispatcher
 
     def __call__(self, *args):
         return self.compiled()(*args)
+
+
+# The modules kernels are made of, and the constants they read: the package's own, its filters' and its network's
+# (not its commands', flows' or logs').
+_KERNEL_DIRS = ("", "filters", "network")
+
+
+@functools.lru_cache(maxsize=1)
+def kernels_stamp() -> bytes:
+    """The sha-256 of the names and source of every module in :data:`_KERNEL_DIRS`."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for sub in _KERNEL_DIRS:
+        for path in sorted((root / sub).glob("*.py")):
+            h.update(f"{sub}/{path.name}\0".encode())
+            h.update(path.read_bytes())
+    return h.digest()
+
+
+def _key_by_kernels(dispatcher) -> None:
+    """Add :func:`kernels_stamp` to the stamp numba's cache of ``dispatcher`` stores and checks (its source
+    file's hash): its cached code is then used only with the modules it was compiled from. Where numba's
+    cache is not laid out as this expects, it is left as numba makes it."""
+    cache_file = getattr(getattr(dispatcher, "_cache", None), "_cache_file", None)
+    if cache_file is not None and hasattr(cache_file, "_source_stamp"):
+        cache_file._source_stamp = (cache_file._source_stamp, kernels_stamp())
 
 
 def jit(fn=None, *, inline: bool = False):

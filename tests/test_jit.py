@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 from hypothesis import given, settings
@@ -159,6 +160,44 @@ def test_compiled_kernels_load_from_their_cache(tmp_path):
     assert [r.returncode for r in runs] == [0, 0], [r.stderr[-2000:] for r in runs]
     assert runs[0].stdout == runs[1].stdout
     assert any(p.suffix == ".nbc" for p in tmp_path.rglob("*"))
+
+
+def test_a_kernels_cache_is_kept_only_with_the_modules_it_was_compiled_from(tmp_path):
+    """Numba links a kernel's callees into its cached code but keys the cache by the kernel's own file: here the
+    key covers every kernel module too. In a copy of the package, a kernel compiles, then loads from the cache;
+    after another kernel module changes (one it calls) it compiles again, rather than keep the old callee."""
+    import shutil
+
+    import pipeloc_cli
+
+    pkg = tmp_path / "pkg"
+    shutil.copytree(Path(pipeloc_cli.__file__).parent, pkg / "pipeloc_cli",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
+    code = textwrap.dedent("""
+        import numpy as np
+        import pipeloc_cli.jit as J
+        assert J.__file__.startswith(%r), J.__file__
+        v = np.random.default_rng(0).random(300)
+        assert J.kth_smallest(v, 7) == np.partition(v, 7)[7]
+        d = J.kth_smallest  # the dispatcher, bound on first use
+        print(sum(d.stats.cache_hits.values()), sum(d.stats.cache_misses.values()))
+    """ % str(pkg))
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(pkg))
+
+    def run():
+        r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr[-2000:]
+        return tuple(int(v) for v in r.stdout.split())
+
+    assert run() == (0, 1)  # compiled
+    assert run() == (1, 0)  # loaded
+    with open(pkg / "pipeloc_cli" / "jit.py", "a") as f:  # its own module: numba's own key
+        f.write("\n# edited\n")
+    assert run() == (0, 1)
+    with open(pkg / "pipeloc_cli" / "filters" / "median.py", "a") as f:  # another kernel module
+        f.write("\n# edited\n")
+    assert run() == (0, 1)
+    assert run() == (1, 0)
 
 
 def test_commands_that_run_no_filter_do_not_import_numba(tmp_path):
