@@ -374,14 +374,7 @@ def select_pair(a, k, top):
     """
     n = len(a)
     if not top < np.inf:  # NaN or inf
-        b = a.copy()
-        hi = select(b, k)
-        lo = hi
-        if k > 0:
-            lo = b[0]
-            for i in range(1, k):
-                lo = max(lo, b[i])
-        return lo, hi
+        return _select_below(a.copy(), k)
     nb = min(n, _SELECT_BUCKETS)
     scale = nb / top if top > 0.0 else 0.0
     count = np.zeros(nb, dtype=np.int64)
@@ -403,12 +396,17 @@ def select_pair(a, k, top):
         b = min(max(np.int64(a[i] * scale), 0), nb - 1)
         c[m] = a[i]
         m += b_lo <= b and b <= b_hi
-    c = c[:m]
-    r = k - start
-    hi = select(c, r)
+    return _select_below(c[:m], k - start)
+
+
+@jit(inline=True)
+def _select_below(a, k):
+    """(the largest of ``a[:k]`` after :func:`select` puts the k-th smallest at ``a[k]``: the (k-1)-th smallest,
+    or the k-th for k = 0; the k-th smallest), ``a`` reordered in place."""
+    hi = select(a, k)
     lo = hi
-    if r > 0:
-        lo = c[0]
-        for i in range(1, r):
-            lo = max(lo, c[i])
+    if k > 0:
+        lo = a[0]
+        for i in range(1, k):
+            lo = max(lo, a[i])
     return lo, hi
