@@ -153,7 +153,7 @@ def pairwise_sum(a):
 
     (numpy 1.x sums more than 8192 values a buffer of 8192 at a time, and its sum of so many can differ from
     this one in the last bit; numpy 2 sums them whole, as here.)"""
-    return 0.0 + _pairwise(a, 0, len(a))
+    return 0.0 + _pairwise(a, np.int64(0), len(a))  # not a literal 0: _pairwise and _block compile once
 
 
 @jit

@@ -171,7 +171,7 @@ def _step_estimate(gen, normals, scale, dx, cos_half_bend, half_bend, heading_ch
             w[q] = w[q] / total
     fill_uniform(gen, u)
     _sort_unit(u, count, su)
-    none = xy_out[:0, 0]  # no drift to gather
+    none = theta_next[:0]  # no drift to gather; 1-D 'C' as the Python caller's, so _gather_runs compiles once
     k = _gather_runs(su, w, xy, theta_out, none, a, xy_out, theta_next, none, first, counts, distinct)
     i = median_in_kernel(distinct[:k], counts[:k], dirs, c_max, brute_below)
     if i < 0:

@@ -73,7 +73,7 @@ def _total(xs, ys, w, i, buf):
             dx = xs[start + j] - x
             dy = ys[start + j] - y
             buf[j] = w[start + j] * math.sqrt(dx * dx + dy * dy)
-        f += _block(buf, 0, m)
+        f += _block(buf, np.int64(0), m)  # not a literal 0: _block compiles once, for _pairwise's int64 too
     return f
 
 
@@ -336,7 +336,8 @@ def _search(xy, w, g, c_max, slack):
     point in index order whose bound is not above the least total found so far (times 1 + _TIE). Returns
     (the median particle, the number of exact totals)."""
     n = len(xy)
-    first = 0
+    # np.int64, not literal 0s: numba would compile _total and _first_least for Literal[int](0) as well
+    first = np.int64(0)
     for i in range(n):
         if g[i] < g[first]:
             first = i
@@ -346,7 +347,7 @@ def _search(xy, w, g, c_max, slack):
     cap = _total(xs, ys, w, first, buf) * (1.0 + _TIE)
     rows = np.empty(n, dtype=np.int64)
     f = np.empty(n)
-    m = 0
+    m = np.int64(0)
     for i in range(n):
         if g[i] / c_max - slack > cap:
             continue
