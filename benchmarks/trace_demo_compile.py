@@ -7,7 +7,10 @@ it and count in it) of each process: the parent and the demo's workers,
 which fork from it. Printed per process: the kernels in the order they
 compiled, with their start and end in seconds from the demo's start; then
 the kernels more than one process compiled (each compiled at once in both,
-before either had written it to the cache), and each process's total.
+before either had written it to the cache), the kernels (callees included)
+that one process compiled for more than one signature (a literal argument
+or an array layout of one caller: numba compiles the kernel again), and
+each process's total.
 
     python benchmarks/trace_demo_compile.py     # writes benchmarks/results/demo_compile.json
 
@@ -43,9 +46,11 @@ class Compiles(event.Listener):
 
     def on_end(self, ev):
         t0 = depth.pop()
-        if not depth:  # a top-level compile: its callees' count in it
-            with open(os.path.join(OUT, f"{os.getpid()}.txt"), "a") as f:
-                f.write(f"{t0 - T0:.3f} {time.time() - T0:.3f} {ev.data['dispatcher'].py_func.__qualname__}\n")
+        fn = ev.data["dispatcher"].py_func
+        with open(os.path.join(OUT, f"{os.getpid()}.txt"), "a") as f:
+            # depth 0: a top-level compile, its callees' counted in it; every compile with its signature
+            f.write(f"{len(depth)} {t0 - T0:.3f} {time.time() - T0:.3f} {fn.__module__}.{fn.__qualname__} "
+                    f"{ev.data.get('args')}\n")
 
 event.register("numba:compile", Compiles())
 from pipeloc_cli.cli import main
@@ -64,14 +69,19 @@ def trace(work: Path) -> dict:
     wall = time.time() - t0
     if r.returncode != 0:
         raise SystemExit(r.stderr[-3000:])
-    procs = {}
+    procs, multi = {}, {}
     for f in sorted(events.glob("*.txt")):
-        rows = []
+        rows, sigs = [], {}
         for line in f.read_text().splitlines():
-            a, b, name = line.split(" ", 2)
-            rows.append({"kernel": name, "start_s": float(a), "end_s": float(b)})
+            d, a, b, qual, sig = line.split(" ", 4)
+            sigs.setdefault(qual, set()).add(sig)
+            if d == "0":
+                rows.append({"kernel": qual.rsplit(".", 1)[-1], "start_s": float(a), "end_s": float(b)})
         procs[f.stem] = sorted(rows, key=lambda r: r["start_s"])
-    return {"wall_s": wall, "processes": procs}
+        several = {q: len(s) for q, s in sigs.items() if len(s) > 1 and q.startswith("pipeloc_cli.")}  # not numba's own
+        if several:
+            multi[f.stem] = several
+    return {"wall_s": wall, "processes": procs, "several_signatures": multi}
 
 
 def main(argv=None):
@@ -89,6 +99,8 @@ def main(argv=None):
             by_kernel.setdefault(r["kernel"], []).append(pid)
     twice = {k: len(v) for k, v in by_kernel.items() if len(v) > 1}
     print("compiled by more than one process: " + (", ".join(sorted(twice)) if twice else "none"))
+    several = sorted({q for m in res["several_signatures"].values() for q in m})
+    print("compiled for more than one signature in a process: " + (", ".join(several) if several else "none"))
     print(f"pipeloc demo --quick from an empty cache: {res['wall_s']:.1f} s")
     doc = {"command": "python benchmarks/trace_demo_compile.py",
            "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),

@@ -228,16 +228,71 @@ def test_commands_that_run_no_filter_do_not_import_numba(tmp_path):
     assert r.stdout.strip() == "[]"
 
 
-def test_the_demo_is_the_same_whichever_filter_a_job_compiles_first(tmp_path, monkeypatch):
-    """Each demo job runs its filters on a small map first, in an order of its own (a fresh install's
-    workers then compile different kernels at once): the logs it writes are the same bytes without it."""
+def test_the_demo_is_the_same_with_its_warm_up_split_between_workers(tmp_path, monkeypatch):
+    """The demo's workers run its filters on a small map first, each its share of the parts (a fresh
+    install's workers then compile different kernels at once): the logs they write, in two worker
+    processes, are the same bytes as one process's without it."""
     from pipeloc_cli.flows import demo
 
-    warm = demo.run_demo(tmp_path / "warm", trajectories=2, steps=60, seed=3, workers=1)
-    monkeypatch.setattr(demo, "_compile_first", lambda ctx, j: None)
+    warm = demo.run_demo(tmp_path / "warm", trajectories=2, steps=60, seed=3, workers=2)
+    monkeypatch.setattr(demo, "_compile_first", lambda ctx: None)
     cold = demo.run_demo(tmp_path / "cold", trajectories=2, steps=60, seed=3, workers=1)
     for a, b in zip(warm["estimates"], cold["estimates"]):
         assert a.read_bytes() == b.read_bytes()
+
+
+def test_the_demo_warm_up_splits_its_parts_between_two_workers_and_each_waits_for_the_other(monkeypatch):
+    """Workers of one demo (threads here, sharing its _WarmUp as processes do): the first two run the two
+    orders of parts, every part once, the detections only after the steps; none returns before every part
+    is done; a third runs none. Each part marks the moment it ends, and a wait that times out fails."""
+    import threading
+    import time
+
+    from pipeloc_cli.flows import demo
+    from pipeloc_cli.scenario import load_scenario
+
+    assert sorted(p for order in demo._ORDERS for p in order) == sorted(demo._PARTS)
+    warm = demo._WarmUp(3)
+    marks, returned, lock = [], {}, threading.Lock()
+    mark, wait = warm.mark, warm.wait
+
+    def marked(part):
+        if part == "hybrid steps":
+            time.sleep(0.5)  # the steps' kernels late: the detections must still come after them
+        with lock:
+            marks.append((threading.current_thread().name, part))
+        mark(part)
+
+    def waited(part):
+        assert warm._done[part].wait(120), part  # never the timeout: the other worker marks it
+
+    monkeypatch.setattr(warm, "mark", marked)
+    monkeypatch.setattr(warm, "wait", waited)
+    errors = []
+
+    def worker():
+        ctx = demo._Context(b"", load_scenario(None), None, demo.LocalizeSpec(filters=demo.DEMO_FILTERS), warm)
+        try:
+            demo._compile_first(ctx)
+        except BaseException as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+        with lock:
+            returned[threading.current_thread().name] = len(marks)
+
+    threads = [threading.Thread(target=worker, name=f"w{i}") for i in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(300)
+    assert not errors and len(returned) == 3
+    assert sorted(p for _, p in marks) == sorted(demo._PARTS)  # each part once
+    by_worker = {}
+    for name, part in marks:
+        by_worker.setdefault(name, []).append(part)
+    assert sorted(map(tuple, by_worker.values())) == sorted(demo._ORDERS)  # two workers, one order each
+    order = [p for _, p in marks]
+    assert order.index("hybrid steps") < order.index("hybrid detections")
+    assert all(n == len(demo._PARTS) for n in returned.values())  # each returned after the last part
 
 
 def test_the_demo_warm_up_steps_the_hybrid_filter_without_its_estimate():

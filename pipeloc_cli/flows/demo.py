@@ -15,7 +15,7 @@ from ..io import atomic_output
 from ..network.bundled import bundled_map
 from ..scenario import load_scenario
 from .localize import LocalizeSpec, localize_log
-from .parallel import run_parallel
+from .parallel import run_parallel, worker_count
 from .score import score_log
 from .simulate import world_from_bytes, write_trajectory
 
@@ -28,6 +28,7 @@ class _Context:
     scenario: dict
     out_dir: Path
     spec: LocalizeSpec
+    warm: "_WarmUp | None" = field(default=None, compare=False, repr=False)
     cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def world(self):
@@ -41,22 +42,56 @@ def _paths(out_dir: Path, j: int) -> tuple[Path, Path]:
     return out_dir / "logs" / name, out_dir / "estimates" / name
 
 
-def _compile_first(ctx: _Context, j: int) -> None:
-    """Run the filters for a few steps on a small map, job j's filter's estimate first.
+# The warm-up's parts (each the kernels one run of a throwaway filter compiles), and which worker runs which, in
+# order: each worker's parts take about half the compiling (docs/benchmarks.md, "The demo's warm-up: parts by
+# worker"). A part that needs another's kernels comes after it in the other worker's order, so that no kernel
+# is compiled by both.
+_PARTS = ("hybrid steps", "continuous", "hybrid estimate", "hybrid detections")
+_ORDERS = (("hybrid estimate", "hybrid detections"), ("hybrid steps", "continuous"))
+_NEEDS = {"hybrid detections": "hybrid steps"}  # the detections' steps run the steps' kernels
+_WAIT_S = 300.0  # at most, for another worker's part: a worker that fails stops the demo anyway
 
-    The filters' compiled kernels (:mod:`pipeloc_cli.jit`) are cached on disk. On a fresh install
-    every worker would compile the same kernels at the same moment, each for itself; started on
-    different filters, the workers compile different kernels at once and load the rest from the cache
-    as the other worker writes them. The worker that begins with the other filter's estimate steps the
-    hybrid filter without its estimate at first: the hybrid estimate's mode kernels are the largest to
-    compile (docs/benchmarks.md, "The hybrid filter's node detections in kernels"), and the other
-    worker is compiling them. Each filter has a generator of its own here: the demo's results do not
-    depend on this.
+
+class _WarmUp:
+    """The workers' shared state of the warm-up: the next worker's rank, and an event per part once its
+    kernels are compiled (and cached, for the other workers to load)."""
+
+    def __init__(self, workers: int):
+        import multiprocessing
+
+        mp = multiprocessing.get_context()  # the pool's: run_parallel's ProcessPoolExecutor uses the default
+        self.workers = workers
+        self._next = mp.Value("i", 0)
+        self._done = {p: mp.Event() for p in _PARTS}
+
+    def rank(self) -> int:
+        with self._next.get_lock():
+            r = self._next.value
+            self._next.value = r + 1
+        return r
+
+    def mark(self, part: str) -> None:
+        self._done[part].set()
+
+    def wait(self, part: str) -> None:
+        self._done[part].wait(_WAIT_S)
+
+
+def _compile_first(ctx: _Context) -> None:
+    """Compile the filters' kernels by running throwaway filters for a few steps on a small map, the parts
+    of it split between two workers (_ORDERS), before the job's own filters run.
+
+    The compiled kernels (:mod:`pipeloc_cli.jit`) are cached on disk. On a fresh install every worker would
+    compile the same kernels at the same moment, each for itself; here each compiles its own half and waits
+    for the other's, which it then loads from the cache. With one worker it compiles every part in turn;
+    workers past the second wait for the two. Each filter has a generator of its own: the demo's results do
+    not depend on this.
     """
     import numpy as np
 
     from ..filters import run as filtering
-    from ..filters.hybrid import HybridFilter
+    from ..filters.base import Measurement
+    from ..filters.median import median_particle
     from ..network.model import HybridMap
     from ..scenario import filter_params
     from .simulate import simulate_in_memory
@@ -64,34 +99,53 @@ def _compile_first(ctx: _Context, j: int) -> None:
     if "warm" in ctx.cache:
         return
     ctx.cache["warm"] = True
+    warm = ctx.warm
+    rank = warm.rank() if warm is not None else 0
+    alone = warm is None or warm.workers < 2
+    parts = _PARTS if alone else _ORDERS[rank] if rank < len(_ORDERS) else ()
     # A 3 x 3 block grid of 40 m links with a dead end: junctions, corners and a turn back.
     xy = [(40.0 * i, 40.0 * k) for k in range(3) for i in range(3)] + [(120.0, 0.0)]
     links = [(a, a + 1) for a in range(9) if a % 3 < 2] + [(a, a + 3) for a in range(6)] + [(2, 9)]
     hmap = HybridMap.from_parts(xy, [u for u, _ in links], [v for _, v in links])
-    start, meas, _ = simulate_in_memory(hmap, ctx.scenario, np.random.default_rng(j), 60)
-    names = ctx.spec.filters[j % len(ctx.spec.filters):] + ctx.spec.filters[: j % len(ctx.spec.filters)]
+    start, meas, _ = simulate_in_memory(hmap, ctx.scenario, np.random.default_rng(0), 60)
 
     def started(name):
-        return filtering.start(filtering.make(name, hmap, filter_params(ctx.scenario, name), np.random.default_rng(j)),
+        return filtering.start(filtering.make(name, hmap, filter_params(ctx.scenario, name), np.random.default_rng(0)),
                                "known", start)
 
-    # Job j's filter's estimate first (the hybrid filter's is its largest kernel, which every step needs), then
-    # every filter's steps from the next one on: while one worker compiles an estimate, the other compiles
-    # another filter's step.
-    started(names[0]).estimate()
-    for k, name in enumerate(names[1:] + names[:1]):
+    def steps(name, ms, estimate=True):
         f = started(name)
-        if k == 0 and isinstance(f, HybridFilter):
-            # The hybrid filter's steps without their estimate (every one ends in _estimate_step), whose kernels
-            # the worker that began with it is compiling: else both compile the largest kernels at once.
+        if not estimate:  # every path of HybridFilter.step ends in _estimate_step: the estimate's kernels stay out
             f._estimate_step = lambda ll: None
-        for m in meas:
+        for m in ms:
             f.step(m)
+
+    def continuous():
+        steps("continuous", meas)
+        median_particle(np.zeros((2, 2)))  # a few distinct particles' median, whole: the steps may not reach it
+
+    run = {
+        "hybrid steps": lambda: steps("hybrid", [Measurement(m.dx, m.bend) for m in meas], estimate=False),
+        "continuous": continuous,
+        "hybrid estimate": lambda: started("hybrid").estimate(),
+        "hybrid detections": lambda: steps("hybrid", meas, estimate=False),
+    }
+    for part in parts:
+        if not alone and part in _NEEDS:
+            warm.wait(_NEEDS[part])
+        try:
+            run[part]()
+        finally:  # marked even where it failed (the job fails, and the demo with it): no worker waits for it
+            if not alone:
+                warm.mark(part)
+    if not alone:
+        for part in _PARTS:
+            warm.wait(part)
 
 
 def _demo_job(ctx: _Context, j: int) -> Path:
     """Simulate trajectory j and localize it: one log with truth and estimates."""
-    _compile_first(ctx, j)
+    _compile_first(ctx)
     raw, est = _paths(ctx.out_dir, j)
     with atomic_output(raw, force=True) as f:
         write_trajectory(f, ctx.world(), j)
@@ -115,6 +169,8 @@ def run_demo(out_dir: Path, trajectories: int, steps: int, seed: int, workers=No
         (out_dir / sub).mkdir(parents=True, exist_ok=True)
         for old in (out_dir / sub).glob("traj-*.mcap"):
             old.unlink()
-    ctx = _Context(map_path.read_bytes(), scenario, out_dir, LocalizeSpec(filters=DEMO_FILTERS))
+    n_workers = worker_count(workers, trajectories)
+    ctx = _Context(map_path.read_bytes(), scenario, out_dir, LocalizeSpec(filters=DEMO_FILTERS),
+                   _WarmUp(n_workers) if n_workers > 1 else None)
     est = run_parallel(_demo_job, range(trajectories), workers, context=ctx, progress=progress)
     return {"map": map_path, "estimates": est, "scores": [score_log(p, baseline=True) for p in est]}

@@ -115,6 +115,11 @@ def stop_pool(pool: ProcessPoolExecutor) -> None:
             p.join(5)
 
 
+def worker_count(workers: int | None, n_items: int) -> int:
+    """The number of worker processes run_parallel starts for ``n_items`` jobs (1: it runs them in this process)."""
+    return max(1, min(workers or os.cpu_count() or 1, n_items or 1))
+
+
 def run_parallel(fn, items, workers: int | None = None, context=None, progress=None, on_done=None) -> list:
     """``[fn(context, item) for item in items]`` in worker processes, results in item order.
 
@@ -124,7 +129,7 @@ def run_parallel(fn, items, workers: int | None = None, context=None, progress=N
     not all, so that stopping has little to cancel.
     """
     items = list(items)
-    workers = max(1, min(workers or os.cpu_count() or 1, len(items) or 1))
+    workers = worker_count(workers, len(items))
     results = [None] * len(items)
     if workers == 1:
         for i, item in enumerate(items):
