@@ -165,7 +165,7 @@ def test_every_mcap_chunk_compression_reads_back_record_for_record(compression):
 
     from mcap.writer import CompressionType, Writer
 
-    from pipeloc_cli.logs.records import IN_MEMORY, Msg, StrictSource, records
+    from pipeloc_cli.logs.records import IN_MEMORY, MSG_DATA, Msg, StrictSource, records
 
     payloads = [bytes([i % 251]) * (1 + (i * 7919) % 3000) for i in range(400)]
     payloads.append(b"x" * (IN_MEMORY + 1024))  # one chunk beyond the in-memory size: the streamed path
@@ -178,7 +178,7 @@ def test_every_mcap_chunk_compression_reads_back_record_for_record(compression):
         w.add_message(cid, log_time=i, data=p, publish_time=i)
     w.finish()
     buf.seek(0)
-    got = [r.data for r in records(StrictSource(buf)) if isinstance(r, Msg)]
+    got = [r[MSG_DATA] for r in records(StrictSource(buf)) if isinstance(r, Msg)]
     assert got == payloads
 
 
@@ -199,6 +199,5 @@ def test_messages_outside_chunks_read_back_with_all_their_fields():
         w.add_message(c, log_time=t, data=data, publish_time=pub, sequence=seq)
     w.finish()
     buf.seek(0)
-    got = [(r.channel_id, r.sequence, r.log_time, r.publish_time, r.data)
-           for r in records(StrictSource(buf)) if isinstance(r, Msg)]
+    got = [r for r in records(StrictSource(buf)) if isinstance(r, Msg)]  # (channel, sequence, times, data)
     assert got == sent

@@ -435,6 +435,6 @@ def test_batched_records_are_the_records_one_at_a_time(chunk_size):
     flat = [x for r in batched for x in (r if type(r) is Batch else [r])]
 
     def key(r):
-        return (r.channel_id, r.sequence, r.log_time, r.data) if type(r) is Msg else r
+        return tuple(r) if type(r) is Msg else r  # a message: (channel id, sequence, log time, publish time, data)
 
     assert [key(r) for r in flat] == [key(r) for r in single]

@@ -25,7 +25,7 @@ from ..errors import InputError
 from ..io import open_input
 from . import ros2
 from .reader import RawMessage
-from .records import Corrupt, Msg, ShortRead, StrictSource, TrailingData, records as mcap_records
+from .records import MSG_CHANNEL, MSG_DATA, MSG_LOG_TIME, Corrupt, Msg, ShortRead, StrictSource, TrailingData, records as mcap_records
 from .segment import Recording, heading_from_rates, heading_from_yaw, odometry_distance
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -205,8 +205,8 @@ def _read_records(f, roles, factory, where):
                              "that was not closed; 'mcap recover' can rebuild a complete file)", where)
         if type(rec) is Msg:
             n += 1
-            start_ns = rec.log_time if start_ns is None else min(start_ns, rec.log_time)
-            ch = channels.get(rec.channel_id)
+            start_ns = rec[MSG_LOG_TIME] if start_ns is None else min(start_ns, rec[MSG_LOG_TIME])
+            ch = channels.get(rec[MSG_CHANNEL])
             if ch is not None:
                 _take(roles, ch, rec, n, where)
         elif isinstance(rec, Schema):
@@ -237,15 +237,15 @@ def _read_records(f, roles, factory, where):
 def _take(roles, ch, rec, n, where):
     topic, type_name, decoder, options = ch
     stream = roles.streams[topic]
-    if stream.t and rec.log_time < stream.t[-1]:
-        raise InputError(f"{topic}: message {len(stream.t) + 1} is logged at {rec.log_time} ns, before the one "
+    if stream.t and rec[MSG_LOG_TIME] < stream.t[-1]:
+        raise InputError(f"{topic}: message {len(stream.t) + 1} is logged at {rec[MSG_LOG_TIME]} ns, before the one "
                          f"before it ({stream.t[-1]} ns): the recording's times go backwards", where)
     try:
-        msg = decoder(rec.data)
+        msg = decoder(rec[MSG_DATA])
     except Exception as e:
         raise InputError(f"{topic}: message {len(stream.t) + 1} cannot be decoded as {type_name} "
                          f"({type(e).__name__})", where) from None
-    stream.t.append(rec.log_time)
+    stream.t.append(rec[MSG_LOG_TIME])
     stream.values.append(tuple(roles.read(o, type_name, msg, where, topic) for o in options))
 
 

@@ -29,7 +29,7 @@ from ..io import open_input
 from ..network.mapfile import map_from_bytes, map_hash
 from ..network.model import HybridPose
 from . import schema as S
-from .records import RECORD_LIMIT, Batch, Corrupt, Msg, ShortRead, StrictSource, TrailingData, records
+from .records import MSG_CHANNEL, MSG_DATA, MSG_LOG_TIME, RECORD_LIMIT, Batch, Corrupt, Msg, ShortRead, StrictSource, TrailingData, records
 
 MAX_CHANNELS = 10_000  # channels (topics) of one log
 MAX_MESSAGES_PER_STEP = 100_000  # messages of one step: a handful per filter in a pipeloc log
@@ -307,11 +307,11 @@ class LogReader:
                 if kind is Batch or kind is Msg:  # a chunk's records (looped over here), or a message
                     for r in rec if kind is Batch else (rec,):
                         if type(r) is Msg:
-                            ch = channels.get(r.channel_id)
+                            ch = channels.get(r[MSG_CHANNEL])
                             if ch is None:
-                                raise InputError(f"corrupt log: message on unknown channel {r.channel_id}", self.path)
+                                raise InputError(f"corrupt log: message on unknown channel {r[MSG_CHANNEL]}", self.path)
                             cur = self._cur
-                            if step_clock and cur is not None and r.log_time == cur.time_ns and ch[0] != _K_MEAS:
+                            if step_clock and cur is not None and r[MSG_LOG_TIME] == cur.time_ns and ch[0] != _K_MEAS:
                                 self._add(cur, *ch, r)  # the rest of the step being read: nothing to check of its time
                                 continue
                             done = group(*ch, r)
@@ -362,9 +362,9 @@ class LogReader:
             raise InputError(f"corrupt log: step {cur.step} has more than {MAX_MESSAGES_PER_STEP} messages", self.path)
         if kind == _K_TRUTH:
             cur.truth = self._decode(rec, topic, cur.step, _bad_pose)
-            cur.encoded[1] = rec.data
+            cur.encoded[1] = rec[MSG_DATA]
         elif kind == _K_TRUTH_POSE:
-            cur.encoded[2] = rec.data
+            cur.encoded[2] = rec[MSG_DATA]
         elif kind == _K_EST:
             cur.estimates[arg[1]] = self._decode(rec, topic, cur.step, _bad_pose)
             cur.raw.append(self._raw(arg[0], rec))
@@ -373,9 +373,9 @@ class LogReader:
 
     def _group_steps(self, kind, topic, arg, rec) -> Step | None:
         """The step clock: a message belongs to step log_time / NS_PER_STEP. Returns a finished step."""
-        t, rem = divmod(rec.log_time, S.NS_PER_STEP)
+        t, rem = divmod(rec[MSG_LOG_TIME], S.NS_PER_STEP)
         if rem:
-            raise InputError(f"{topic}: log_time {rec.log_time} ns is not a whole step", self.path)
+            raise InputError(f"{topic}: log_time {rec[MSG_LOG_TIME]} ns is not a whole step", self.path)
         cur, done = self._cur, None
         if t == 0:
             if cur is not None:
@@ -396,7 +396,7 @@ class LogReader:
             cur = self._cur = Step(t, time_ns=t * S.NS_PER_STEP)
         if kind == _K_MEAS:
             cur.measurement = self._decode(rec, topic, t, _bad_measurement)
-            cur.encoded[0] = rec.data
+            cur.encoded[0] = rec[MSG_DATA]
         else:
             self._add(cur, kind, topic, arg, rec)
         return done
@@ -404,7 +404,7 @@ class LogReader:
     def _group_recording(self, kind, topic, arg, rec) -> Step | None:
         """A recording's clock: a step begins with its measurement; the messages logged since the
         step before lead into it (``leading``). Returns a finished step."""
-        T, cur, done = rec.log_time, self._cur, None
+        T, cur, done = rec[MSG_LOG_TIME], self._cur, None
         if cur is not None and T > cur.time_ns:  # nothing more can come at the step's time
             done, cur = self._finish_step(cur), None
             self._cur = None
@@ -420,7 +420,7 @@ class LogReader:
             if t != prev + 1:
                 follows = f"step {t} follows step {prev}" if prev else f"the first step is {t}"
                 raise InputError(f"step {prev + 1} is missing ({follows})", self.path)
-            self._cur = Step(t, measurement=doc, time_ns=T, leading=self._pending, encoded=[rec.data, None, None])
+            self._cur = Step(t, measurement=doc, time_ns=T, leading=self._pending, encoded=[rec[MSG_DATA], None, None])
             self._pending, self._last_ns, self._last_step_no = [], T, t
         elif cur is not None:  # at the step's own time
             self._add(cur, kind, topic, arg, rec)
@@ -461,13 +461,13 @@ class LogReader:
     @staticmethod
     def _raw(chan, rec: Msg) -> RawMessage:
         topic, sname, senc, sdata, menc = chan
-        return RawMessage(topic, sname, senc, sdata, menc, rec.log_time, rec.data)
+        return RawMessage(topic, sname, senc, sdata, menc, rec[MSG_LOG_TIME], rec[MSG_DATA])
 
     def _decode(self, rec: Msg, topic: str, t: int | None, bad_key) -> dict:
         """A message of step t (None: the step is the message's own ``step``), its key fields checked
         (``bad_key(doc)``: the first unusable one, or None)."""
         try:
-            doc = jsonio.loads(rec.data)
+            doc = jsonio.loads(rec[MSG_DATA])
         except (ValueError, RecursionError):  # JSONDecodeError and UnicodeDecodeError are ValueErrors
             raise InputError(f"step {t}: message on {topic} is not valid JSON", self.path) from None
         if t is None and isinstance(doc, dict):

@@ -22,7 +22,7 @@ holds, gigabytes of empty records):
 
 Every refusal is a :class:`Corrupt` (or :class:`ShortRead` for a source that
 ends early); :mod:`.reader` turns them into one-line errors. Messages come as
-:class:`Msg`, the fields of mcap's Message at a quarter of its cost to make.
+plain tuples (:data:`Msg`), the fields of mcap's Message at a tenth of its cost to make.
 """
 
 from __future__ import annotations
@@ -48,14 +48,10 @@ _MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.size
 _OP_MESSAGE = int(Opcode.MESSAGE)  # a plain int: an enum member's lookup costs more than the record's test
 
 
-class Msg:
-    """A message record (mcap's Message without the dataclass)."""
-
-    __slots__ = ("channel_id", "sequence", "log_time", "publish_time", "data")
-
-    def __init__(self, channel_id: int, sequence: int, log_time: int, publish_time: int, data: bytes):
-        self.channel_id, self.sequence, self.log_time, self.publish_time, self.data = (
-            channel_id, sequence, log_time, publish_time, data)
+# A message record as a plain tuple, (channel id, sequence, log time, publish time, data): mcap's Message
+# without the dataclass, made in a third of a slotted object's time (a step of a log reads three).
+Msg = tuple
+MSG_CHANNEL, MSG_LOG_TIME, MSG_DATA = 0, 2, 4
 
 
 class _TopLevel(StreamReader):
@@ -67,7 +63,7 @@ class _TopLevel(StreamReader):
             return None
         rec = super()._read_record(opcode, length)
         if type(rec) is Message:
-            return Msg(rec.channel_id, rec.sequence, rec.log_time, rec.publish_time, rec.data)
+            return (rec.channel_id, rec.sequence, rec.log_time, rec.publish_time, rec.data)
         return rec
 
 
@@ -253,7 +249,7 @@ def _batches(chunk: Chunk, data, n: int = BATCH) -> Iterator[Batch]:
             opcode, length = head(data, pos)
             pos += 9
             if opcode == _OP_MESSAGE and _MESSAGE_HEAD_SIZE <= length <= size - pos and length <= CHUNK_RECORD_LIMIT:
-                add(Msg(*message(data, pos), data[pos + _MESSAGE_HEAD_SIZE : pos + length]))  # the common case
+                add(message(data, pos) + (data[pos + _MESSAGE_HEAD_SIZE : pos + length],))  # the common case
             else:
                 _check_length(opcode, length, size - pos)
                 add(_record(opcode, view[pos : pos + length]))
@@ -288,7 +284,7 @@ def _record(opcode: int, body):
     if opcode == Opcode.MESSAGE:
         if len(body) < _MESSAGE_HEAD.size:
             raise Corrupt("a message record is too short")
-        return Msg(*_MESSAGE_HEAD.unpack_from(body), bytes(body[_MESSAGE_HEAD.size :]))
+        return _MESSAGE_HEAD.unpack_from(body) + (bytes(body[_MESSAGE_HEAD.size :]),)
     stream = ReadDataStream(io.BytesIO(body))
     rec = Channel.read(stream) if opcode == Opcode.CHANNEL else Schema.read(stream)
     if stream.count > len(body):
