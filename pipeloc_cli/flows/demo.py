@@ -44,8 +44,8 @@ def _paths(out_dir: Path, j: int) -> tuple[Path, Path]:
 
 # The warm-up's parts (each the kernels one run of a throwaway filter compiles), and which worker runs which, in
 # order: each worker's parts take about half the compiling (docs/benchmarks.md, "The demo's warm-up: parts by
-# worker"). A part that needs another's kernels comes after it in the other worker's order, so that no kernel
-# is compiled by both.
+# worker"). A part that runs another's kernels waits for that part (_NEEDS), which the other worker runs first,
+# so that no kernel is compiled by both.
 _PARTS = ("hybrid steps", "continuous", "hybrid estimate", "hybrid detections")
 _ORDERS = (("hybrid estimate", "hybrid detections"), ("hybrid steps", "continuous"))
 _NEEDS = {"hybrid detections": "hybrid steps"}  # the detections' steps run the steps' kernels
