@@ -530,3 +530,27 @@ def test_the_steps_sort_of_uniforms_is_numpys(n, seed, ties):
     out = np.empty(n)
     _sort_unit(u, np.empty(n + 1, dtype=np.int64), out)
     assert np.array_equal(out, np.sort(u))
+
+
+def test_the_continuous_step_calls_no_numpy_transcendental():
+    """D23, D25: numpy computes float64 cos, exp, log, ... with SIMD code on CPUs with AVX-512 and libm's
+    elsewhere, so a value it computes in a step could move the particles' last bits from one CPU to another.
+    Inside the continuous filter's functions they are libm's (math, or the kernels'); numpy's only at import."""
+    import ast
+    from pathlib import Path
+
+    simd = {"sin", "cos", "tan", "arcsin", "arccos", "arctan", "arctan2", "sinh", "cosh", "tanh", "exp", "exp2",
+            "expm1", "log", "log2", "log10", "log1p", "power", "hypot", "cbrt"}
+    pkg = Path(__file__).resolve().parents[1] / "pipeloc_cli" / "filters"
+    found = []
+    for name in ("continuous.py", "continuousstep.py"):
+        tree = ast.parse((pkg / name).read_text())
+        for fn in ast.walk(tree):
+            if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(fn):
+                f = node.func if isinstance(node, ast.Call) else None
+                if (isinstance(f, ast.Attribute) and f.attr in simd and isinstance(f.value, ast.Name)
+                        and f.value.id in ("np", "numpy")):
+                    found.append(f"{name}:{node.lineno}: np.{f.attr}")
+    assert not found, found

@@ -165,7 +165,7 @@ class ContinuousFilter:
         self.drift = p.uses_drift()
         # eq. 14's heading noise and cos(bend / 2) of a step without bend or turn (_move_args)
         straight_sd = noise.heading_std(self.sigma_omega, self.sigma_omega_min, (0.0, 0.0), self.std_reading)
-        self._straight = (float(straight_sd), float(np.cos(0.0)))
+        self._straight = (float(straight_sd), math.cos(0.0))
         self.u_psi, self.k_psi, self.step_dx = float(p.u_psi), float(p.k_psi), float(p.step_dx)
         self.b = np.zeros(0)  # eq. 4 drift of each particle (under drift motion)
         self._resample = SCHEMES[self.resampling]
@@ -264,7 +264,7 @@ class ContinuousFilter:
         else:
             u, scale = psi, noise.std(self.sigma_psi, abs(dx), self.std_reading)
         theta = np.empty(m)
-        _move(u, scale, dx, float(np.cos(0.5 * bend)), 0.5 * bend, bend + turn, omega, float(sd_omega), self.xy,
+        _move(u, scale, dx, math.cos(0.5 * bend), 0.5 * bend, bend + turn, omega, float(sd_omega), self.xy,
               self.theta, theta)
         self.theta = theta
 
@@ -319,7 +319,7 @@ class ContinuousFilter:
             sd_omega, cos_half_bend = self._straight
         else:
             sd_omega = float(noise.heading_std(self.sigma_omega, self.sigma_omega_min, (bend, turn), self.std_reading))
-            cos_half_bend = float(np.cos(0.5 * bend))
+            cos_half_bend = math.cos(0.5 * bend)  # libm, as the kernels: numpy's SIMD cos differs by an ulp on some CPUs (D25)
         grid, sigma = (self._dist.nodes, self.sigma_n) if z_node else (self._dist.links, self.sigma_l)
         scale = noise.std(self.sigma_psi, abs(dx), self.std_reading)
         return z_node, grid, sigma, (scale, dx, cos_half_bend, 0.5 * bend, bend + turn, sd_omega)
