@@ -25,7 +25,8 @@ from ..errors import InputError
 from ..io import open_input
 from . import ros2
 from .reader import RawMessage
-from .records import MSG_CHANNEL, MSG_DATA, MSG_LOG_TIME, Corrupt, Msg, ShortRead, StrictSource, TrailingData, records as mcap_records
+from .records import MSG_CHANNEL, MSG_DATA, MSG_LOG_TIME, Corrupt, Msg, ShortRead, StrictSource, TrailingData
+from .records import records as mcap_records
 from .segment import Recording, heading_from_rates, heading_from_yaw, odometry_distance
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"

@@ -29,7 +29,8 @@ from ..io import open_input
 from ..network.mapfile import map_from_bytes, map_hash
 from ..network.model import HybridPose
 from . import schema as S
-from .records import MSG_CHANNEL, MSG_DATA, MSG_LOG_TIME, RECORD_LIMIT, Batch, Corrupt, Msg, ShortRead, StrictSource, TrailingData, records
+from .records import (MSG_CHANNEL, MSG_DATA, MSG_LOG_TIME, RECORD_LIMIT, Batch, Corrupt, Msg, ShortRead, StrictSource,
+                      TrailingData, records)
 
 MAX_CHANNELS = 10_000  # channels (topics) of one log
 MAX_MESSAGES_PER_STEP = 100_000  # messages of one step: a handful per filter in a pipeloc log
