@@ -16,7 +16,12 @@ expressions it replaced, so seeded results do not change
   are its kernels' since decision D23 (docs/decisions.md);
 - the random numbers are numpy's generator's: drawn by numpy, or in a kernel
   by the generator's own C functions in the order numpy drew them
-  (:mod:`pipeloc_cli.draws`).
+  (:mod:`pipeloc_cli.draws`);
+- a kernel's ``exp``, ``sin`` and ``cos`` are libm's: numba would replace
+  them in a vectorised loop by Intel's SVML where its LLVM is built for it and
+  ``icc_rt`` is installed (conda's numba), whose last bits differ from libm's
+  (D25). ``NUMBA_DISABLE_INTEL_SVML`` is set here, before numba is imported,
+  unless the environment sets it.
 
 A kernel called once per element of a loop should take no arrays: numba
 counts references to each array argument at every call, which costs more
@@ -45,7 +50,10 @@ from __future__ import annotations
 import functools
 import hashlib
 import math
+import os
 from pathlib import Path
+
+os.environ.setdefault("NUMBA_DISABLE_INTEL_SVML", "1")  # libm's bits on every install (D25); read at numba's import
 
 import numpy as np
 

@@ -9,6 +9,7 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -254,7 +255,7 @@ def test_the_demo_warm_up_splits_its_parts_between_two_workers_and_each_waits_fo
     assert sorted(p for order in demo._ORDERS for p in order) == sorted(demo._PARTS)
     warm = demo._WarmUp(3)
     marks, returned, lock = [], {}, threading.Lock()
-    mark, wait = warm.mark, warm.wait
+    mark = warm.mark
 
     def marked(part):
         if part == "hybrid steps":
@@ -314,3 +315,15 @@ def test_the_demo_warm_up_steps_the_hybrid_filter_without_its_estimate():
     f._estimate_step = lambda ll: None
     assert any(m.z_node for m in meas)
     assert all(f.step(m) is None for m in meas)
+
+
+@pytest.mark.parametrize("setting, seen", [(None, 1), ("0", 0)])
+def test_numba_is_imported_without_intel_svml_unless_the_environment_asks(setting, seen):
+    """D25: a kernel's exp, sin and cos are libm's on every install; numba reads the setting at its import."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_DISABLE_INTEL_SVML"}
+    if setting is not None:
+        env["NUMBA_DISABLE_INTEL_SVML"] = setting
+    code = "import pipeloc_cli.jit, numba; print(int(numba.config.DISABLE_INTEL_SVML))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == str(seen)
