@@ -49,9 +49,13 @@ def session_processes(sid: int) -> list[int]:
     return out
 
 
-def start(args, workers: int = 2) -> subprocess.Popen:
-    """Start ``pipeloc ARGS`` in a session of its own; return once its workers are up."""
-    proc = subprocess.Popen(PIPELOC + args, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+def start(args, workers: int = 2, stderr=None) -> subprocess.Popen:
+    """Start ``pipeloc ARGS`` in a session of its own; return once its workers are up. ``stderr``: a file for
+    what the run and its workers print there (a termination Python reports as ignored, say)."""
+    err = subprocess.DEVNULL if stderr is None else open(stderr, "wb")  # the child holds its own copy
+    proc = subprocess.Popen(PIPELOC + args, start_new_session=True, stdout=subprocess.DEVNULL, stderr=err)
+    if stderr is not None:
+        err.close()
     deadline = time.monotonic() + 90
     while len(session_processes(proc.pid)) < 1 + workers and proc.poll() is None:
         assert time.monotonic() < deadline, "the workers never started"
@@ -71,9 +75,9 @@ def seconds_after_workers(args_of, runs: int = 2) -> float:
     return best
 
 
-def start_and_kill(args, moment: float) -> int:
+def start_and_kill(args, moment: float, stderr=None) -> int:
     """Start ``pipeloc ARGS`` in a session of its own, SIGKILL it ``moment`` s after its workers are up."""
-    proc = start(args)
+    proc = start(args, stderr=stderr)
     try:
         time.sleep(moment)
         assert proc.poll() is None, "the run finished before it could be killed"
@@ -146,13 +150,15 @@ def many_logs(tmp_path_factory):
 @pytest.mark.parametrize("fraction", FRACTIONS)
 def test_a_killed_localize_of_many_logs_leaves_nothing_running_nor_half_written(many_logs, tmp_path, fraction):
     logs, reference, seconds = many_logs
-    out = tmp_path / "est"
-    sid = start_and_kill(["localize", *map(str, logs), "-n", "60", "-j", "2", "-o", f"{out}/"], fraction * seconds)
+    out, err = tmp_path / "est", tmp_path / "stderr.txt"
+    sid = start_and_kill(["localize", *map(str, logs), "-n", "60", "-j", "2", "-o", f"{out}/"], fraction * seconds,
+                         stderr=err)
     assert_all_gone(sid)
     written = sorted(p.name for p in out.iterdir()) if out.exists() else []
     time.sleep(1.0)
     assert (sorted(p.name for p in out.iterdir()) if out.exists() else []) == written  # nobody writes any more
-    assert not [n for n in written if n.endswith(".part")], written  # the workers removed their temporary files
+    # the workers removed their temporary files (what they printed, for a failure's diagnosis)
+    assert not [n for n in written if n.endswith(".part")], (written, err.read_text(errors="replace")[-3000:])
     for name in written:  # what is there is complete
         assert (out / name).read_bytes() == (reference / name).read_bytes()
     ok("localize", *logs, "-n", 60, "-j", 2, "--force", "-o", f"{out}/")
