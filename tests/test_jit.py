@@ -253,7 +253,7 @@ def test_the_demo_warm_up_splits_its_parts_between_two_workers_and_each_waits_fo
     from pipeloc_cli.scenario import load_scenario
 
     assert sorted(p for order in demo._ORDERS for p in order) == sorted(demo._PARTS)
-    warm = demo._WarmUp(3)
+    warm = demo._WarmUp()
     marks, returned, lock = [], {}, threading.Lock()
     mark = warm.mark
 

@@ -56,11 +56,10 @@ class _WarmUp:
     """The workers' shared state of the warm-up: the next worker's rank, and an event per part once its
     kernels are compiled (and cached, for the other workers to load)."""
 
-    def __init__(self, workers: int):
+    def __init__(self):
         import multiprocessing
 
         mp = multiprocessing.get_context()  # the pool's: run_parallel's ProcessPoolExecutor uses the default
-        self.workers = workers
         self._next = mp.Value("i", 0)
         self._done = {p: mp.Event() for p in _PARTS}
 
@@ -101,7 +100,7 @@ def _compile_first(ctx: _Context) -> None:
     ctx.cache["warm"] = True
     warm = ctx.warm
     rank = warm.rank() if warm is not None else 0
-    alone = warm is None or warm.workers < 2
+    alone = warm is None  # one worker: run_demo gives no shared state
     parts = _PARTS if alone else _ORDERS[rank] if rank < len(_ORDERS) else ()
     # A 3 x 3 block grid of 40 m links with a dead end: junctions, corners and a turn back.
     xy = [(40.0 * i, 40.0 * k) for k in range(3) for i in range(3)] + [(120.0, 0.0)]
@@ -171,6 +170,6 @@ def run_demo(out_dir: Path, trajectories: int, steps: int, seed: int, workers=No
             old.unlink()
     n_workers = worker_count(workers, trajectories)
     ctx = _Context(map_path.read_bytes(), scenario, out_dir, LocalizeSpec(filters=DEMO_FILTERS),
-                   _WarmUp(n_workers) if n_workers > 1 else None)
+                   _WarmUp() if n_workers > 1 else None)
     est = run_parallel(_demo_job, range(trajectories), workers, context=ctx, progress=progress)
     return {"map": map_path, "estimates": est, "scores": [score_log(p, baseline=True) for p in est]}
