@@ -31,7 +31,7 @@ import ctypes
 import numpy as np
 
 from . import _ziggurat as _z
-from .jit import Lazy, jit
+from .jit import Lazy, import_numba, jit
 
 _U64 = ctypes.CFUNCTYPE(ctypes.c_uint64, ctypes.c_void_p)
 _F64 = ctypes.CFUNCTYPE(ctypes.c_double, ctypes.c_void_p)
@@ -77,8 +77,7 @@ class _Call(Lazy):
 
     def compiled(self):
         if self.dispatcher is None:
-            import numba
-
+            numba = import_numba()
             self.dispatcher = self.__call__ if numba.config.DISABLE_JIT else _intrinsic(self.name)
         return self.dispatcher
 

@@ -58,6 +58,28 @@ os.environ.setdefault("NUMBA_DISABLE_INTEL_SVML", "1")  # libm's bits on every i
 import numpy as np
 
 
+def import_numba():
+    """numba, with its array functions loaded without scipy's linear algebra (where nothing imported it yet).
+
+    numba's ``numba.np.arraymath``, loaded at a process's first compile or cache load, imports
+    ``scipy.linalg`` only to learn whether ``np.dot`` and ``np.convolve`` in a kernel may call BLAS: 0.2 s of
+    the 0.5 s it takes numba to start, in every process that runs a filter. No kernel here calls either
+    (tests/test_jit.py), so it is loaded with ``scipy.linalg`` unimportable for the moment; numba's own
+    linear algebra still imports scipy when a kernel uses it, and every other importer finds it as ever.
+    """
+    import sys
+
+    import numba
+
+    if "numba.np.arraymath" not in sys.modules and "scipy.linalg" not in sys.modules:
+        sys.modules["scipy.linalg"] = None  # import raises ImportError: numba takes it as "no BLAS"
+        try:
+            import numba.np.arraymath  # noqa: F401
+        finally:
+            del sys.modules["scipy.linalg"]
+    return numba
+
+
 class Lazy:
     """A name kernels call that becomes numba's when the first of them is compiled (:meth:`compiled`)."""
 
@@ -80,8 +102,7 @@ class _Kernel(Lazy):
 
     def compiled(self):
         if self.dispatcher is None:
-            import numba
-
+            numba = import_numba()
             g = self.fn.__globals__
             for name in self.fn.__code__.co_names:  # the kernels it calls must be numba's before it is typed
                 if isinstance(g.get(name), Lazy):

@@ -327,3 +327,51 @@ def test_numba_is_imported_without_intel_svml_unless_the_environment_asks(settin
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip() == str(seen)
+
+
+def test_a_filter_runs_its_kernels_without_importing_scipy_linear_algebra(tmp_path):
+    """numba's array functions load with scipy.linalg unimportable (0.2 s of a command's start): a hybrid
+    localize, from the first kernel on, never imports it, and scipy.linalg imports as ever afterwards."""
+    code = textwrap.dedent(f"""
+        import sys
+        from click.testing import CliRunner
+        from pipeloc_cli.cli import main
+        log, est = {str(tmp_path / "run.mcap")!r}, {str(tmp_path / "est.mcap")!r}
+        for args in (["simulate", "--seed", "1", "--steps", "30", "-o", log],
+                     ["localize", log, "--filter", "hybrid", "-o", est]):
+            r = CliRunner().invoke(main, args)
+            assert r.exit_code == 0, r.output
+        print("numba.np.arraymath" in sys.modules, "scipy.linalg" in sys.modules)
+        import numpy as np, scipy.linalg
+        print(float(scipy.linalg.solve(np.eye(2) * 2.0, np.ones(2))[0]))
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split() == ["True", "False", "0.5"]
+
+
+def test_no_kernel_calls_what_numba_would_compute_with_blas():
+    """With scipy.linalg unimportable at its load (import_numba), numba's np.convolve and np.correlate take a
+    plain loop in place of BLAS's inner product, whose sums are associated otherwise: no kernel calls them
+    (numpy's own, outside kernels, are untouched)."""
+    import ast
+
+    pkg = Path(__file__).resolve().parents[1] / "pipeloc_cli"
+    trees = {path: ast.parse(path.read_text()) for path in sorted(pkg.rglob("*.py"))}
+    # kernels: functions decorated @jit or @jit(...), and those made one by a call jit(f) (mode.py's pose_on)
+    wrapped = {n.args[0].id for t in trees.values() for n in ast.walk(t) if isinstance(n, ast.Call)
+               and getattr(n.func, "id", None) == "jit" and n.args and isinstance(n.args[0], ast.Name)}
+    assert "pose_on" in wrapped
+    found, kernels = [], 0
+    for path, tree in trees.items():
+        for fn in ast.walk(tree):
+            if not isinstance(fn, ast.FunctionDef) or not (fn.name in wrapped or any(
+                    getattr(d.func if isinstance(d, ast.Call) else d, "id", None) == "jit" for d in fn.decorator_list)):
+                continue
+            kernels += 1
+            for node in ast.walk(fn):
+                if isinstance(node, ast.Attribute) and node.attr in ("convolve", "correlate", "dot", "vdot", "linalg"):
+                    found.append(f"{path.name}:{node.lineno}: {node.attr}")
+                if isinstance(node, ast.BinOp) and isinstance(node.op, ast.MatMult):
+                    found.append(f"{path.name}:{node.lineno}: @")
+    assert kernels > 50 and not found, (kernels, found)
