@@ -59,22 +59,26 @@ import numpy as np
 
 
 def import_numba():
-    """numba, with its array functions loaded without scipy's linear algebra (where nothing imported it yet).
+    """numba, its compiler's registries loaded without scipy's linear algebra (where nothing imported it yet).
 
-    numba's ``numba.np.arraymath``, loaded at a process's first compile or cache load, imports
-    ``scipy.linalg`` only to learn whether ``np.dot`` and ``np.convolve`` in a kernel may call BLAS: 0.2 s of
-    the 0.5 s it takes numba to start, in every process that runs a filter. No kernel here calls either
-    (tests/test_jit.py), so it is loaded with ``scipy.linalg`` unimportable for the moment; numba's own
-    linear algebra still imports scipy when a kernel uses it, and every other importer finds it as ever.
+    numba loads its registries at a process's first compile or cache load, and one of their modules
+    (``numba.np.arraymath``) imports ``scipy.linalg`` only to learn whether ``np.dot`` and ``np.convolve`` in a
+    kernel may call BLAS: 0.2 s of CPU in every process that runs a filter. No kernel here calls either
+    (tests/test_jit.py), so the registries are loaded here, as numba loads them and in its order (an order
+    of its own, with that module first, made the kernels' compiling a second slower), with ``scipy.linalg``
+    unimportable for the moment; numba's own linear algebra still imports scipy when a kernel uses it, and
+    every other importer finds it as ever.
     """
     import sys
 
     import numba
 
     if "numba.np.arraymath" not in sys.modules and "scipy.linalg" not in sys.modules:
+        from numba.core.registry import cpu_target
+
         sys.modules["scipy.linalg"] = None  # import raises ImportError: numba takes it as "no BLAS"
         try:
-            import numba.np.arraymath  # noqa: F401
+            cpu_target.target_context.refresh()  # what numba runs before every compile and cache load
         finally:
             del sys.modules["scipy.linalg"]
     return numba
