@@ -87,6 +87,34 @@ def start_and_kill(args, moment: float, stderr=None) -> int:
     return proc.pid
 
 
+class OrphansReaped:
+    """This process as the reaper of the orphans its children leave (Linux's PR_SET_CHILD_SUBREAPER), for the
+    killed run's workers: once they end, how each ended (``exits``: pid -> exit status, negative for the signal
+    that killed it), for a failure's diagnosis (a worker cut short without unwinding shows as a signal)."""
+
+    def __init__(self):
+        import ctypes
+
+        self._prctl = ctypes.CDLL(None, use_errno=True).prctl
+        self.exits: dict[int, int] = {}
+
+    def __enter__(self):
+        self._prctl(36, 1, 0, 0, 0)  # PR_SET_CHILD_SUBREAPER
+        return self
+
+    def reap(self, pids) -> None:
+        for pid in pids:
+            try:
+                _, status = os.waitpid(pid, 0)
+            except ChildProcessError:  # not ours (it ended before its parent did, or was never reparented)
+                continue
+            self.exits[pid] = os.waitstatus_to_exitcode(status)
+
+    def __exit__(self, *exc):
+        self._prctl(36, 0, 0, 0, 0)
+        return False
+
+
 def assert_all_gone(sid: int, within: float = 15.0) -> None:
     deadline = time.monotonic() + within
     while session_processes(sid):
@@ -151,14 +179,24 @@ def many_logs(tmp_path_factory):
 def test_a_killed_localize_of_many_logs_leaves_nothing_running_nor_half_written(many_logs, tmp_path, fraction):
     logs, reference, seconds = many_logs
     out, err = tmp_path / "est", tmp_path / "stderr.txt"
-    sid = start_and_kill(["localize", *map(str, logs), "-n", "60", "-j", "2", "-o", f"{out}/"], fraction * seconds,
-                         stderr=err)
-    assert_all_gone(sid)
+    with OrphansReaped() as orphans:
+        args = ["localize", *map(str, logs), "-n", "60", "-j", "2", "-o", f"{out}/"]
+        proc = start(args, stderr=err)
+        workers = [p for p in session_processes(proc.pid) if p != proc.pid]
+        time.sleep(fraction * seconds)
+        assert proc.poll() is None, "the run finished before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+        assert_all_gone(proc.pid)
+        orphans.reap(workers)
     written = sorted(p.name for p in out.iterdir()) if out.exists() else []
     time.sleep(1.0)
     assert (sorted(p.name for p in out.iterdir()) if out.exists() else []) == written  # nobody writes any more
-    # the workers removed their temporary files (what they printed, for a failure's diagnosis)
-    assert not [n for n in written if n.endswith(".part")], (written, err.read_text(errors="replace")[-3000:])
+    # the workers removed their temporary files (for a failure's diagnosis: the parent's pid and each worker's
+    # exit, 143 for a termination that unwound, negative for a signal that cut it short; what they printed)
+    assert not [n for n in written if n.endswith(".part")], (
+        written, {"parent": proc.pid, "workers' exits": orphans.exits}, err.read_text(errors="replace")[-3000:])
+    assert all(code == 128 + signal.SIGTERM for code in orphans.exits.values()), orphans.exits
     for name in written:  # what is there is complete
         assert (out / name).read_bytes() == (reference / name).read_bytes()
     ok("localize", *logs, "-n", 60, "-j", 2, "--force", "-o", f"{out}/")
