@@ -63,11 +63,11 @@ def import_numba():
 
     numba loads its registries at a process's first compile or cache load, and one of their modules
     (``numba.np.arraymath``) imports ``scipy.linalg`` only to learn whether ``np.dot`` and ``np.convolve`` in a
-    kernel may call BLAS: 0.2 s of CPU in every process that runs a filter. No kernel here calls either
-    (tests/test_jit.py), so the registries are loaded here, as numba loads them and in its order (an order
-    of its own, with that module first, made the kernels' compiling a second slower), with ``scipy.linalg``
-    unimportable for the moment; numba's own linear algebra still imports scipy when a kernel uses it, and
-    every other importer finds it as ever.
+    kernel may call BLAS: 0.2 s of CPU in a process that runs the hybrid or grid filter (the continuous
+    filter's candidate grid imports it anyway, with ``scipy.spatial``). No kernel here calls either
+    (tests/test_jit.py), so the registries are loaded here, by numba's own ``refresh`` and in its order,
+    with ``scipy.linalg`` unimportable for the moment; numba's own linear algebra still imports scipy when a
+    kernel uses it, and every other importer finds it as ever.
     """
     import sys
 

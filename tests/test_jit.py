@@ -330,7 +330,7 @@ def test_numba_is_imported_without_intel_svml_unless_the_environment_asks(settin
 
 
 def test_a_filter_runs_its_kernels_without_importing_scipy_linear_algebra(tmp_path):
-    """numba's array functions load with scipy.linalg unimportable (0.2 s of a command's start): a hybrid
+    """numba's registries load with scipy.linalg unimportable (0.2 s of a command's start): a hybrid
     localize, from the first kernel on, never imports it, and scipy.linalg imports as ever afterwards."""
     code = textwrap.dedent(f"""
         import sys

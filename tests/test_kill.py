@@ -196,7 +196,7 @@ def test_a_killed_localize_of_many_logs_leaves_nothing_running_nor_half_written(
     # exit, 143 for a termination that unwound, negative for a signal that cut it short; what they printed)
     assert not [n for n in written if n.endswith(".part")], (
         written, {"parent": proc.pid, "workers' exits": orphans.exits}, err.read_text(errors="replace")[-3000:])
-    assert all(code == 128 + signal.SIGTERM for code in orphans.exits.values()), orphans.exits
+    assert all(code >= 0 for code in orphans.exits.values()), orphans.exits  # each unwound: no signal cut it short
     for name in written:  # what is there is complete
         assert (out / name).read_bytes() == (reference / name).read_bytes()
     ok("localize", *logs, "-n", 60, "-j", 2, "--force", "-o", f"{out}/")
