@@ -38,16 +38,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-LAUNCH = """import sys
-tree = sys.argv.pop(1)
-if tree:  # that checkout's pipeloc_cli, not the installed one
-    sys.meta_path = [f for f in sys.meta_path if "editable" not in repr(f).lower()]
-    sys.path.insert(0, tree)
-from pipeloc_cli.cli import main
-sys.argv[0] = "pipeloc"
-sys.exit(main())
-"""
+from bench_startup import LAUNCH  # noqa: E402  pipeloc from a checkout of its own: one launcher for both
 
 
 def run(cmd: list[str], cwd: str, env: dict) -> tuple[float, float]:
