@@ -156,9 +156,16 @@ def jit(fn=None, *, inline: bool = False):
     compiled at first use; where there is nowhere to cache (a read-only install without a writable home)
     compiled in every process, rather than failing.
 
-    ``inline``: a small helper inlined into the kernels that call it (numba's ``inline="always"``). It also
-    spares a compilation for each constant a caller passes it: numba types a constant argument as a
-    literal and compiles a plain kernel once per literal value.
+    ``inline``: typed and compiled into each kernel that calls it (numba's ``inline="always"``); a call
+    from Python compiles it on its own as ever. For small helpers, and for a kernel only one kernel calls
+    on a filter's usual path: numba compiles a plain kernel as a library of its own, then links it into
+    each caller, where LLVM optimizes it and emits its machine code again, so a callee of one caller is
+    compiled twice (docs/benchmarks.md, "Kernels compiled once"). A kernel that several kernels of a run,
+    or Python too, call on the usual path stays plain: each caller would compile an inlined one anew.
+    numba's inliner copies the callee's IR at a cost that grows with the square of its size (a second for
+    the mode's :func:`~pipeloc_cli.filters.mode._mode`), still less than its library cost. ``inline`` also
+    spares a compilation for each constant a caller passes: numba types a constant argument as a literal
+    and compiles a plain kernel once per literal value.
     """
     if fn is None:
         return lambda f: jit(f, inline=inline)
@@ -393,7 +400,7 @@ def select(a, k):
 _SELECT_BUCKETS = 2048  # select_pair's buckets at most: their counts stay in cache
 
 
-@jit
+@jit(inline=True)
 def select_pair(a, k, top):
     """(the (k-1)-th, the k-th smallest of ``a``), both the k-th for k = 0, for values in [0, ``top``] with
     ``top`` their largest; ``a`` is left as it is.

@@ -22,7 +22,7 @@ from .median import median_in_kernel
 from .resampling import _walk
 
 
-@jit
+@jit(inline=True)
 def _move(u, scale, dx, cos_half_bend, half_bend, heading_change, omega, sd_omega, xy, theta, theta_out):
     """Eq. 13-14 with the bend mid-step (module docstring): the move ``dx + scale u`` along the heading
     half-way through the bend, then the heading ``theta + bend + turn + sd_omega omega`` wrapped to
@@ -37,7 +37,7 @@ def _move(u, scale, dx, cos_half_bend, half_bend, heading_change, omega, sd_omeg
         theta_out[i] = t - TWO_PI * np.rint(t * (1.0 / TWO_PI))
 
 
-@jit
+@jit(inline=True)
 def _move_weigh(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
                 frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w):
     """predict() and the weighting of :meth:`ContinuousFilter._eq16` in one call: ``normals`` drawn as
@@ -116,7 +116,7 @@ def _runs(a, first, counts):
     return n
 
 
-@jit
+@jit(inline=True)
 def _sort_unit(u, count, out):
     """``out[:] = numpy.sort(u)`` for values in [0, 1) (uniforms): a bucket per value by ``floor(u n)``, in
     order, then an insertion sort, which has only each bucket's few values to order. Sorted values are the

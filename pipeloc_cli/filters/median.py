@@ -156,7 +156,7 @@ def direction_table() -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([_DIRS[k][0] for k in _KS]), np.array([_DIRS[k][1] for k in _KS])
 
 
-@jit
+@jit(inline=True)
 def median_in_kernel(xy, w, dirs, c_max, brute_below):
     """median_particle by the binned bounds for a kernel's caller, with K chosen as there (``dirs, c_max``:
     :func:`direction_table`); -1 where median_particle would compute every total (up to ``brute_below``
@@ -330,7 +330,7 @@ def _bound_sorted(xy, w, keys, low, disorder, c_max):
     return _search(xy, w, g, c_max, slack)
 
 
-@jit
+@jit(inline=True)
 def _search(xy, w, g, c_max, slack):
     """Branch and bound on the bounds ``g / c_max - slack``: the point of the least bound first, then every
     point in index order whose bound is not above the least total found so far (times 1 + _TIE). Returns

@@ -97,7 +97,7 @@ def _pose_mode(is_node, idx, x, d, w, weighted, any_node, off, inv_h, last, n_li
     return _mode(cell, x, d, w, weighted, has_next, cell_link, off, last, n_link_cells, K)
 
 
-@jit
+@jit(inline=True)
 def _spread(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, cx, cy, ex, ey, radius):
     n = len(idx)
     cell = np.empty(n, dtype=np.int64)
@@ -111,7 +111,7 @@ def _spread(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, cx, cy, e
     return kth_smallest(dist, n // 2), near / n
 
 
-@jit
+@jit(inline=True)
 def _few_keys(cell):
     """The distinct cells, sorted, and their counts, while there are at most _FEW of them (else empty arrays):
     a particle cloud on a few links has cells far apart in id but few of them, and a sort costs more."""
@@ -140,7 +140,7 @@ def _few_keys(cell):
     return keys[:m], count[:m]
 
 
-@jit
+@jit(inline=True)
 def _sorted_runs(cell, w, weighted):
     """The distinct cells, sorted, and the sum of weights (or the count) of each, via a stable sort:
     each run's sum as numpy's add.reduceat takes it (the first, plus the pairwise sum of the rest)."""
@@ -168,7 +168,7 @@ def _sorted_runs(cell, w, weighted):
     return keys, mass
 
 
-@jit
+@jit(inline=True)
 def _count4(cell, lo, table, present):
     """``table[c - lo]`` = the number of particles in cell c, ``present`` where any: in four interleaved
     counters per cell, so that particles in one cell one after another do not each wait on the add before
@@ -190,7 +190,7 @@ def _count4(cell, lo, table, present):
         present[k] = c > 0
 
 
-@jit
+@jit(inline=True)
 def _mode(cell, x, d, w, weighted, has_next, cell_link, off, last, n_link_cells, K):
     n = len(cell)
     # Mass per occupied cell, in cell order: a table over the cells' span where it is narrow (the sums in
@@ -309,7 +309,7 @@ class PoseSpread:
                                      self.has_next, self.cx, self.cy, self.sizes, float(radius), int(limit))
 
 
-_pose_on = jit(pose_on)  # the map's own eq. 2, compiled
+_pose_on = jit(pose_on, inline=True)  # the map's own eq. 2, compiled
 
 
 @jit
@@ -317,8 +317,7 @@ def _pose_spread(is_node, idx, x, d, any_node, sub, ints, floats, m_next, f_cx, 
     m_off, m_last, m_link = part(ints, 0), part(ints, 1), part(ints, 2)
     f_off, f_last, geom_ptr, adj_ptr = part(ints, 3), part(ints, 4), part(ints, 5), part(ints, 6)
     m_inv_h, f_inv_h = part(floats, 0), part(floats, 1)
-    # No weights as a fresh array and a run-time False: a global array and a literal False would each make numba
-    # compile the mode kernel once more, for this caller alone (seconds on a fresh install).
+    # No weights: an empty array, and ``weighted`` False at run time.
     none = np.empty(0)
     cell = np.empty(len(idx), dtype=np.int64)
     _cells(is_node, idx, x, any_node, m_off, m_inv_h, m_last, sizes[0], cell)
@@ -327,11 +326,8 @@ def _pose_spread(is_node, idx, x, d, any_node, sub, ints, floats, m_next, f_cx, 
                          part(floats, 6), part(floats, 7), adj_ptr, part(floats, 8), part(floats, 9),
                          part(floats, 10), est[0], est[1], est[2], est[3])
     if len(sub):
-        spread, share = _spread(is_node[sub], idx[sub], x[sub], any_node, f_off, f_inv_h, f_last, sizes[1], f_cx,
-                                f_cy, gx, gy, radius)
-    else:
-        spread, share = _spread(is_node, idx, x, any_node, f_off, f_inv_h, f_last, sizes[1], f_cx, f_cy, gx, gy,
-                                radius)
+        is_node, idx, x = is_node[sub], idx[sub], x[sub]
+    spread, share = _spread(is_node, idx, x, any_node, f_off, f_inv_h, f_last, sizes[1], f_cx, f_cy, gx, gy, radius)
     return est[0], est[1], est[2], est[3], gx, gy, h, spread, share
 
 

@@ -118,7 +118,7 @@ def _stratified_systematic(gen, W, M):
     return _repeat_indices(counts)
 
 
-@jit
+@jit(inline=True)
 def stratified_counts(gen, W, M, counts):
     """Each particle's number of copies: floor(M W), plus the residual draws with the uniforms of
     ``rng.random(rest)``. False, with nothing drawn, where the rounding needs the caller's repair (the
