@@ -54,8 +54,6 @@ calls = {
     "draws.fill_normal": lambda: draws.fill_normal(gen, np.empty(n)),
     "resampling.stratified_systematic": lambda: resampling.stratified_systematic(w / w.sum(), n, rng),
     "mode._spread": lambda: mode._spread(nodes, idx, x, True, tab, x, tab, n, x, x, 0.0, 0.0, 25.0),
-    "mode._pose_mode": lambda: mode._pose_mode(nodes, idx, x, d, mode._NO_WEIGHTS, False, True, tab, x, tab, n,
-                                               flags, tab, 1),
     "median.median_particle": lambda: median.median_particle(xy, w),
 }
 for name, call in calls.items():

@@ -67,7 +67,8 @@ def import_numba():
     filter's candidate grid imports it anyway, with ``scipy.spatial``). No kernel here calls either
     (tests/test_jit.py), so the registries are loaded here, by numba's own ``refresh`` and in its order,
     with ``scipy.linalg`` unimportable for the moment; numba's own linear algebra still imports scipy when a
-    kernel uses it, and every other importer finds it as ever.
+    kernel uses it, and every other importer finds it as ever. It also registers, once, the listener that
+    pauses the garbage collector while a kernel compiles (:func:`_collector_paused_listener`).
     """
     import sys
 
@@ -81,7 +82,56 @@ def import_numba():
             cpu_target.target_context.refresh()  # what numba runs before every compile and cache load
         finally:
             del sys.modules["scipy.linalg"]
+    if not _PAUSE:
+        from numba.core import event
+
+        _PAUSE.append(_collector_paused_listener(event.Listener)())
+        event.register("numba:compile", _PAUSE[0])
     return numba
+
+
+_PAUSE: list = []  # the listener of import_numba, once registered
+
+
+def _collector_paused_listener(base):
+    """A numba ``numba:compile`` listener that pauses Python's cyclic garbage collector while numba compiles
+    one of pipeloc's kernels (with its callees, whose compiles nest in it).
+
+    Compiling allocates millions of short-lived objects (numba's IR, typing, LLVM's IR text), which set off
+    collections that each scan every tracked object of the process, numba's own registries and, in a test
+    run or a sweep, everything else alive: 1.0-1.1 s of CPU of a hybrid localize's 15 s from an empty
+    cache, more in a large process (docs/benchmarks.md, "Kernels compiled once"). Paused, the compile's
+    objects stay in the youngest generation; one collection of that generation at the end frees the
+    compile's cycles, having scanned them once. The price is the garbage of one kernel's compile held until
+    it ends: 40-45 MB more at the peak of a first localize. A compile that is not pipeloc's (the caller's own
+    kernels) is left as numba runs it, and a collector the caller disabled stays disabled. numba compiles
+    under its global compiler lock, so ``depth`` counts the compiles nested in one thread's."""
+    import gc
+
+    class Paused(base):
+        def __init__(self):
+            self.depth = 0
+            self.paused = False
+
+        def on_start(self, event):
+            if self.depth == 0 and gc.isenabled() and _ours(event):
+                gc.disable()
+                self.paused = True
+            self.depth += 1
+
+        def on_end(self, event):
+            self.depth -= 1
+            if self.depth == 0 and self.paused:
+                self.paused = False
+                gc.collect(0)
+                gc.enable()
+
+    return Paused
+
+
+def _ours(event) -> bool:
+    fn = getattr(event.data.get("dispatcher"), "py_func", None)
+    return (getattr(fn, "__module__", None) or "").startswith(__package__ + ".")  # None: a function made by exec
 
 
 class Lazy:

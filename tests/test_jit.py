@@ -163,6 +163,44 @@ def test_compiled_kernels_load_from_their_cache(tmp_path):
     assert any(p.suffix == ".nbc" for p in tmp_path.rglob("*"))
 
 
+def test_the_garbage_collector_is_paused_while_a_kernel_compiles_and_as_it_was_after(tmp_path):
+    """Compiling one of pipeloc's kernels (from an empty cache): every compile nested in it (its callees, numba's
+    own) runs with the cyclic collector off, the collector is on again after it, and a caller's own kernel and
+    a caller's disabled collector are left as they are."""
+    code = textwrap.dedent("""
+        import gc, numba
+        import numpy as np
+        from numba.core import event
+        from pipeloc_cli.jit import import_numba, pairwise_sum
+        seen = []  # (depth, the compile's module, the collector on) at each compile's start
+        class Probe(event.Listener):
+            depth = 0
+            def on_start(self, ev):
+                seen.append((self.depth, ev.data["dispatcher"].py_func.__module__, gc.isenabled()))
+                self.depth += 1
+            def on_end(self, ev):
+                self.depth -= 1
+        import_numba()  # pipeloc's listener first, as when a kernel compiles
+        event.register("numba:compile", Probe())
+        assert pairwise_sum(np.ones(300)) == 300.0  # _pairwise and _block compile inside it
+        assert gc.isenabled()
+        nested = [on for depth, _, on in seen if depth > 0]
+        assert len(nested) >= 2 and not any(nested), seen
+        seen.clear()
+        numba.njit(lambda a: a.sum())(np.ones(3))  # not pipeloc's: the collector stays on
+        assert seen and all(on for _, _, on in seen), seen
+        seen.clear()
+        gc.disable()
+        numba.njit(lambda a: a.max())(np.ones(3))
+        from pipeloc_cli.jit import stable_order
+        stable_order(np.arange(5.0))  # pipeloc's, with the collector the caller turned off: off after it too
+        assert not gc.isenabled() and seen
+    """)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+
+
 def test_a_kernels_cache_is_kept_only_with_the_modules_it_was_compiled_from(tmp_path):
     """Numba links a kernel's callees into its cached code but keys the cache by the kernel's own file: here the
     key covers every kernel module too. In a copy of the package, a kernel compiles, then loads from the cache;

@@ -56,10 +56,9 @@ class ModeCells:
         return out
 
     def pose_mode(self, is_node, idx, x, d, weights, any_node: bool) -> tuple:
-        """mode(cells(is_node, idx, x, any_node), x, d, weights) in one call."""
-        w = _NO_WEIGHTS if weights is None else weights
-        return _pose_mode(is_node, idx, x, d, w, weights is not None, bool(any_node), self.off, self.inv_h, self.last,
-                          self.n_link_cells, self.has_next, self.link, self._maxdeg)
+        """mode(cells(is_node, idx, x, any_node), x, d, weights): the estimate's definition, for checking it
+        (the filters' estimates are :class:`PoseSpread`'s, whose kernels each compile the mode in)."""
+        return self.mode(self.cells(is_node, idx, x, any_node), x, d, weights)
 
     def mode(self, cell, x, d, weights=None) -> tuple:
         """(is_node, index, x, d) of the mode of poses in ``cell`` with distances ``x``, directions ``d``."""
@@ -88,13 +87,6 @@ def _cells(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, out):
             out[i] = n_link_cells + idx[i]
         else:
             out[i] = link_cell(idx[i], x[i], off, inv_h, last)
-
-
-@jit
-def _pose_mode(is_node, idx, x, d, w, weighted, any_node, off, inv_h, last, n_link_cells, has_next, cell_link, K):
-    cell = np.empty(len(idx), dtype=np.int64)
-    _cells(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, cell)
-    return _mode(cell, x, d, w, weighted, has_next, cell_link, off, last, n_link_cells, K)
 
 
 @jit(inline=True)
