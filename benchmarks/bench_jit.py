@@ -32,7 +32,7 @@ t0 = time.perf_counter()
 import numba
 t1 = time.perf_counter()
 import numpy as np
-from pipeloc_cli.jit import pairwise_sum
+from pipeloc_cli.exact import pairwise_sum
 from pipeloc_cli.filters import mode, hybridstep, median, resampling
 from pipeloc_cli import draws
 t2 = time.perf_counter()

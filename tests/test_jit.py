@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from pipeloc_cli.filters.median import median_particle
 from pipeloc_cli.filters.mode import cell_mode
-from pipeloc_cli.jit import kth_smallest, pairwise_sum, select_pair, stable_order, weighted_median
+from pipeloc_cli.exact import kth_smallest, pairwise_sum, select_pair, stable_order, weighted_median
 
 
 # numpy 1.x sums beyond 8192 values a buffer at a time (pairwise_sum's docstring); numpy 2 sums them whole
@@ -145,7 +145,7 @@ def test_compiled_kernels_load_from_their_cache(tmp_path):
     """The second process loads what the first compiled (numba cannot load some functions, e.g. recursive ones)."""
     code = textwrap.dedent("""
         import numpy as np
-        from pipeloc_cli.jit import kth_smallest, pairwise_sum, stable_order, weighted_median
+        from pipeloc_cli.exact import kth_smallest, pairwise_sum, stable_order, weighted_median
         from pipeloc_cli.filters.median import median_particle
         a = np.random.default_rng(0).random(10_000)
         assert pairwise_sum(a) == a.sum()
@@ -171,7 +171,8 @@ def test_the_garbage_collector_is_paused_while_a_kernel_compiles_and_as_it_was_a
         import gc, numba
         import numpy as np
         from numba.core import event
-        from pipeloc_cli.jit import import_numba, pairwise_sum
+        from pipeloc_cli.exact import pairwise_sum
+        from pipeloc_cli.jit import import_numba
         seen = []  # (depth, the compile's module, the collector on) at each compile's start
         class Probe(event.Listener):
             depth = 0
@@ -192,7 +193,7 @@ def test_the_garbage_collector_is_paused_while_a_kernel_compiles_and_as_it_was_a
         seen.clear()
         gc.disable()
         numba.njit(lambda a: a.max())(np.ones(3))
-        from pipeloc_cli.jit import stable_order
+        from pipeloc_cli.exact import stable_order
         stable_order(np.arange(5.0))  # pipeloc's, with the collector the caller turned off: off after it too
         assert not gc.isenabled() and seen
     """)
@@ -214,7 +215,7 @@ def test_a_kernels_cache_is_kept_only_with_the_modules_it_was_compiled_from(tmp_
                     ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
     code = textwrap.dedent("""
         import numpy as np
-        import pipeloc_cli.jit as J
+        import pipeloc_cli.exact as J
         assert J.__file__.startswith(%r), J.__file__
         v = np.random.default_rng(0).random(300)
         assert J.kth_smallest(v, 7) == np.partition(v, 7)[7]
@@ -230,7 +231,7 @@ def test_a_kernels_cache_is_kept_only_with_the_modules_it_was_compiled_from(tmp_
 
     assert run() == (0, 1)  # compiled
     assert run() == (1, 0)  # loaded
-    with open(pkg / "pipeloc_cli" / "jit.py", "a") as f:  # its own module: numba's own key
+    with open(pkg / "pipeloc_cli" / "exact.py", "a") as f:  # its own module: numba's own key
         f.write("\n# edited\n")
     assert run() == (0, 1)
     with open(pkg / "pipeloc_cli" / "filters" / "median.py", "a") as f:  # another kernel module

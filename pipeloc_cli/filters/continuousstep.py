@@ -15,7 +15,8 @@ import math
 import numpy as np
 
 from ..draws import fill_normal, fill_uniform
-from ..jit import jit, pairwise_sum, select_pair
+from ..exact import pairwise_sum, select_pair
+from ..jit import jit
 from ..network.candidates import _nearest, _on_link
 from ..network.model import TWO_PI
 from .median import median_in_kernel
@@ -188,7 +189,7 @@ def _step_estimate(gen, normals, scale, dx, cos_half_bend, half_bend, heading_ch
 @jit
 def _spread_near(xy, k, radius):
     """The median distance of the particles to particle ``k`` (numpy.median: the mean of the middle two of
-    an even count, :func:`~pipeloc_cli.jit.select_pair`), and how many are within ``radius`` of it.
+    an even count, :func:`~pipeloc_cli.exact.select_pair`), and how many are within ``radius`` of it.
     ``sqrt(dx^2 + dy^2)``: a quarter of the cost of libm's hypot, which it matches within an ulp."""
     m = len(xy)
     dist = np.empty(m)

@@ -35,7 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import noise
-from ..jit import jit, pairwise_sum
+from ..exact import pairwise_sum
+from ..jit import jit
 from ..network.model import HybridMap, HybridPose
 from ..values import Number
 from .base import Estimate, Measurement, from_scenario, param, same_as, share_within, with_likelihood

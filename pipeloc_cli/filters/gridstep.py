@@ -53,7 +53,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ScenarioError
-from ..jit import jit, kth_smallest
+from ..exact import kth_smallest
+from ..jit import jit
 from ..network.model import HybridMap, wrap_angle
 from .groups import dense_unique, ragged_arange
 

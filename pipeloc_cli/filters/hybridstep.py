@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..draws import fill_uniform, normal, uniform
-from ..jit import jit, pack, pairwise_sum, part
+from ..exact import pairwise_sum
+from ..jit import jit, pack, part
 from .resampling import residual_hits
 from ..network.model import TWO_PI
 

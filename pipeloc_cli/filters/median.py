@@ -12,7 +12,8 @@ import math
 
 import numpy as np
 
-from ..jit import _block, jit
+from ..exact import _block
+from ..jit import jit
 
 
 def _direction_bounds(k: int) -> tuple[np.ndarray, float]:
@@ -61,7 +62,7 @@ _BLOCK = 256  # distances per block of an exact total
 def _total(xs, ys, w, i, buf):
     """sum_j w_j |p_i - p_j|, a block of ``len(buf)`` distances at a time: their square roots go four to an
     instruction where one loop of sums would take them one at a time, and the block's sum runs in eight
-    partial sums (numpy's, :func:`pipeloc_cli.jit._block`). Which point is least does not depend on this
+    partial sums (numpy's, :func:`pipeloc_cli.exact._block`). Which point is least does not depend on this
     order of summation (D22)."""
     x, y = xs[i], ys[i]
     n = len(xs)

@@ -18,7 +18,8 @@ import weakref
 
 import numpy as np
 
-from ..jit import jit, kth_smallest, pack, pairwise_sum, part, stable_order, weighted_median
+from ..exact import kth_smallest, pairwise_sum, stable_order, weighted_median
+from ..jit import jit, pack, part
 from ..network.model import HybridMap, pose_on
 from .groups import _DENSE_FACTOR, _DENSE_MIN
 

@@ -29,7 +29,8 @@ import numpy as np
 
 from .. import draws
 from ..draws import fill_uniform
-from ..jit import jit, pairwise_sum
+from ..exact import pairwise_sum
+from ..jit import jit
 
 
 def normalise_log_weights(logw: np.ndarray) -> tuple[np.ndarray, float]:
