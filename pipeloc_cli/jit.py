@@ -50,6 +50,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import threading
 from pathlib import Path
 
 os.environ.setdefault("NUMBA_DISABLE_INTEL_SVML", "1")  # libm's bits on every install (D25); read at numba's import
@@ -166,12 +167,58 @@ class _Kernel(Lazy):
                 self.dispatcher = numba.njit(nogil=True, **self.options)(self.fn)
             else:
                 _key_by_kernels(self.dispatcher)
+            _give_room(self.dispatcher)
             if g.get(self.fn.__name__) is self:
                 g[self.fn.__name__] = self.dispatcher
         return self.dispatcher
 
     def __call__(self, *args):
         return self.compiled()(*args)
+
+
+def _in_room(compile_, sig):
+    """``compile_(sig)``, called from a frame that leaves room on CPython's frame stack for the whole compile.
+
+    CPython (3.11 on) keeps Python frames on a stack of 16 KiB chunks and frees a chunk the moment the first
+    frame in it returns, so a recursion whose depth goes up and down across a chunk's edge maps and unmaps
+    a chunk at every crossing. numba's inliner copies each block of a callee's IR with ``copy.deepcopy``,
+    which recurses into every variable of the function, a million times in a hybrid localize; where the
+    edge falls in that recursion, which depends only on how deep the stack already was, the compile makes
+    a million ``mmap`` and ``munmap`` calls: 9.7 s of system time in a test run, against 0.3 s (tests,
+    sweeps and the demo's workers call the filters from deeper in the stack than ``pipeloc localize``;
+    docs/benchmarks.md, "Compiling with room on the frame stack"). This frame declares a value stack of
+    :data:`_ROOM_SLOTS` slots, which it never uses: CPython makes it a chunk of 8 MiB, and every frame of
+    the compile fits in the half this frame leaves, so no recursion in it crosses an edge. The pages are
+    only mapped, never touched, but for the first."""
+    return compile_(sig)
+
+
+_ROOM_SLOTS = (1 << 19) + 64  # 4 MiB and a little: CPython's chunk for it doubles to 8 MiB
+try:
+    _in_room.__code__ = _in_room.__code__.replace(co_stacksize=_ROOM_SLOTS)
+except (AttributeError, TypeError, ValueError):  # not CPython's code objects: no such stack to make room on
+    pass
+_ROOM = threading.local()  # .on: this thread's compile runs in _in_room
+
+
+def _give_room(dispatcher) -> None:
+    """Make each of ``dispatcher``'s compiles, with the compiles nested in it, run from :func:`_in_room`'s frame
+    (numba's dispatcher compiles a signature through its own ``compile`` method, wherever it is asked to)."""
+    compile_ = getattr(dispatcher, "compile", None)
+    if compile_ is None:  # NUMBA_DISABLE_JIT: the plain function
+        return
+
+    def compile(sig):
+        if getattr(_ROOM, "on", False):  # a callee's, typed inside a compile already in the room
+            return compile_(sig)
+        _ROOM.on = True
+        try:
+            return _in_room(compile_, sig)
+        finally:
+            _ROOM.on = False
+
+    compile.__wrapped__ = compile_
+    dispatcher.compile = compile
 
 
 # The modules kernels are made of, and the constants they read: the package's own, its filters' and its network's

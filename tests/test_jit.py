@@ -202,6 +202,53 @@ def test_the_garbage_collector_is_paused_while_a_kernel_compiles_and_as_it_was_a
     assert r.returncode == 0, r.stderr[-3000:]
 
 
+def test_every_compile_of_a_kernel_runs_with_room_on_the_frame_stack(tmp_path):
+    """Compiling one of pipeloc's kernels (from an empty cache): it and every compile nested in it run from the
+    frame that leaves room on CPython's frame stack, whose code declares that room; so does a compile after
+    one that failed; a caller's own kernel compiles as numba compiles it."""
+    code = textwrap.dedent("""
+        import sys, numba
+        import numpy as np
+        from numba.core import event
+        from pipeloc_cli import jit
+        from pipeloc_cli.exact import pairwise_sum, stable_order
+        assert jit._in_room.__code__.co_stacksize >= jit._ROOM_SLOTS > 1 << 18
+        def in_room():
+            f = sys._getframe()
+            while f is not None:
+                if f.f_code is jit._in_room.__code__:
+                    return True
+                f = f.f_back
+            return False
+        seen = []  # (the kernel, its compile runs in the room) at each compile's start
+        class Probe(event.Listener):
+            def on_start(self, ev):
+                seen.append((ev.data["dispatcher"].py_func.__name__, in_room()))
+            def on_end(self, ev):
+                pass
+        jit.import_numba()
+        event.register("numba:compile", Probe())
+        assert not in_room()
+        assert pairwise_sum(np.ones(300)) == 300.0  # _pairwise and _block compile inside it
+        assert len(seen) >= 3 and all(room for _, room in seen), seen
+        seen.clear()
+        try:
+            stable_order(object())
+        except numba.core.errors.TypingError:
+            pass
+        else:
+            raise AssertionError("an object typed")
+        stable_order(np.arange(5.0))
+        assert len(seen) >= 2 and all(room for _, room in seen), seen
+        seen.clear()
+        numba.njit(lambda a: a.sum())(np.ones(3))  # not pipeloc's
+        assert seen and not any(room for _, room in seen), seen
+    """)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+
+
 def test_a_kernels_cache_is_kept_only_with_the_modules_it_was_compiled_from(tmp_path):
     """Numba links a kernel's callees into its cached code but keys the cache by the kernel's own file: here the
     key covers every kernel module too. In a copy of the package, a kernel compiles, then loads from the cache;
