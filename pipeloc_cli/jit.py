@@ -42,7 +42,9 @@ that editing one, or updating the package in place, compiles them afresh
 rather than running a callee's old code (or crashing, where its arguments
 changed). Numba cannot load a recursive function from its cache (the process
 crashes), so no kernel recurses; tests/test_jit.py runs the cached kernels in
-a second process.
+a second process. Each compile runs with the garbage collector paused
+(:func:`_collector_paused_listener`) and from a frame that leaves room on
+CPython's frame stack (:func:`_in_room`): both only make compiling quicker.
 """
 
 from __future__ import annotations
@@ -182,11 +184,11 @@ def _in_room(compile_, sig):
     CPython (3.11 on) keeps Python frames on a stack of 16 KiB chunks and frees a chunk the moment the first
     frame in it returns, so a recursion whose depth goes up and down across a chunk's edge maps and unmaps
     a chunk at every crossing. numba's inliner copies each block of a callee's IR with ``copy.deepcopy``,
-    which recurses into every variable of the function, a million times in a hybrid localize; where the
-    edge falls in that recursion, which depends only on how deep the stack already was, the compile makes
-    a million ``mmap`` and ``munmap`` calls: 9.7 s of system time in a test run, against 0.3 s (tests,
-    sweeps and the demo's workers call the filters from deeper in the stack than ``pipeloc localize``;
-    docs/benchmarks.md, "Compiling with room on the frame stack"). This frame declares a value stack of
+    which goes down and up a few frames for every variable of the callee. Where the edge falls among them,
+    which depends only on how deep the stack was when the compile began (a command, a test, a sweep's
+    worker and the demo's each begin at a depth of their own), a hybrid localize made a million ``mmap``
+    and ``munmap`` calls: 9.7 s of system time in a test, against 0.3 s (docs/benchmarks.md, "Compiling
+    with room on the frame stack"). This frame declares a value stack of
     :data:`_ROOM_SLOTS` slots, which it never uses: CPython makes it a chunk of 8 MiB, and every frame of
     the compile fits in the half this frame leaves, so no recursion in it crosses an edge. The pages are
     only mapped, never touched, but for the first."""
