@@ -26,9 +26,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -37,6 +34,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+import record  # noqa: E402  (benchmarks/record.py)
 
 from pipeloc_cli import seeds  # noqa: E402
 from pipeloc_cli.filters import run as filtering  # noqa: E402
@@ -205,13 +204,12 @@ def main(argv=None):
         del r["_conf"], r["_err"]
     doc = {
         "command": "python benchmarks/bench_accuracy.py " + " ".join(sys.argv[1:] if argv is None else argv),
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+        "machine": record.machine(),
         "maps": a.maps, "trajectories": a.trajectories, "steps": a.steps, "seed": a.seed, "overrides": a.overrides,
         "variants": {v: list(o) for v, o in variants}, "wall_seconds": time.perf_counter() - t0,
         "summary": table, "rows": rows,
     }
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(doc, indent=1) + "\n")
+    record.write(a.out, doc, indent=1)
     print(f"{'map':8s} {'variant':12s} {'filter':15s} {'init':6s} {'M':>5s} {'n':>4s} {'mean':>7s} {'median':>7s}"
           f" {'q1..q3':>14s} {'vs first':>12s} {'s/run':>6s}")
     for r in table:

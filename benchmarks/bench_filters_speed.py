@@ -25,9 +25,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -35,6 +32,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import record  # noqa: E402  (benchmarks/record.py)
 
 from pipeloc_cli.filters import NAMES  # noqa: E402
 from pipeloc_cli.filters import run as filtering  # noqa: E402
@@ -151,17 +150,12 @@ def main(argv=None):
     ]
     doc = {
         "command": "python benchmarks/bench_filters_speed.py " + " ".join(sys.argv[1:] if argv is None else argv),
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
-                    "numpy": np.__version__},
+        "machine": record.machine(),
         "map": str(map_path.name), "map_links": hmap.n_links, "map_nodes": hmap.n_nodes,
         "steps": a.steps, "seed": a.seed, "overrides": a.overrides, "init": "known",
         "repeat": a.repeat, "results": rows, "ratios": ratios, "ratios_of_each_run": pairs,
     }
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(out.suffix + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    tmp.replace(out)
+    out = record.write(a.out, doc)
     for r, q in zip(ratios, pairs):
         print(f"hybrid / continuous step time at M={r['particles']}: {r['hybrid_over_continuous']:.2f} (each run's: "
               + ", ".join(f"{v:.2f}" for v in q["hybrid_over_continuous"]) + ")")

@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -38,6 +37,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+import record  # noqa: E402  (benchmarks/record.py)
 
 from pipeloc_cli import seeds  # noqa: E402
 from pipeloc_cli.filters import run as filtering  # noqa: E402
@@ -149,14 +150,12 @@ def main():
     a = ap.parse_args()
     t0 = time.perf_counter()
     doc = {"command": "python benchmarks/bench_grid.py " + " ".join(sys.argv[1:]),
-           "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
-                       "platform": platform.platform()},
+           "machine": record.machine(),
            "speed": [speed(m, a.steps, a.global_steps, a.seed) for m in a.maps]}
     if not a.skip_memory:
         doc["memory"] = memory(a.memory_steps, a.lag, a.seed)
     doc["wall_seconds"] = time.perf_counter() - t0
-    Path(a.out).write_text(json.dumps(doc, indent=1) + "\n")
-    print(f"-> {a.out}")
+    record.write(a.out, doc, indent=1)
 
 
 if __name__ == "__main__":

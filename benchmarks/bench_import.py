@@ -19,15 +19,15 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+import record  # noqa: E402  (benchmarks/record.py)
 
 ROOT = Path(__file__).resolve().parent.parent
 TARGET_S = 20.0
@@ -144,7 +144,7 @@ def main() -> None:
     nx_tiles, ny_tiles = (int(s) for s in a.tiles.lower().split("x"))
     results = {
         "benchmark": "import-map of tiled L-Town",
-        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
+        "machine": record.machine(),
         "target_s": TARGET_S,
         "cases": {},
     }
@@ -173,9 +173,7 @@ def main() -> None:
                 f"-> {st['nodes_after']:,} nodes, {st['links_after']:,} links",
                 flush=True,
             )
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(results, indent=2) + "\n")
-    print(f"wrote {a.out}")
+    record.write(a.out, results)
 
 
 if __name__ == "__main__":

@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+import record  # benchmarks/record.py
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -99,12 +100,9 @@ def main():
     print(f"pipeloc demo --quick: fresh cache {res['demo_quick_s']['compile']:.1f} s, "
           f"cached {res['demo_quick_s']['cached']:.1f} s")
     doc = {"command": "python benchmarks/bench_jit.py",
-           "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
-                       "load_average": os.getloadavg()},
+           "machine": record.machine(),
            "at": time.strftime("%Y-%m-%d"), **res}
-    out = Path(__file__).parent / "results" / "jit.json"
-    out.write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"-> {out}")
+    record.write(Path(__file__).parent / "results" / "jit.json", doc)
 
 
 if __name__ == "__main__":

@@ -35,9 +35,6 @@ from __future__ import annotations
 
 import argparse
 import io
-import json
-import os
-import platform
 import sys
 import tempfile
 import time
@@ -46,6 +43,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import record  # noqa: E402  (benchmarks/record.py)
 
 from pipeloc_cli import seeds  # noqa: E402
 from pipeloc_cli.filters import run as filtering  # noqa: E402
@@ -187,15 +186,11 @@ def main(argv=None):
         best["log_io_per_filter"] = float(np.median([d / f for d, f in later]))
     doc = {
         "command": "python benchmarks/bench_log_io.py " + " ".join(sys.argv[1:] if argv is None else argv),
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
-                    "numpy": np.__version__, "load_average": os.getloadavg()},
+        "machine": record.machine(),
         "steps": a.steps, "log_bytes": size, "repeat": a.repeat, "best_per_step": best,
     }
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(doc, indent=2) + "\n")
     print("best per step (us): " + "  ".join(f"{k} {v:.1f}" for k, v in best.items()))
-    print(f"-> {out}")
+    record.write(a.out, doc)
 
 
 if __name__ == "__main__":

@@ -25,10 +25,8 @@ folder is passed as an absolute path. Writes ``benchmarks/results/pairs.json``
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
-import platform
 import resource
 import statistics
 import subprocess
@@ -39,6 +37,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import record  # noqa: E402  (benchmarks/record.py)
 
 from bench_startup import LAUNCH  # noqa: E402  pipeloc from a checkout of its own: one launcher for both
 
@@ -110,13 +110,9 @@ def main(argv=None):
               f"slower in {slower} of {len(diffs)} pairs (sign test p = {p['this_less_other']['sign_test_p']:.2f})")
     doc = {"command": "python benchmarks/bench_pairs.py " + " ".join(sys.argv[1:] if argv is None else argv),
            "pipeloc": args, "other_tree": codes["other"], "fresh_cache": a.fresh_cache,
-           "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
-                       "load_average": os.getloadavg()},
+           "machine": record.machine(),
            "at": time.strftime("%Y-%m-%d"), "runs": runs, **res}
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"-> {out}")
+    record.write(a.out, doc)
 
 
 if __name__ == "__main__":

@@ -25,8 +25,6 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import os
-import platform
 import statistics
 import sys
 import time
@@ -35,6 +33,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import record  # noqa: E402  (benchmarks/record.py)
 
 from pipeloc_cli.flows.import_log import ImportSpec, import_log  # noqa: E402
 from pipeloc_cli.flows.localize import LocalizeSpec, localize_log  # noqa: E402
@@ -147,12 +147,12 @@ def main(argv=None):
     tmp.rmdir()
     doc = {
         "command": "python benchmarks/bench_ros2_roundtrip.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+        "machine": record.machine(),
         "map": "L-Town (bundled)", "trajectories": a.trajectories, "steps": a.steps, "speed_m_s": a.speed,
         "seed": a.seed, "overrides": a.overrides, "filter_seeds": [FILTER_SEED, OTHER_SEED],
         "wall_seconds": wall, "summary": summarize(rows), "per_trajectory": rows,
     }  # fmt: skip
-    Path(a.out).write_text(json.dumps(doc, indent=2) + "\n")
+    record.write(a.out, doc)
     print(json.dumps(doc["summary"], indent=2))
 
 

@@ -21,15 +21,15 @@ from __future__ import annotations
 
 import argparse
 import io
-import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+import record  # benchmarks/record.py
 
 ROOT = Path(__file__).resolve().parent.parent
 MAP = ROOT / "maps" / "l-town.map"
@@ -132,17 +132,14 @@ def main():
     a = ap.parse_args()
     results = {
         "benchmark": "simulate",
-        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform(),
-                    "load_average_start": os.getloadavg()},
+        "machine": record.machine(),
         "map": str(MAP.relative_to(ROOT)),
     }
     results["trajectories"] = bench_trajectories(a.repeat, a.trajectories, a.steps)
     results["split"] = bench_split(a.steps)
     results["long_log"] = bench_long(a.long_steps)
     results["machine"]["load_average_end"] = os.getloadavg()
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(results, indent=2) + "\n")
-    print(f"wrote {a.out}")
+    record.write(a.out, results)
 
 
 if __name__ == "__main__":

@@ -18,14 +18,13 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
-import os
-import platform
 import resource
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import record  # noqa: E402  (benchmarks/record.py)
 
 from pipeloc_cli.jit import _in_room  # noqa: E402
 
@@ -103,17 +102,13 @@ def main(argv=None):
     summary = {"plain": spread("plain"), "room": spread("room")}
     doc = {
         "command": "python benchmarks/bench_stack_room.py " + " ".join(sys.argv[1:] if argv is None else argv),
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
-                    "load_average": os.getloadavg()},
+        "machine": record.machine(),
         "vars": a.vars, "copies": a.copies, "per_copy_cpu": summary, "depths": rows,
     }
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(doc, indent=2) + "\n")
     for kind, s in summary.items():
         print(f"{kind}: fastest {s['fastest_ms']:.2f} ms, median {s['median_ms']:.2f} ms, "
               f"slowest {s['slowest_ms']:.2f} ms (depth {s['slowest_depth']}) a copy")
-    print(f"-> {out}")
+    record.write(a.out, doc)
 
 
 if __name__ == "__main__":

@@ -22,15 +22,15 @@ and after in one run: ``--tree`` a ``git worktree`` of the older commit.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+import record  # benchmarks/record.py
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -82,14 +82,9 @@ def main(argv=None):
         print(f"{k:9s} median {v['median_s']:.3f} s  best {v['best_s']:.3f} s")
     doc = {"command": "python benchmarks/bench_startup.py " + " ".join(sys.argv[1:] if argv is None else argv),
            "tree": tree or "installed",
-           "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
-                       "load_average": os.getloadavg(),
-                       "PYTHONDONTWRITEBYTECODE": os.environ.get("PYTHONDONTWRITEBYTECODE", "")},
+           "machine": record.machine(PYTHONDONTWRITEBYTECODE=os.environ.get("PYTHONDONTWRITEBYTECODE", "")),
            "repeat": a.repeat, "wall": res}
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"-> {out}")
+    record.write(a.out, doc)
 
 
 if __name__ == "__main__":

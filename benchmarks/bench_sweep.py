@@ -23,14 +23,14 @@ was. Results go to ``benchmarks/results/sweep.json``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import resource
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+import record  # noqa: E402  (benchmarks/record.py)
 
 ROOT = Path(__file__).resolve().parent.parent
 FULL_TRAJECTORIES = 100
@@ -89,7 +89,7 @@ def main(argv=None) -> int:
     doc = {
         "benchmark": "pipeloc sweep scenarios/fig4.yaml",
         "commit": commit(),
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+        "machine": record.machine(),
         "workers": args.workers,
         "grid": {
             "conditions": len(sweep.conditions),
@@ -115,8 +115,7 @@ def main(argv=None) -> int:
         "mean_run_time_s": {k: sum(v) / len(v) for k, v in per_filter.items()},
         "extrapolated": args.trajectories != FULL_TRAJECTORIES,
     }
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(doc, indent=2) + "\n")
+    record.write(args.json, doc)
     ex = doc["extrapolated_full_grid"]
     print(
         f"{run.jobs_run} jobs ({filter_runs} filter runs) in {wall:.0f} s wall, {cpu:.0f} s CPU on {args.workers} workers "

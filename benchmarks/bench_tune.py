@@ -17,9 +17,7 @@ Writes benchmarks/results/tune.json (or --out).
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -30,6 +28,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+import record  # noqa: E402  (benchmarks/record.py)
 
 from pipeloc_cli.flows.tune import tune  # noqa: E402
 from pipeloc_cli.logs.reader import open_log  # noqa: E402
@@ -84,14 +84,13 @@ def main():
               f"path log-likelihood {row['path_log_likelihood']:.1f}", flush=True)
     print("tuned", {k: round(v, 4) for k, v in est.items()}, "truth", TRUTH, "realized", real)
     doc = {"command": "python benchmarks/bench_tune.py " + " ".join(sys.argv[1:]),
-           "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
-                       "platform": platform.platform()},
+           "machine": record.machine(),
            "map": a.map, "logs": a.logs, "steps": a.steps, "truth": TRUTH, "start": START,
            "realized": real, "tuned": est, "rounds": len(history), "wall_seconds": wall,
            "history": [{k: (float(v) if isinstance(v, (int, float, np.floating)) else v) for k, v in r.items()}
                        for r in history]}
-    Path(a.out).write_text(json.dumps(doc, indent=1) + "\n")
-    print(f"wall {wall:.0f} s -> {a.out}")
+    print(f"wall {wall:.0f} s")
+    record.write(a.out, doc, indent=1)
 
 
 if __name__ == "__main__":

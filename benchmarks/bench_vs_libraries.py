@@ -29,9 +29,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -39,6 +36,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import record  # noqa: E402  (benchmarks/record.py)
 
 from pipeloc_cli.filters import run as filtering  # noqa: E402
 from pipeloc_cli.flows.simulate import simulate_in_memory  # noqa: E402
@@ -180,18 +179,11 @@ def main(argv=None):
     doc = {
         "command": "python benchmarks/bench_vs_libraries.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "clock": "CPU time of the process (time.process_time_ns), median over steps",
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
-                    "numpy": np.__version__, "particles": pver,
-                    "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None},
+        "machine": record.machine(particles=pver),
         "map": Path(a.map).name, "steps": a.steps, "seed": a.seed, "notes": notes,
         "results": rows, "ratios": ratios,
     }
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(out.suffix + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    tmp.replace(out)
-    print(f"-> {out}")
+    record.write(a.out, doc)
 
 
 if __name__ == "__main__":

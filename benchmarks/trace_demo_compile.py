@@ -21,14 +21,14 @@ whole); this says which kernels, in which worker, and what both compiled.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+import record  # benchmarks/record.py
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -103,13 +103,9 @@ def main(argv=None):
     print("compiled for more than one signature in a process: " + (", ".join(several) if several else "none"))
     print(f"pipeloc demo --quick from an empty cache: {res['wall_s']:.1f} s")
     doc = {"command": "python benchmarks/trace_demo_compile.py",
-           "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
-                       "load_average": os.getloadavg()},
+           "machine": record.machine(),
            "at": time.strftime("%Y-%m-%d"), **res, "compiled_more_than_once": twice}
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"-> {out}")
+    record.write(a.out, doc)
 
 
 if __name__ == "__main__":
