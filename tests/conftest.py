@@ -23,6 +23,27 @@ def _at_repository_root():
     os.chdir(old)
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _subprocesses_run_this_tree():
+    """Every process a test starts (the console script, ``python -c``) imports pipeloc_cli from the tree this
+    session imports it from, whatever its working directory, where that is this repository (``python -m
+    pytest`` puts it first): a subprocess then runs the code under test, and loads the kernels this session
+    compiled instead of compiling them again for an installed copy (numba keys its cache by the source
+    file's path). A session that imports an installed copy leaves the environment as it is."""
+    import pipeloc_cli
+
+    old = os.environ.get("PYTHONPATH")
+    here = Path(pipeloc_cli.__file__).resolve().parent == ROOT / "pipeloc_cli"
+    if here:
+        os.environ["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([old] if old else []))
+    yield
+    if here:
+        if old is None:
+            os.environ.pop("PYTHONPATH", None)
+        else:
+            os.environ["PYTHONPATH"] = old
+
+
 def cli(*args, input=None, catch: bool = True):
     """Run ``pipeloc ARGS`` in this process (arguments may be paths or numbers)."""
     from pipeloc_cli.cli import main
