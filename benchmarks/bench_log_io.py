@@ -16,7 +16,11 @@ simulated to a file once. Then, in this process and in CPU time:
 - ``write``: the output log's messages per step as localize writes them
   (the input step's measurement, truth and truth pose as the log holds
   them, the estimate and its pose) through the writer, encoding included,
-  with the filter and the reading left out.
+  with the filter and the reading left out;
+- ``write_level3``: the same with the chunks finalized by the mcap
+  library itself, at its zstd level 3 (pipeloc's are level 1,
+  ``writer.ZSTD_LEVEL``), and ``bytes_level3`` against ``bytes``: the
+  output log's size each way.
 
     python benchmarks/bench_log_io.py                      # writes benchmarks/results/log_io.json
     python benchmarks/bench_log_io.py --steps 2000 --repeat 2
@@ -54,6 +58,7 @@ from pipeloc_cli.flows.localize import LocalizeSpec, localize_log, scenario_for,
 from pipeloc_cli.scenario import filter_params  # noqa: E402
 from pipeloc_cli.logs.foxglove import pose_in_frame_json  # noqa: E402
 from pipeloc_cli.logs.reader import open_log  # noqa: E402
+from pipeloc_cli.logs import writer as writer_mod  # noqa: E402
 from pipeloc_cli.logs.writer import LogWriter  # noqa: E402
 
 clock = time.process_time
@@ -133,26 +138,34 @@ def time_read(path: Path) -> float:
     return clock() - t
 
 
-def time_write(path: Path, est_msg: dict) -> tuple[float, float]:
-    """(writing the output's messages, encoding the estimate and its pose alone), CPU seconds."""
+def time_write(path: Path, est_msg: dict, library_chunks: bool = False) -> tuple[float, float, int]:
+    """(writing the output's messages, encoding the estimate and its pose alone) in CPU seconds, and the
+    output's size; ``library_chunks``: the chunks finalized by the mcap library (zstd level 3)."""
     with open(path, "rb") as f:
         reader = open_log(f, str(path))
         steps = list(reader.steps())
         true_b, bel_b, meta = reader.true_map_bytes, reader.believed_map_bytes, dict(reader.metadata)
     meta = {k: v for k, v in meta.items() if k not in ("format", "format_version", "maps")}
     est = Estimate(**est_msg)
-    t = clock()
-    with LogWriter(io.BytesIO(), meta, true_b, bel_b) as w:
-        for st in steps:  # as localize writes them
-            w.write_step(st.measurement, st.truth, st.time_ns, st.encoded)
-            w.write_estimate_json("hybrid", st.step, est.to_json(st.step), est.gx, est.gy, est.theta)
-    write = clock() - t
+    init = writer_mod._Chunks.__init__
+    if library_chunks:
+        writer_mod._Chunks.__init__ = lambda self, w, compress: setattr(self, "installed", False)
+    try:
+        out = io.BytesIO()
+        t = clock()
+        with LogWriter(out, meta, true_b, bel_b) as w:
+            for st in steps:  # as localize writes them
+                w.write_step(st.measurement, st.truth, st.time_ns, st.encoded)
+                w.write_estimate_json("hybrid", st.step, est.to_json(st.step), est.gx, est.gy, est.theta)
+        write = clock() - t
+    finally:
+        writer_mod._Chunks.__init__ = init
     t = clock()
     for st in steps:
         est.to_json(st.step)
         pose_in_frame_json(st.step, est.gx, est.gy, est.theta, None)
     encode = clock() - t
-    return write, encode
+    return write, encode, len(out.getvalue())
 
 
 def main(argv=None):
@@ -165,7 +178,7 @@ def main(argv=None):
         path = Path(tmp) / "run.mcap"
         simulate_log(path, a.steps)
         size = path.stat().st_size
-        best, pairs = {}, []
+        best, pairs, write_pairs = {}, [], []
         for _ in range(a.repeat):
             whole, n = time_localize(path)
             filt = time_filter(path)
@@ -174,9 +187,13 @@ def main(argv=None):
             est = {"is_node": False, "index": 17, "x": 41.28307619738262, "d": 1, "gx": 1834.6125387113463,
                    "gy": -2170.840392745711, "theta": 1.2011287347839216, "spread": 3.4851208541398797,
                    "confidence": 0.97, "log_likelihood": -0.05129329438755058}
-            write, encode = time_write(path, est)
+            write, encode, nbytes = time_write(path, est)
+            write3, _, nbytes3 = time_write(path, est, library_chunks=True)
             run = {"localize_us": whole / n * 1e6, "filter_us": filt / n * 1e6, "log_io_us": (whole - filt) / n * 1e6,
-                   "stub_us": stub / n * 1e6, "read_us": read / n * 1e6, "write_us": write / n * 1e6, "encode_us": encode / n * 1e6}
+                   "stub_us": stub / n * 1e6, "read_us": read / n * 1e6, "write_us": write / n * 1e6,
+                   "write_level3_us": write3 / n * 1e6, "encode_us": encode / n * 1e6}
+            sizes = {"bytes": nbytes, "bytes_level3": nbytes3}
+            write_pairs.append(run["write_level3_us"] - run["write_us"])
             best = {k: min(v, best.get(k, np.inf)) for k, v in run.items()}
             pairs.append((run["log_io_us"], run["filter_us"]))
             print("  ".join(f"{k} {v:7.1f}" for k, v in run.items()), flush=True)
@@ -184,10 +201,11 @@ def main(argv=None):
         later = pairs[1:] or pairs
         best["log_io_pairs_us"] = float(np.median([d for d, _ in later]))
         best["log_io_per_filter"] = float(np.median([d / f for d, f in later]))
+        best["write_level3_less_write_us"] = float(np.median(write_pairs))  # each run's, in the same minute
     doc = {
         "command": "python benchmarks/bench_log_io.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "machine": record.machine(),
-        "steps": a.steps, "log_bytes": size, "repeat": a.repeat, "best_per_step": best,
+        "steps": a.steps, "log_bytes": size, "output_bytes": sizes, "repeat": a.repeat, "best_per_step": best,
     }
     print("best per step (us): " + "  ".join(f"{k} {v:.1f}" for k, v in best.items()))
     record.write(a.out, doc)

@@ -258,6 +258,64 @@ def test_message_fast_path_writes_the_mcap_librarys_bytes(monkeypatch, chunk_siz
     assert log_bytes(steps, chunk_size=chunk_size) == fast
 
 
+@pytest.mark.parametrize("chunk_size", [512 * 1024, 2000])
+def test_chunks_are_finalized_as_the_mcap_library_does(monkeypatch, chunk_size):
+    """LogWriter finalizes the chunks itself (to choose zstd's level); given the library's compressor, its
+    bytes are those of the library's own finalize."""
+    import zstandard
+
+    from pipeloc_cli.logs import writer as writer_mod
+
+    steps = make_steps(300, np.random.default_rng(9))
+    init = writer_mod._Chunks.__init__
+
+    def library_compressor(self, w, compress):
+        init(self, w, zstandard.compress)  # what mcap's Writer compresses a zstd chunk with
+        assert self.installed  # the layout of the installed mcap is the one known here
+
+    monkeypatch.setattr(writer_mod._Chunks, "__init__", library_compressor)
+    ours = log_bytes(steps, chunk_size=chunk_size)
+
+    def library_finalize(self, w, compress):
+        self.installed = False
+
+    monkeypatch.setattr(writer_mod._Chunks, "__init__", library_finalize)
+    assert log_bytes(steps, chunk_size=chunk_size) == ours
+
+
+def test_chunks_hold_the_same_records_at_the_chosen_zstd_level(monkeypatch):
+    """The chunks are zstd at ZSTD_LEVEL, and hold record for record what the library's level-3 chunks hold."""
+    import zstandard
+    from mcap.records import Chunk
+
+    from pipeloc_cli.logs import writer as writer_mod
+
+    steps = make_steps(400, np.random.default_rng(11))
+    ours = log_bytes(steps, chunk_size=8192)
+    monkeypatch.setattr(writer_mod._Chunks, "__init__", lambda self, w, compress: setattr(self, "installed", False))
+    library = log_bytes(steps, chunk_size=8192)
+
+    def chunks(data):
+        recs = StreamReader(io.BytesIO(data), skip_magic=False, emit_chunks=True).records
+        return [c for c in recs if isinstance(c, Chunk)]
+
+    level = zstandard.ZstdCompressor(level=writer_mod.ZSTD_LEVEL)
+    mine, theirs = chunks(ours), chunks(library)
+    assert len(mine) == len(theirs) > 10
+    for a, b in zip(mine, theirs):
+        raw = zstandard.ZstdDecompressor().decompress(a.data)
+        assert raw == zstandard.ZstdDecompressor().decompress(b.data)
+        assert a.data == level.compress(raw) and a.compression == "zstd"
+        assert (a.uncompressed_crc, a.uncompressed_size, a.message_start_time, a.message_end_time) == (
+            b.uncompressed_crc, b.uncompressed_size, b.message_start_time, b.message_end_time)
+    if writer_mod.ZSTD_LEVEL != 3:
+        assert ours != library
+    key = [(s.id, c.topic, m.sequence, m.log_time, m.publish_time, m.data) for s, c, m in make_reader(io.BytesIO(ours)).iter_messages()]
+    assert key == [(s.id, c.topic, m.sequence, m.log_time, m.publish_time, m.data)
+                   for s, c, m in make_reader(io.BytesIO(library)).iter_messages()]
+    assert make_reader(io.BytesIO(ours)).get_summary().statistics == make_reader(io.BytesIO(library)).get_summary().statistics
+
+
 # ------------------------------------------------------------------ truncation
 def expected_complete(full: bytes, cut: int) -> int:
     """Complete steps of a copy cut at byte ``cut``, from the chunk index of the whole file.

@@ -18,12 +18,14 @@ from __future__ import annotations
 import io
 import itertools
 import struct
+import zlib
 from typing import BinaryIO
 
 import numpy as np
+import zstandard
 from mcap.opcode import Opcode
-from mcap.records import MessageIndex
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+from mcap.records import Chunk, ChunkIndex, MessageIndex
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
 
 from .. import __version__
 from ..jsonio import dumps_flat
@@ -35,6 +37,9 @@ CHUNK_SIZE = 512 * 1024  # bytes of uncompressed messages per chunk
 _HELD_PARTS = 1024  # pieces of records held back before they go into the chunk's buffer: a few hundred messages
 _OP_MESSAGE = int(Opcode.MESSAGE)  # a plain int: an enum member's lookup costs as much as the record's packing
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, channel, sequence, log and publish times
+# zstd level of the chunks: on a log's chunks level 1 compresses in half the time of the library's level 3
+# and 9 % smaller (docs/benchmarks.md, "Log I/O").
+ZSTD_LEVEL = 1
 
 
 class _PackedIndex(MessageIndex):
@@ -125,6 +130,65 @@ class _Messages:
             self.sync()
 
 
+class _Chunks:
+    """Finalizes the mcap Writer's chunks as its own ``__finalize_chunk`` does, compressing them with ``compress``.
+
+    The library compresses a chunk with ``zstandard.compress`` at zstd's default level 3 and has no setting
+    for it. This is its finalize step line for line with another compressor (tests/test_logs.py holds it to
+    the library's bytes given the library's compressor). Like :class:`_Messages` it reaches into the
+    writer's private state: where that state is not the layout known here it leaves the library's own.
+    """
+
+    def __init__(self, w: Writer, compress):
+        self.installed = False
+        try:
+            self._cb = w._Writer__chunk_builder
+            self._stats = w._Writer__statistics
+            self._crcs = bool(w._Writer__enable_crcs)
+            self._flush = w._Writer__flush
+            self._stream = w._Writer__stream
+            self._rb = w._Writer__record_builder
+            self._indices = w._Writer__chunk_indices
+            self._message_index = bool(w._Writer__index_types & IndexType.MESSAGE)
+            ok = (w._Writer__compression == CompressionType.ZSTD and callable(w._Writer__finalize_chunk)
+                  and isinstance(self._indices, list) and hasattr(self._rb, "count") and hasattr(self._cb, "end"))
+        except (AttributeError, TypeError):
+            ok = False
+        if ok:
+            self._compress = compress
+            w._Writer__finalize_chunk = self.finalize  # the writer calls self.__finalize_chunk(): this, first
+            self.installed = True
+
+    def finalize(self) -> None:
+        cb = self._cb
+        if not cb or cb.num_messages == 0:
+            return
+        self._stats.chunk_count += 1
+        chunk_data = cb.end()
+        compressed = self._compress(chunk_data)
+        chunk = Chunk(compression="zstd", data=compressed, message_start_time=cb.message_start_time,
+                      message_end_time=cb.message_end_time,
+                      uncompressed_crc=zlib.crc32(chunk_data) if self._crcs else 0, uncompressed_size=len(chunk_data))
+        rb, flush = self._rb, self._flush
+        flush()
+        chunk_start_offset = self._stream.tell()
+        chunk.write(rb)
+        index = ChunkIndex(message_start_time=chunk.message_start_time, message_end_time=chunk.message_end_time,
+                           chunk_start_offset=chunk_start_offset, chunk_length=rb.count, message_index_offsets={},
+                           message_index_length=0, compression=chunk.compression, compressed_size=len(compressed),
+                           uncompressed_size=chunk.uncompressed_size)
+        flush()
+        message_index_start_offset = self._stream.tell()
+        if self._message_index:
+            for cid, mi in cb.message_indices.items():
+                index.message_index_offsets[cid] = message_index_start_offset + rb.count
+                mi.write(rb)
+        index.message_index_length = rb.count
+        flush()
+        self._indices.append(index)
+        cb.reset()
+
+
 class _CountingSink:
     """Counts the bytes written, so the MCAP writer can ``tell()`` on a pipe."""
 
@@ -200,6 +264,7 @@ class LogWriter:
         self._sink = _CountingSink(stream)
         self._w = Writer(self._sink, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._w.start(profile="", library=f"pipeloc/{__version__}; {LIBRARY_IDENTIFIER}")
+        self._chunks = _Chunks(self._w, zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress)
         self._messages = _Messages(self._w)
         self.metadata = log_metadata(metadata, true_map_bytes, believed_map_bytes)
         self._origin = recording_origin(self.metadata)  # None: the step clock
