@@ -451,6 +451,53 @@ def test_estimate_json_refuses_what_the_encoder_refuses(field, bad):
         e.to_json(1)
 
 
+# A field's JSON text, and whether the filters (a measurement) or the scoring (a pose) can read its value.
+_NUMBER_TEXTS = st.one_of(
+    st.floats(allow_nan=False, allow_infinity=False).map(lambda v: (repr(v), True)),
+    st.integers(-2**70, 2**70).map(lambda v: (str(v), True)),
+    st.sampled_from([("NaN", False), ("Infinity", False), ("-Infinity", False), ("1e400", False), ("true", False),
+                     ("false", False), ('"3.0"', False), ("[1.0]", False), ("{}", False), ("-0", True), ("-0.0", True)]),
+)
+
+
+def _field_log(measurement: dict, truth: dict) -> io.BytesIO:
+    """A one-step log with the measurement's and the truth's JSON as given (each a dict of field texts)."""
+    hmap = HybridMap.from_parts([[0.0, 0.0], [10.0, 0.0]], [0], [1])
+    mb = map_to_bytes(hmap)
+    text = lambda doc: ("{" + ",".join(f'"{k}":{v}' for k, v in sorted(doc.items())) + "}").encode()
+    buf = io.BytesIO()
+    with LogWriter(buf, {"steps": 1}, mb, mb) as w:
+        w.write_step({"step": 1, "dx": 5.0, "bend": 0.0, "turn": None, "z": "link"},
+                     {"step": 1, "gx": 0.0, "gy": 0.0, "theta": 0.0}, encoded=(text(measurement), text(truth), None))
+    buf.seek(0)
+    return buf
+
+
+@settings(max_examples=150, deadline=None)
+@given(field=st.sampled_from(["dx", "bend", "turn", "gx", "gy", "theta"]), value=_NUMBER_TEXTS,
+       z=st.sampled_from([('"link"', True), ('"node"', True), ('"pipe"', False), ("null", False), ("1", False)]),
+       optional_null=st.booleans())
+def test_a_field_the_filters_or_the_scoring_cannot_read_is_one_error_naming_it(field, value, z, optional_null):
+    """A measurement's dx (bend, turn: or null) and a truth's gx, gy, theta must be finite numbers (not
+    booleans), z "link" or "node"; any other value is refused with its key named, every usable one read."""
+    text, usable = value
+    m = {"step": "1", "dx": "5.0", "bend": "null" if optional_null else "0.5", "turn": "null" if optional_null else "-1.5",
+         "z": z[0]}
+    tr = {"step": "1", "gx": "1.0", "gy": "2.0", "theta": "0.25"}
+    (m if field in m else tr)[field] = text
+    reader = open_log(_field_log(m, tr), "x.mcap")
+    bad = [k for k, ok in ((field, usable), ("z", z[1])) if not ok]
+    if not bad:
+        (step,) = list(reader.steps())
+        assert step.measurement[field] == json.loads(text) if field in m else step.truth[field] == json.loads(text)
+        return
+    with pytest.raises(InputError) as e:
+        list(reader.steps())
+    # the measurement is checked before the truth, its keys in the order dx, bend, turn, z
+    first = field if field in m and not usable else ("z" if not z[1] else field)
+    assert f": {first} = " in str(e.value) and "is not valid" in str(e.value), str(e.value)
+
+
 @pytest.mark.parametrize("text, good", [
     (b'{"bend":0.0,"dx":5.0,"step":1,"turn":null,"z":"link"}', True),
     (b' {"bend": 0.0, "dx": 5.0, "step": 1, "turn": null, "z": "link"}\n', True),  # whitespace, as json.loads takes

@@ -137,7 +137,11 @@ def localize_log(source, out_stream, spec: LocalizeSpec, name: str | None = None
                 done = []
                 for step, estimates in filtering.track(runs, block, step_measurement):
                     # a filter's events are those of its last step: read now, before the next (nearly always none)
-                    events = events_of(estimates) if any(f.events for f in filters) else ()
+                    events = ()
+                    for f in filters:  # a loop, not any(): it runs every step
+                        if f.events:
+                            events = events_of(estimates)
+                            break
                     done.append((step, estimates, particles(estimates) if with_parts else none, events))
                 for step, estimates, parts, events in done:
                     if n_steps == 0:  # messages at time 0 are read with the first step

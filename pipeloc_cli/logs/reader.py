@@ -49,16 +49,19 @@ def _finite(v) -> bool:
 def _bad_measurement(doc: dict) -> str | None:
     """The first key of a measurement message the filters cannot read, or None."""
     g = doc.get
-    if not _finite(g("dx")):
+    dx, bend, turn, z = g("dx"), g("bend"), g("turn"), g("z")
+    # A step's usual message, tested without a call per field (this runs every step); the rest field by field.
+    if (type(dx) is float and (type(bend) is float or bend is None) and (type(turn) is float or turn is None)
+            and _isfinite(dx) and (bend is None or _isfinite(bend)) and (turn is None or _isfinite(turn))
+            and (z == "link" or z == "node")):
+        return None
+    if not _finite(dx):
         return "dx"
-    v = g("bend")
-    if v is not None and not _finite(v):
+    if bend is not None and not _finite(bend):
         return "bend"
-    v = g("turn")
-    if v is not None and not _finite(v):
+    if turn is not None and not _finite(turn):
         return "turn"
-    v = g("z")
-    if v != "node" and v != "link":
+    if z != "node" and z != "link":
         return "z"
     return None
 
@@ -66,11 +69,15 @@ def _bad_measurement(doc: dict) -> str | None:
 def _bad_pose(doc: dict) -> str | None:
     """The first key of a truth's or an estimate's global pose that the scoring cannot read, or None."""
     g = doc.get
-    if not _finite(g("gx")):
+    gx, gy, theta = g("gx"), g("gy"), g("theta")
+    if type(gx) is float and type(gy) is float and type(theta) is float and _isfinite(gx) and _isfinite(gy) \
+            and _isfinite(theta):  # the usual message, without a call per field
+        return None
+    if not _finite(gx):
         return "gx"
-    if not _finite(g("gy")):
+    if not _finite(gy):
         return "gy"
-    if not _finite(g("theta")):
+    if not _finite(theta):
         return "theta"
     return None
 
@@ -312,9 +319,19 @@ class LogReader:
                             if ch is None:
                                 raise InputError(f"corrupt log: message on unknown channel {r[MSG_CHANNEL]}", self.path)
                             cur = self._cur
-                            if step_clock and cur is not None and r[MSG_LOG_TIME] == cur.time_ns and ch[0] != _K_MEAS:
-                                self._add(cur, *ch, r)  # the rest of the step being read: nothing to check of its time
-                                continue
+                            if step_clock and cur is not None and r[MSG_LOG_TIME] == cur.time_ns:
+                                # the rest of the step being read: nothing to check of its time
+                                k = ch[0]
+                                if k == _K_TRUTH_POSE:  # the two messages a step has besides its measurement
+                                    cur.encoded[2] = r[MSG_DATA]
+                                    continue
+                                if k == _K_TRUTH:
+                                    cur.truth = self._decode(r, ch[1], cur.step, _bad_pose)
+                                    cur.encoded[1] = r[MSG_DATA]
+                                    continue
+                                if k != _K_MEAS:
+                                    self._add(cur, *ch, r)
+                                    continue
                             done = group(*ch, r)
                             if done is not None:
                                 yield done
