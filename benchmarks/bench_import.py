@@ -10,7 +10,7 @@ between the east-most (north-most) node of a tile and the west-most
 (south-most) node of the next, so the network is connected. It is written
 as a node table + link table (with WKT geometries) and as one WKT pipe table,
 and each is imported by ``pipeloc import-map`` in a child process: wall time
-and the child's peak resident memory (``ru_maxrss``) are reported. One more
+and the child's own peak resident memory (``record.child``) are reported. One more
 in-process run times the stages (read, simplify, write). Results go to
 ``benchmarks/results/import.json``.
 """
@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import argparse
 import csv
-import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -98,17 +96,10 @@ def make_network(out: Path, nx_tiles: int, ny_tiles: int) -> dict:
 
 
 def run_child(args: list[str]) -> dict:
-    """Run pipeloc in a child process: wall time (s) and peak RSS (MiB) of that child alone."""
-    cmd = [sys.executable, "-c", "from pipeloc_cli.cli import main; main()", *args]
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t0
-    err = proc.stderr.read().decode()
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    if proc.returncode != 0:
-        raise SystemExit(f"pipeloc {' '.join(args)} failed:\n{err}")
-    return {"wall_s": wall, "peak_rss_mib": usage.ru_maxrss / 1024}
+    """Run pipeloc in a child process: wall time (s) and peak RSS (MiB) of that child alone (record.child: not
+    the memory this process holds after the in-process stages of the case before)."""
+    wall, rss_mb, _ = record.child([sys.executable, "-c", "from pipeloc_cli.cli import main; main()", *args])
+    return {"wall_s": wall, "peak_rss_mib": rss_mb}
 
 
 def stages(sources: list[Path], out: Path) -> dict:

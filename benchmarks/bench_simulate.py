@@ -6,13 +6,14 @@ Usage (from the repository root)::
 
 1. ``pipeloc simulate --map maps/l-town.map --steps 1000 --trajectories 100``
    in a child process, timed by wall clock (Python start-up included), best
-   and median of ``--repeat`` runs. Target: at most 10 s.
+   and median of ``--repeat`` runs. Target: at most 3 s (issue "Speed").
 2. Where one trajectory's time goes, in-process: the robot's steps alone
    versus the whole trajectory written as a log.
 3. A ``--long-steps`` log written by ``pipeloc simulate --steps N -o FILE``
    and read back (every step, through a pipe into ``open_log(sys.stdin.buffer)``),
-   each in a child process whose peak resident memory (``ru_maxrss``) is
-   measured. Target: under 200 MB each.
+   each in a child process whose own peak resident memory is measured
+   (``record.child``: not the benchmark's, which a child forked from it
+   would count). Target: under 200 MB each.
 
 Results go to ``benchmarks/results/simulate.json``.
 """
@@ -34,7 +35,7 @@ import record  # benchmarks/record.py
 ROOT = Path(__file__).resolve().parent.parent
 MAP = ROOT / "maps" / "l-town.map"
 PIPELOC = [sys.executable, "-c", "from pipeloc_cli.cli import main; main()"]
-TARGET_100_S = 10.0
+TARGET_100_S = 3.0
 TARGET_RSS_MB = 200.0
 
 READ_ALL = """
@@ -52,16 +53,8 @@ print(n, dist, time.perf_counter() - t0)
 
 
 def run_child(cmd, stdin=None, stdout=subprocess.DEVNULL):
-    """Run a child; return (wall s, peak RSS MB, stdout bytes) from its own rusage."""
-    t0 = time.perf_counter()
-    p = subprocess.Popen(cmd, stdin=stdin, stdout=stdout, cwd=ROOT)
-    out = p.stdout.read() if stdout == subprocess.PIPE else b""
-    _, status, ru = os.wait4(p.pid, 0)
-    wall = time.perf_counter() - t0
-    p.returncode = os.waitstatus_to_exitcode(status)
-    if p.returncode != 0:
-        raise SystemExit(f"{cmd} failed with status {p.returncode}")
-    return wall, ru.ru_maxrss / 1024.0, out
+    """Run a child; return (wall s, its own peak RSS MB, stdout bytes) (record.child)."""
+    return record.child(cmd, stdin=stdin, stdout=stdout, cwd=ROOT)
 
 
 def bench_trajectories(repeat: int, k: int, steps: int) -> dict:
@@ -73,7 +66,7 @@ def bench_trajectories(repeat: int, k: int, steps: int) -> dict:
                                                 "--trajectories", str(k), "-o", str(out)])
             walls.append(wall)
             size = sum(f.stat().st_size for f in out.iterdir())
-            print(f"{k} x {steps} steps: {wall:.2f} s (parent peak RSS {rss:.0f} MB), {size / 2**20:.1f} MiB written", flush=True)
+            print(f"{k} x {steps} steps: {wall:.2f} s (peak RSS {rss:.0f} MB, its largest process), {size / 2**20:.1f} MiB written", flush=True)
     return {"trajectories": k, "steps": steps, "walls_s": walls, "best_s": min(walls), "median_s": statistics.median(walls),
             "bytes_per_log": size / k, "workers": os.cpu_count(), "target_s": TARGET_100_S, "ok": min(walls) <= TARGET_100_S}
 

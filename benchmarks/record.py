@@ -5,6 +5,9 @@ from __future__ import annotations
 import json
 import os
 import platform
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 
@@ -27,3 +30,35 @@ def write(path, doc, indent: int = 2) -> Path:
     tmp.replace(out)
     print(f"-> {out}")
     return out
+
+
+# A fresh Python that runs the command as its only child and reports that child's wall time and peak memory.
+_PARENT = """import json, resource, subprocess, sys, time
+t = time.perf_counter()
+rc = subprocess.run(sys.argv[2:]).returncode
+wall = time.perf_counter() - t
+kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+open(sys.argv[1], "w").write(json.dumps([rc, wall, kb]))
+"""
+
+
+def child(cmd, stdin=None, stdout=subprocess.DEVNULL, cwd=None, env=None) -> tuple[float, float, bytes]:
+    """Run ``cmd``: (wall seconds, its peak resident MB, its stdout where ``stdout`` is subprocess.PIPE).
+
+    A child's peak resident size (``ru_maxrss``) counts the memory it had before it started its program:
+    the image of the process that forked it. Forked from a benchmark holding 50 MB, a reader that needs 35
+    MB reads as 50. So the command runs as the only child of a fresh, small Python (about 10 MB, less than
+    any pipeloc command), which times it and reads its peak; the peak is the command's own.
+    """
+    with tempfile.TemporaryDirectory() as tmp:
+        report = os.path.join(tmp, "child.json")
+        p = subprocess.Popen([sys.executable, "-c", _PARENT, report, *map(str, cmd)], stdin=stdin, stdout=stdout,
+                             cwd=cwd, env=env)
+        out = p.stdout.read() if stdout == subprocess.PIPE else b""
+        p.wait()
+        if p.returncode != 0 or not os.path.exists(report):
+            raise SystemExit(f"{' '.join(map(str, cmd))}: the measuring process failed ({p.returncode})")
+        rc, wall, kb = json.loads(Path(report).read_text())
+    if rc != 0:
+        raise SystemExit(f"{' '.join(map(str, cmd))} failed with status {rc}")
+    return wall, kb / 1024.0, out
