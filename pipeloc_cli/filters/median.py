@@ -70,10 +70,14 @@ def _total(xs, ys, w, i, buf):
     f = 0.0
     for start in range(0, n, size):
         m = min(size, n - start)
+        # Each block's points as views indexed from 0: an index LLVM can prove is not negative, so numba's
+        # wraparound of negative indices drops out and the loads are whole vectors (xs[start + j] loaded each
+        # point on its own, at 2.4 times the cost).
+        xb, yb, wb = xs[start : start + m], ys[start : start + m], w[start : start + m]
         for j in range(m):
-            dx = xs[start + j] - x
-            dy = ys[start + j] - y
-            buf[j] = w[start + j] * math.sqrt(dx * dx + dy * dy)
+            dx = xb[j] - x
+            dy = yb[j] - y
+            buf[j] = wb[j] * math.sqrt(dx * dx + dy * dy)
         f += _block(buf, np.int64(0), m)  # not a literal 0: _block compiles once, for _pairwise's int64 too
     return f
 
