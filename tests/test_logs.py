@@ -283,6 +283,28 @@ def test_chunks_are_finalized_as_the_mcap_library_does(monkeypatch, chunk_size):
     assert log_bytes(steps, chunk_size=chunk_size) == ours
 
 
+def test_a_finished_writer_is_freed_at_once_with_its_compressor():
+    """The mcap Writer holds the chunk finalizer, which must not hold the Writer: no cycle keeps a zstd
+    context of each log alive until the garbage collector runs (a sweep writes thousands of logs)."""
+    import gc
+    import weakref
+
+    gc.disable()
+    try:
+        buf = io.BytesIO()
+        w = LogWriter(buf, META, TRUE_BYTES, BELIEVED_BYTES)
+        assert w._chunks.installed
+        for m, tr, _ in make_steps(5, np.random.default_rng(2)):
+            w.write_step(m, tr)
+        w.finish()
+        refs = weakref.ref(w._w), weakref.ref(w._chunks)
+        del w
+        assert [r() for r in refs] == [None, None]
+    finally:
+        gc.enable()
+    assert open_log(io.BytesIO(buf.getvalue())).metadata["seed"] == META["seed"]
+
+
 def test_chunks_hold_the_same_records_at_the_chosen_zstd_level(monkeypatch):
     """The chunks are zstd at ZSTD_LEVEL, and hold record for record what the library's level-3 chunks hold."""
     import zstandard

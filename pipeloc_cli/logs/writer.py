@@ -18,6 +18,7 @@ from __future__ import annotations
 import io
 import itertools
 import struct
+import weakref
 import zlib
 from typing import BinaryIO
 
@@ -145,12 +146,13 @@ class _Chunks:
             self._cb = w._Writer__chunk_builder
             self._stats = w._Writer__statistics
             self._crcs = bool(w._Writer__enable_crcs)
-            self._flush = w._Writer__flush
+            self._writer = weakref.ref(w)  # the writer holds this object's finalize: no cycle to keep both alive
             self._stream = w._Writer__stream
             self._rb = w._Writer__record_builder
             self._indices = w._Writer__chunk_indices
             self._message_index = bool(w._Writer__index_types & IndexType.MESSAGE)
             ok = (w._Writer__compression == CompressionType.ZSTD and callable(w._Writer__finalize_chunk)
+                  and callable(w._Writer__flush)
                   and isinstance(self._indices, list) and hasattr(self._rb, "count") and hasattr(self._cb, "end"))
         except (AttributeError, TypeError):
             ok = False
@@ -169,7 +171,7 @@ class _Chunks:
         chunk = Chunk(compression="zstd", data=compressed, message_start_time=cb.message_start_time,
                       message_end_time=cb.message_end_time,
                       uncompressed_crc=zlib.crc32(chunk_data) if self._crcs else 0, uncompressed_size=len(chunk_data))
-        rb, flush = self._rb, self._flush
+        rb, flush = self._rb, self._writer()._Writer__flush
         flush()
         chunk_start_offset = self._stream.tell()
         chunk.write(rb)
