@@ -11,6 +11,11 @@ simulated to a file once. Then, in this process and in CPU time:
   of the filter;
 - ``stub``: ``localize_log`` with a filter whose step returns a fixed
   estimate: the log and the loop alone;
+- ``replay``: ``localize_log`` with a filter whose step returns, in turn,
+  the estimates the real filter made on this log (recorded beforehand):
+  the log and the loop with a real run's messages, which compress at about
+  twice the cost of the stub's repeated one; ``log_io - replay`` is what
+  the filter's computing and the log still cost each other;
 - ``read``: iterating the log's steps and building each Measurement;
 - ``encode``: the JSON of the estimate message and its Foxglove pose;
 - ``write``: the output log's messages per step as localize writes them
@@ -129,6 +134,39 @@ def time_stub(path: Path) -> float:
         HybridFilter.step = step
 
 
+def time_replay(path: Path, estimates: list) -> float:
+    """localize_log with a filter that returns, step by step, the estimates the real filter made."""
+    step, at = HybridFilter.step, {}
+
+    def replay(self, m):
+        i = at.get(id(self), 0)
+        at[id(self)] = i + 1
+        return estimates[i]
+
+    HybridFilter.step = replay
+    try:
+        return time_localize(path)[0]
+    finally:
+        HybridFilter.step = step
+
+
+def recorded_estimates(path: Path) -> list:
+    """The real filter's estimates on the log, as localize makes them."""
+    out, step = [], HybridFilter.step
+
+    def record_(self, m):
+        e = step(self, m)
+        out.append(e)
+        return e
+
+    HybridFilter.step = record_
+    try:
+        time_localize(path)
+    finally:
+        HybridFilter.step = step
+    return out
+
+
 def time_read(path: Path) -> float:
     t = clock()
     with open(path, "rb") as f:
@@ -179,10 +217,12 @@ def main(argv=None):
         simulate_log(path, a.steps)
         size = path.stat().st_size
         best, pairs, write_pairs = {}, [], []
+        estimates = recorded_estimates(path)
         for _ in range(a.repeat):
             whole, n = time_localize(path)
             filt = time_filter(path)
             stub = time_stub(path)
+            replay = time_replay(path, estimates)
             read = time_read(path)
             est = {"is_node": False, "index": 17, "x": 41.28307619738262, "d": 1, "gx": 1834.6125387113463,
                    "gy": -2170.840392745711, "theta": 1.2011287347839216, "spread": 3.4851208541398797,
@@ -190,7 +230,8 @@ def main(argv=None):
             write, encode, nbytes = time_write(path, est)
             write3, _, nbytes3 = time_write(path, est, library_chunks=True)
             run = {"localize_us": whole / n * 1e6, "filter_us": filt / n * 1e6, "log_io_us": (whole - filt) / n * 1e6,
-                   "stub_us": stub / n * 1e6, "read_us": read / n * 1e6, "write_us": write / n * 1e6,
+                   "stub_us": stub / n * 1e6, "replay_us": replay / n * 1e6, "read_us": read / n * 1e6,
+                   "write_us": write / n * 1e6,
                    "write_level3_us": write3 / n * 1e6, "encode_us": encode / n * 1e6}
             sizes = {"bytes": nbytes, "bytes_level3": nbytes3}
             write_pairs.append(run["write_level3_us"] - run["write_us"])
