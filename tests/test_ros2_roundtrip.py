@@ -213,3 +213,20 @@ def test_an_independent_reader_decodes_the_export(trips, tmp_path):
     hmap = open_log(est).believed_map
     assert line.type == 5 and line.header.frame_id == "map" and t0 == open_log(est).time_origin
     assert len(line.points) == 2 * (len(hmap.geom_xy) - hmap.n_links)  # two points per polyline segment
+
+
+def test_a_bags_chunks_are_compressed_at_the_logs_zstd_level(trips):
+    """simulate --ros2 writes its bag's chunks as a log's: zstd at writer.ZSTD_LEVEL (the reader above
+    decodes them)."""
+    import zstandard
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    from pipeloc_cli.logs.writer import ZSTD_LEVEL
+
+    with open(trips[SEEDS[0]]["bag"], "rb") as f:
+        chunks = [c for c in StreamReader(f, skip_magic=False, emit_chunks=True).records if isinstance(c, Chunk)]
+    assert chunks and {c.compression for c in chunks} == {"zstd"}
+    level = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+    for c in chunks:
+        assert c.data == level.compress(zstandard.ZstdDecompressor().decompress(c.data))
