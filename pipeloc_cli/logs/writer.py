@@ -152,8 +152,10 @@ class _Chunks:
             self._indices = w._Writer__chunk_indices
             self._message_index = bool(w._Writer__index_types & IndexType.MESSAGE)
             ok = (w._Writer__compression == CompressionType.ZSTD and callable(w._Writer__finalize_chunk)
-                  and callable(w._Writer__flush)
-                  and isinstance(self._indices, list) and hasattr(self._rb, "count") and hasattr(self._cb, "end"))
+                  and callable(w._Writer__flush) and isinstance(self._indices, list) and hasattr(self._rb, "count")
+                  and all(hasattr(self._cb, a) for a in ("end", "reset", "num_messages", "message_indices",
+                                                          "message_start_time", "message_end_time"))
+                  and hasattr(self._stats, "chunk_count"))
         except (AttributeError, TypeError):
             ok = False
         if ok:
