@@ -9,7 +9,7 @@ import threading
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from jsonschema import Draft202012Validator
 from mcap.reader import make_reader
@@ -289,6 +289,7 @@ def test_a_finished_writer_is_freed_at_once_with_its_compressor():
     import gc
     import weakref
 
+    was_on = gc.isenabled()
     gc.disable()
     try:
         buf = io.BytesIO()
@@ -301,7 +302,8 @@ def test_a_finished_writer_is_freed_at_once_with_its_compressor():
         del w
         assert [r() for r in refs] == [None, None]
     finally:
-        gc.enable()
+        if was_on:
+            gc.enable()
     assert open_log(io.BytesIO(buf.getvalue())).metadata["seed"] == META["seed"]
 
 
@@ -474,9 +476,18 @@ def test_estimate_json_refuses_what_the_encoder_refuses(field, bad):
 
 
 # A field's JSON text, and whether the filters (a measurement) or the scoring (a pose) can read its value.
+def _int_text(v: int) -> tuple:
+    try:
+        float(v)
+    except OverflowError:  # beyond the float range: the filters could not read it as a number
+        return str(v), False
+    return str(v), True
+
+
 _NUMBER_TEXTS = st.one_of(
     st.floats(allow_nan=False, allow_infinity=False).map(lambda v: (repr(v), True)),
-    st.integers(-2**70, 2**70).map(lambda v: (str(v), True)),
+    st.integers(-2**70, 2**70).map(_int_text),
+    st.integers(-2**1100, 2**1100).map(_int_text),
     st.sampled_from([("NaN", False), ("Infinity", False), ("-Infinity", False), ("1e400", False), ("true", False),
                      ("false", False), ('"3.0"', False), ("[1.0]", False), ("{}", False), ("-0", True), ("-0.0", True)]),
 )
@@ -495,7 +506,17 @@ def _field_log(measurement: dict, truth: dict) -> io.BytesIO:
     return buf
 
 
+def _each_field_unreadable(test):
+    """Every field with each kind of value it must refuse, whatever the draws: NaN, infinities, a boolean, a
+    string, an integer beyond the float range."""
+    for field in ("dx", "bend", "turn", "gx", "gy", "theta"):
+        for text in ("NaN", "-Infinity", "1e400", "true", '"3.0"', "1" + "0" * 400):
+            test = example(field=field, value=(text, False), z=('"link"', True), optional_null=False)(test)
+    return test
+
+
 @settings(max_examples=150, deadline=None)
+@_each_field_unreadable
 @given(field=st.sampled_from(["dx", "bend", "turn", "gx", "gy", "theta"]), value=_NUMBER_TEXTS,
        z=st.sampled_from([('"link"', True), ('"node"', True), ('"pipe"', False), ("null", False), ("1", False)]),
        optional_null=st.booleans())

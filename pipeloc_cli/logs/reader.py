@@ -40,10 +40,17 @@ _isfinite = math.isfinite
 
 
 def _finite(v) -> bool:
+    """A number the filters can take as a finite float: not a bool, not NaN or infinite, not an integer
+    beyond the float range."""
     t = type(v)
     if t is float:  # the common case first
         return _isfinite(v)
-    return isinstance(v, (int, float)) and t is not bool and _isfinite(v)
+    if not isinstance(v, (int, float)) or t is bool:
+        return False
+    try:
+        return _isfinite(v)
+    except OverflowError:  # an integer too large for a float (float() would raise where the filters read it)
+        return False
 
 
 def _bad_measurement(doc: dict) -> str | None:
@@ -322,7 +329,9 @@ class LogReader:
                             if step_clock and cur is not None and r[MSG_LOG_TIME] == cur.time_ns:
                                 # the rest of the step being read: nothing to check of its time
                                 k = ch[0]
-                                if k == _K_TRUTH_POSE:  # the two messages a step has besides its measurement
+                                # The two messages a step has besides its measurement; neither adds to the step's
+                                # raw messages, so MAX_MESSAGES_PER_STEP (_add's) does not count them.
+                                if k == _K_TRUTH_POSE:
                                     cur.encoded[2] = r[MSG_DATA]
                                     continue
                                 if k == _K_TRUTH:
