@@ -13,9 +13,9 @@ simulated to a file once. Then, in this process and in CPU time:
   estimate: the log and the loop alone;
 - ``replay``: ``localize_log`` with a filter whose step returns, in turn,
   the estimates the real filter made on this log (recorded beforehand):
-  the log and the loop with a real run's messages, which compress at about
-  twice the cost of the stub's repeated one; ``log_io - replay`` is what
-  the filter's computing and the log still cost each other;
+  the log and the loop with a real run's messages, whose chunks take zstd
+  about twice as long as the stub's repeated one; ``log_io - replay`` is
+  what the filter's computing and the log still cost each other;
 - ``read``: iterating the log's steps and building each Measurement;
 - ``encode``: the JSON of the estimate message and its Foxglove pose;
 - ``write``: the output log's messages per step as localize writes them
@@ -212,11 +212,13 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "log_io.json"))
     a = ap.parse_args(argv)
+    if a.repeat < 1 or a.steps < 1:
+        ap.error("--steps and --repeat must be at least 1")
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "run.mcap"
         simulate_log(path, a.steps)
         size = path.stat().st_size
-        best, pairs, write_pairs = {}, [], []
+        best, pairs, write_pairs, sizes = {}, [], [], {}
         estimates = recorded_estimates(path)
         for _ in range(a.repeat):
             whole, n = time_localize(path)

@@ -47,8 +47,9 @@ def child(cmd, stdin=None, stdout=subprocess.DEVNULL, cwd=None, env=None) -> tup
 
     A child's peak resident size (``ru_maxrss``) counts the memory it had before it started its program:
     the image of the process that forked it. Forked from a benchmark holding 50 MB, a reader that needs 35
-    MB reads as 50. So the command runs as the only child of a fresh, small Python (about 10 MB, less than
-    any pipeloc command), which times it and reads its peak; the peak is the command's own.
+    MB reads as 50. So the command runs as the only child of a fresh, small Python, which times it and
+    reads its peak: the command's own, or the small Python's 12 MB where the command needs less (no
+    pipeloc command does).
     """
     with tempfile.TemporaryDirectory() as tmp:
         report = os.path.join(tmp, "child.json")
