@@ -17,11 +17,19 @@ EXIT_ERROR = 2  # a PipelocError, a wrong option: one line on stderr
 EXIT_PIPE = 141  # 128 + SIGPIPE: the reader of stdout went away (head, a closed pipe)
 
 
+MESSAGE_LIMIT = 600  # characters of an error line: a value quoted from hostile input may be megabytes
+
+
 def one_line(text: str) -> str:
-    """``text`` with control and line-separating characters escaped (``\\n``), so it prints as one line."""
-    if text.isprintable():
-        return text
-    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text)
+    """``text`` with control and line-separating characters escaped (``\\n``), so it prints as one line, and
+    at most about MESSAGE_LIMIT characters: the middle of a longer one (a value quoted from the input) is
+    left out, saying how much, so its start (where) and end (what is wrong) stay."""
+    if not text.isprintable():
+        text = "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text)
+    if len(text) > MESSAGE_LIMIT:
+        head, tail = MESSAGE_LIMIT * 2 // 3, MESSAGE_LIMIT // 4
+        text = f"{text[:head]} ... [{len(text) - head - tail} characters left out] ... {text[-tail:]}"
+    return text
 
 
 class PipelocError(Exception):

@@ -341,3 +341,45 @@ def test_plot_of_a_log_without_truth_is_refused(logs, tmp_path):
     msg = one_line_error(cli("plot", bare, "-o", tmp_path / "f.png"))
     assert str(bare) in msg and "no ground truth" in msg
     assert not (tmp_path / "f.png").exists()
+
+
+def test_an_error_quoting_a_huge_value_stays_a_readable_line(logs, tmp_path):
+    """A log whose measurement holds a megabyte string where z should be: the error line names the file,
+    the step and the key at its start and what is wrong at its end, with the value's middle left out,
+    not a megabyte of stderr."""
+    from pipeloc_cli.errors import MESSAGE_LIMIT
+    from pipeloc_cli.logs.writer import LogWriter
+
+    src = open_log(logs / "run.mcap")
+    meta = {k: v for k, v in src.metadata.items() if k not in ("format", "format_version", "maps")}
+    bad = tmp_path / "bad.mcap"
+    with open(bad, "wb") as f, LogWriter(f, meta, src.true_map_bytes, src.believed_map_bytes) as w:
+        for st in src.steps():
+            m = st.encoded[0]
+            if st.step == 3:
+                m = m.replace(b'"z":', b'"z":"' + b"q" * 2**20 + b'","was_z":', 1)
+            w.write_step(st.measurement, st.truth, st.time_ns, (m, st.encoded[1], st.encoded[2]))
+    line = one_line_error(cli("localize", bad, "-o", tmp_path / "out.mcap"))
+    assert len(line) <= len("error: ") + MESSAGE_LIMIT
+    assert line.startswith(f"error: {bad}: corrupt log: step 3: /pipeloc/measurement: z = 'qqq")
+    assert line.endswith("qqq' is not valid") and "characters left out" in line
+    assert not (tmp_path / "out.mcap").exists()
+
+
+def test_an_error_line_keeps_its_start_and_end_and_says_what_it_left_out():
+    from pipeloc_cli.errors import MESSAGE_LIMIT, InputError
+
+    short = InputError("x = 3 is not valid", "f.csv", 7)
+    assert short.message == "f.csv:7: x = 3 is not valid"
+    for n in (MESSAGE_LIMIT, MESSAGE_LIMIT + 1, 10 * MESSAGE_LIMIT, 10**6):
+        what = "key = " + "v" * n + " is not valid\nsecond line"
+        msg = InputError(what, "f.csv", 7).message
+        whole = "f.csv:7: " + what.replace("\n", "\\n")
+        if len(whole) <= MESSAGE_LIMIT:
+            assert msg == whole
+            continue
+        assert len(msg) <= MESSAGE_LIMIT + 40 and "\n" not in msg
+        head, rest = msg.split(" ... [", 1)
+        count, tail = rest.split(" characters left out] ... ", 1)
+        assert whole.startswith(head) and whole.endswith(tail)
+        assert len(head) + int(count) + len(tail) == len(whole)
