@@ -117,53 +117,55 @@ def time_filter(path: Path) -> float:
     return clock() - t
 
 
-def time_stub(path: Path) -> float:
-    """localize_log with a filter that returns the same estimate every step."""
-    step, fixed = HybridFilter.step, {}
-
-    def stub(self, m):
-        e = fixed.get(id(self))
-        if e is None:
-            e = fixed[id(self)] = step(self, m)
-        return e
-
-    HybridFilter.step = stub
+def localize_with_step(path: Path, make) -> float:
+    """time_localize with the hybrid filter's step replaced by ``make(the real step)`` for the run."""
+    step = HybridFilter.step
+    HybridFilter.step = make(step)
     try:
         return time_localize(path)[0]
     finally:
         HybridFilter.step = step
 
 
+def time_stub(path: Path) -> float:
+    """localize_log with a filter that returns the same estimate every step."""
+    fixed = {}
+
+    def make(step):
+        def stub(self, m):
+            e = fixed.get(id(self))
+            if e is None:
+                e = fixed[id(self)] = step(self, m)
+            return e
+        return stub
+
+    return localize_with_step(path, make)
+
+
 def time_replay(path: Path, estimates: list) -> float:
     """localize_log with a filter that returns, step by step, the estimates the real filter made."""
-    step, at = HybridFilter.step, {}
+    at = {}
 
     def replay(self, m):
         i = at.get(id(self), 0)
         at[id(self)] = i + 1
         return estimates[i]
 
-    HybridFilter.step = replay
-    try:
-        return time_localize(path)[0]
-    finally:
-        HybridFilter.step = step
+    return localize_with_step(path, lambda step: replay)
 
 
 def recorded_estimates(path: Path) -> list:
     """The real filter's estimates on the log, as localize makes them."""
-    out, step = [], HybridFilter.step
+    out = []
 
-    def record_(self, m):
-        e = step(self, m)
-        out.append(e)
-        return e
+    def make(step):
+        def record_(self, m):
+            e = step(self, m)
+            out.append(e)
+            return e
+        return record_
 
-    HybridFilter.step = record_
-    try:
-        time_localize(path)
-    finally:
-        HybridFilter.step = step
+    localize_with_step(path, make)
     return out
 
 
@@ -187,7 +189,7 @@ def time_write(path: Path, est_msg: dict, library_chunks: bool = False) -> tuple
     est = Estimate(**est_msg)
     init = writer_mod._Chunks.__init__
     if library_chunks:
-        writer_mod._Chunks.__init__ = lambda self, w, compress: setattr(self, "installed", False)
+        writer_mod._Chunks.__init__ = lambda self, w, compress=None: setattr(self, "installed", False)
     try:
         out = io.BytesIO()
         t = clock()

@@ -269,14 +269,14 @@ def test_chunks_are_finalized_as_the_mcap_library_does(monkeypatch, chunk_size):
     steps = make_steps(300, np.random.default_rng(9))
     init = writer_mod._Chunks.__init__
 
-    def library_compressor(self, w, compress):
+    def library_compressor(self, w, compress=None):
         init(self, w, zstandard.compress)  # what mcap's Writer compresses a zstd chunk with
         assert self.installed  # the layout of the installed mcap is the one known here
 
     monkeypatch.setattr(writer_mod._Chunks, "__init__", library_compressor)
     ours = log_bytes(steps, chunk_size=chunk_size)
 
-    def library_finalize(self, w, compress):
+    def library_finalize(self, w, compress=None):
         self.installed = False
 
     monkeypatch.setattr(writer_mod._Chunks, "__init__", library_finalize)
@@ -316,7 +316,7 @@ def test_chunks_hold_the_same_records_at_the_chosen_zstd_level(monkeypatch):
 
     steps = make_steps(400, np.random.default_rng(11))
     ours = log_bytes(steps, chunk_size=8192)
-    monkeypatch.setattr(writer_mod._Chunks, "__init__", lambda self, w, compress: setattr(self, "installed", False))
+    monkeypatch.setattr(writer_mod._Chunks, "__init__", lambda self, w, compress=None: setattr(self, "installed", False))
     library = log_bytes(steps, chunk_size=8192)
 
     def chunks(data):

@@ -197,11 +197,9 @@ class BagWriter:
         self._w = require().writer.Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         # Its chunks at pipeloc's zstd level, as a log's (writer._Chunks; the library's own where its layout
         # is another).
-        import zstandard
+        from .writer import _Chunks
 
-        from .writer import ZSTD_LEVEL, _Chunks
-
-        self._chunks = _Chunks(getattr(self._w, "_writer", None), zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress)
+        self._chunks = _Chunks(getattr(self._w, "_writer", None))
         self._schemas: dict = {}
         self._seq: dict = {}
         self._last = 0

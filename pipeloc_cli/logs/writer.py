@@ -140,7 +140,8 @@ class _Chunks:
     writer's private state: where that state is not the layout known here it leaves the library's own.
     """
 
-    def __init__(self, w: Writer, compress):
+    def __init__(self, w: Writer, compress=None):
+        """``compress``: zstd at ZSTD_LEVEL unless given."""
         self.installed = False
         try:
             self._cb = w._Writer__chunk_builder
@@ -159,7 +160,7 @@ class _Chunks:
         except (AttributeError, TypeError):
             ok = False
         if ok:
-            self._compress = compress
+            self._compress = compress or zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress
             w._Writer__finalize_chunk = self.finalize  # the writer calls self.__finalize_chunk(): this, first
             self.installed = True
 
@@ -268,7 +269,7 @@ class LogWriter:
         self._sink = _CountingSink(stream)
         self._w = Writer(self._sink, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._w.start(profile="", library=f"pipeloc/{__version__}; {LIBRARY_IDENTIFIER}")
-        self._chunks = _Chunks(self._w, zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress)
+        self._chunks = _Chunks(self._w)
         self._messages = _Messages(self._w)
         self.metadata = log_metadata(metadata, true_map_bytes, believed_map_bytes)
         self._origin = recording_origin(self.metadata)  # None: the step clock
