@@ -36,6 +36,40 @@ def test_kernel_draws_are_the_generators_own(seed, n_normal, n_uniform):
     assert np.array_equal(ours.standard_normal(5), numpys.standard_normal(5))
 
 
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(st.integers(0, 2**128 - 1), st.integers(0, 2**127 - 1), st.integers(1, 40))
+def test_pcg64_stepped_in_place_is_numpys(state, inc, k):
+    """The step kernels take (pcg64_step, in Python here; the fills above hold the kernels' to numpy) is
+    numpy's PCG64: its raw draws from any state."""
+    ours, numpys = np.random.PCG64(0), np.random.PCG64(0)
+    for bg in (ours, numpys):
+        bg.state = {"bit_generator": "PCG64", "state": {"state": state, "inc": 2 * inc + 1}, "has_uint32": 0,
+                    "uinteger": 0}
+    addr = draws._pcg64_state(ours)
+    assert addr
+    assert [draws.pcg64_step_in_python(addr) for _ in range(k)] == [int(v) for v in numpys.random_raw(k)]
+    assert ours.state == numpys.state
+
+
+def test_pcg64_is_stepped_in_the_kernels_and_other_generators_through_their_functions():
+    assert draws.handle(np.random.default_rng(1))[3] != 0  # every generator pipeloc makes
+
+    class Sub(np.random.PCG64):
+        pass
+
+    for make in (np.random.MT19937, np.random.Philox, np.random.SFC64, np.random.PCG64DXSM, Sub):
+        ours, numpys = np.random.Generator(make(4)), np.random.Generator(make(4))
+        h = draws.handle(ours)
+        assert h[3] == 0, make  # not stepped in place: through its C functions
+        out = np.empty(3000)
+        draws.fill_normal(h, out)
+        assert np.array_equal(out, numpys.standard_normal(3000)), make
+        draws.fill_uniform(h, out)
+        assert np.array_equal(out, numpys.random(3000)), make
+        assert draws.normal(h) == numpys.standard_normal() and draws.uniform(h) == numpys.random()
+        assert ours.integers(0, 2**62, 5).tolist() == numpys.integers(0, 2**62, 5).tolist()  # left where numpy leaves it
+
+
 def test_every_path_of_the_ziggurat_is_numpys():
     """Enough normals to take the tail beyond r (idx 0) and the wedges' rejections many times over:
     P(|x| > r) = 2.6e-4, so 400 000 draws hold about a hundred tail draws."""
@@ -94,6 +128,9 @@ def test_the_same_draws_without_numba():
         draws.fill_normal(draws.handle(a), out)
         assert np.array_equal(out, b.standard_normal(2000))
         assert draws.uniform(draws.handle(a)) == b.random()
+        c, d = np.random.Generator(np.random.MT19937(11)), np.random.Generator(np.random.MT19937(11))
+        draws.fill_normal(draws.handle(c), out)
+        assert np.array_equal(out, d.standard_normal(2000)) and draws.uniform(draws.handle(c)) == d.random()
         print("ok")
     """)
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
