@@ -210,23 +210,12 @@ def _step_intrinsic():
 pcg64_step = _Step()
 
 
-@jit
-def _other_next64(gen):
-    """next_uint64 of a generator pipeloc does not step itself: a call, kept out of the kernels' loops."""
-    return next_uint64(gen[0], gen[2])
-
-
-@jit
-def _other_next_double(gen):
-    return next_double(gen[1], gen[2])
-
-
 @jit(inline=True)
 def next64(gen):
-    """The bit generator's next 64 bits (its ``next_uint64``)."""
+    """The bit generator's next 64 bits (its ``next_uint64``): PCG64 stepped here, any other through its call."""
     if gen[3]:
         return pcg64_step(gen[3])
-    return _other_next64(gen)
+    return next_uint64(gen[0], gen[2])
 
 _KI, _WI, _FI = _z.KI, _z.WI, _z.FI
 _NOR_R, _NOR_INV_R = _z.ZIGGURAT_NOR_R, _z.ZIGGURAT_NOR_INV_R
@@ -238,7 +227,7 @@ def uniform(gen):
     of a draw, scaled; exact, and as exact through a signed integer, which converts in one instruction)."""
     if gen[3]:
         return np.float64(np.int64(pcg64_step(gen[3]) >> np.uint64(11))) * _TWO_M53
-    return _other_next_double(gen)
+    return next_double(gen[1], gen[2])
 
 
 @jit(inline=True)
