@@ -50,7 +50,7 @@ calls = {
     "mode._cells": lambda: mode._cells(nodes, idx, x, True, tab, x, tab, n, np.empty(n, dtype=np.int64)),
     "mode.cell_mode (counts)": lambda: mode.cell_mode(cell, x, d, None, flags, tab, tab, tab, n + 1, 1),
     "mode.cell_mode (weights, wide)": lambda: mode.cell_mode(cell * 100, x, d, w, flags, tab, tab, tab, 100 * n + 1, 1),
-    "hybridstep.advance": lambda: hybridstep.advance(gen, x.copy(), 1.0, 5.0, x.copy(), d, idx, x, np.empty(n),
+    "hybridstep.advance": lambda: hybridstep.advance(x.copy(), 1.0, 5.0, x.copy(), d, idx, x, np.empty(n),
                                                np.empty(n, dtype=np.int64)),
     "draws.fill_normal": lambda: draws.fill_normal(gen, np.empty(n)),
     "resampling.stratified_systematic": lambda: resampling.stratified_systematic(w / w.sum(), n, rng),

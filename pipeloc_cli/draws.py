@@ -2,35 +2,38 @@
 
 A kernel that draws its random numbers itself, in the order the numpy code
 drew them, keeps every seeded result of the filters while it saves the calls
-(``rng.random(n)`` costs a microsecond and a pass over memory). The kernel
-calls the bit generator's own C functions (``next_uint64`` and
-``next_double``, numpy's ``bit_generator.ctypes`` interface) on its state, so
-the stream is the generator's: after a kernel has drawn k doubles the
-generator stands where ``rng.random(k)`` would have left it.
+(``rng.random(n)`` costs a microsecond and a pass over memory). The stream is
+the generator's own: after a kernel has drawn k doubles the generator stands
+where ``rng.random(k)`` would have left it.
 
-- :func:`uniform` is ``Generator.random()``: numpy's ``next_double``;
-- :func:`normal` is ``Generator.standard_normal()``: numpy's ziggurat
-  (``random_standard_normal`` in numpy's distributions.c), on its tables
-  (:mod:`._ziggurat`), with libm's ``exp`` and ``log1p`` as numpy's C code
-  calls them. ``standard_normal(n)`` is n of these in turn.
+- :func:`uniform` and :func:`fill_uniform` are ``Generator.random()``:
+  numpy's ``next_double``;
+- :func:`fill_normal` and :func:`normal` are ``Generator.standard_normal()``:
+  numpy's ziggurat (``random_standard_normal`` in numpy's distributions.c),
+  on its tables (:mod:`._ziggurat`), with libm's ``exp`` and ``log1p`` as
+  numpy's C code calls them. ``standard_normal(n)`` is n of these in turn.
 
-tests/test_draws.py holds both to the Generator's methods, bit for bit.
+tests/test_draws.py holds them to the Generator's methods, bit for bit.
+
+numpy's PCG64 (``default_rng``'s, every generator pipeloc makes) is stepped
+in the kernels themselves: its 128-bit state is ``state * MULTIPLIER +
+increment`` and each draw is the XSL-RR output of the new state (numpy's
+pcg64.h), LLVM intrinsics on 128-bit integers (:data:`pcg64_step` on the
+state in memory, :data:`pcg64_next` on it in registers through a loop).
+The fills keep the state in registers: :func:`fill_normal` draws in
+batches, then takes the ziggurat's common case of a whole batch as a loop of
+its own, twice as fast as a normal at a time, where a call to the bit
+generator through its address cost a fifth of a normal's time. Any other
+generator (or a PCG64 whose memory is not laid out as here,
+:func:`_pcg64_state`) is drawn through its own C functions (``next_uint64``
+and ``next_double``, numpy's ``bit_generator.ctypes`` interface), a value at
+a time.
 
 A kernel gets the generator as :func:`handle`'s four addresses, an array
 that keeps the generator alive. numba can take a Generator itself as an
 argument, but unboxes it at 20 us a call, more than a filter's whole step.
 Unlike numpy's own methods, the kernels do not take the generator's lock:
 one generator is not to be drawn from in two threads at once.
-
-numpy's PCG64 (``default_rng``'s, every generator pipeloc makes) is stepped
-in the kernel itself (:func:`next64`): its 128-bit state is ``state *
-MULTIPLIER + increment`` and each draw is the XSL-RR output of the new
-state (numpy's pcg64.h), three multiplications that LLVM inlines, where a
-call to the bit generator through its address costs a fifth of a normal's
-whole time. The handle's fourth address is that state's, found only where
-numpy's memory holds exactly what ``bit_generator.state`` says
-(:func:`_pcg64_state`); any other generator, or another layout, is drawn
-through its C functions as before.
 
 Under ``NUMBA_DISABLE_JIT=1`` the same steps run as Python: the state is
 read and written through ctypes, the other C functions called through it.
@@ -160,109 +163,280 @@ next_uint64 = _Call("next_uint64", _U64)
 next_double = _Call("next_double", _F64)
 
 
-class _Step(Lazy):
-    """``pcg64_next64`` of the PCG64 state at an address: an LLVM intrinsic in a kernel (128-bit integers,
-    which numba does not have), Python integers through ctypes in Python."""
+class _Native(Lazy):
+    """A step of PCG64 for the kernels: an LLVM intrinsic (128-bit integers, which numba does not have) made
+    by ``build``, and in Python (``NUMBA_DISABLE_JIT``) the same arithmetic on Python integers, ``python``."""
 
-    dispatcher = None
+    def __init__(self, build, python):
+        self.build, self.python = build, python
+        self.dispatcher = None
+        self.__doc__ = python.__doc__
 
     def compiled(self):
         if self.dispatcher is None:
             numba = import_numba()
-            self.dispatcher = self.__call__ if numba.config.DISABLE_JIT else _step_intrinsic()
+            self.dispatcher = self.python if numba.config.DISABLE_JIT else self.build()
         return self.dispatcher
 
-    def __call__(self, addr):
-        return pcg64_step_in_python(addr)
+    def __call__(self, *args):
+        return self.python(*args)
+
+
+def _words(addr):
+    return (ctypes.c_uint64 * 4).from_address(int(addr))
 
 
 def pcg64_step_in_python(addr) -> int:
-    """:data:`pcg64_step` in Python: the state at ``addr`` stepped, and the draw of the new state."""
-    w = (ctypes.c_uint64 * 4).from_address(int(addr))
+    """The PCG64 state at ``addr`` stepped, and the draw of the new state."""
+    w = _words(addr)
     state = ((w[1] << 64 | w[0]) * PCG64_MULTIPLIER + (w[3] << 64 | w[2])) & _M128
     w[0], w[1] = state & _M64, state >> 64
     return pcg64_output(state)
 
 
-def _step_intrinsic():
+def _load_in_python(addr):
+    """The PCG64 state and increment at ``addr``: (state's low and high words, increment's low and high)."""
+    w = _words(addr)
+    return w[0], w[1], w[2], w[3]
+
+
+def _store_in_python(addr, lo, hi) -> None:
+    """The state at ``addr`` set to (lo, hi)."""
+    w = _words(addr)
+    w[0], w[1] = int(lo), int(hi)
+
+
+def _next_in_python(lo, hi, inc_lo, inc_hi):
+    """One step of the state (lo, hi) held in registers: (its new low and high words, the draw)."""
+    state = ((int(hi) << 64 | int(lo)) * PCG64_MULTIPLIER + (int(inc_hi) << 64 | int(inc_lo))) & _M128
+    return state & _M64, state >> 64, pcg64_output(state)
+
+
+def _intrinsics():
+    """The four intrinsics: step in memory, load, store, step in registers."""
     from llvmlite import ir
     from numba.core import types
     from numba.extending import intrinsic
 
+    i64, i128 = ir.IntType(64), ir.IntType(128)
+    u64 = types.uint64
+
+    def lcg(builder, state, inc):
+        return builder.add(builder.mul(state, ir.Constant(i128, PCG64_MULTIPLIER)), inc)
+
+    def output(builder, state):
+        """XSL-RR: a funnel shift of x with itself is x rotated right."""
+        x = builder.xor(builder.trunc(builder.lshr(state, ir.Constant(i128, 64)), i64), builder.trunc(state, i64))
+        rot = builder.trunc(builder.lshr(state, ir.Constant(i128, 122)), i64)
+        rotr = builder.module.declare_intrinsic("llvm.fshr", [i64], fnty=ir.FunctionType(i64, [i64, i64, i64]))
+        return builder.call(rotr, [x, x, rot])
+
+    def join(builder, lo, hi):
+        return builder.or_(builder.shl(builder.zext(hi, i128), ir.Constant(i128, 64)), builder.zext(lo, i128))
+
+    def words(builder, addr):
+        return builder.inttoptr(addr, i64.as_pointer())
+
     @intrinsic
     def step(typingctx, addr):
         def codegen(context, builder, signature, args):
-            i64, i128 = ir.IntType(64), ir.IntType(128)
             p = builder.inttoptr(args[0], i128.as_pointer())
             inc = builder.load(builder.gep(p, [ir.Constant(ir.IntType(32), 1)]), align=8)
-            state = builder.add(builder.mul(builder.load(p, align=8), ir.Constant(i128, PCG64_MULTIPLIER)), inc)
+            state = lcg(builder, builder.load(p, align=8), inc)
             builder.store(state, p, align=8)
-            x = builder.xor(builder.trunc(builder.lshr(state, ir.Constant(i128, 64)), i64), builder.trunc(state, i64))
-            rot = builder.trunc(builder.lshr(state, ir.Constant(i128, 122)), i64)
-            rotr = builder.module.declare_intrinsic("llvm.fshr", [i64], fnty=ir.FunctionType(i64, [i64, i64, i64]))
-            return builder.call(rotr, [x, x, rot])  # a funnel shift of x with itself: x rotated right
+            return output(builder, state)
 
-        return types.uint64(types.int64), codegen
+        return u64(types.int64), codegen
 
-    return step
+    @intrinsic
+    def load(typingctx, addr):
+        def codegen(context, builder, signature, args):
+            p = words(builder, args[0])
+            vals = [builder.load(builder.gep(p, [ir.Constant(ir.IntType(32), k)]), align=8) for k in range(4)]
+            return context.make_tuple(builder, signature.return_type, vals)
+
+        return types.UniTuple(u64, 4)(types.int64), codegen
+
+    @intrinsic
+    def store(typingctx, addr, lo, hi):
+        def codegen(context, builder, signature, args):
+            p = words(builder, args[0])
+            builder.store(args[1], p, align=8)
+            builder.store(args[2], builder.gep(p, [ir.Constant(ir.IntType(32), 1)]), align=8)
+            return context.get_dummy_value()
+
+        return types.void(types.int64, u64, u64), codegen
+
+    @intrinsic
+    def next_(typingctx, lo, hi, inc_lo, inc_hi):
+        def codegen(context, builder, signature, args):
+            state = lcg(builder, join(builder, args[0], args[1]), join(builder, args[2], args[3]))
+            vals = [builder.trunc(state, i64), builder.trunc(builder.lshr(state, ir.Constant(i128, 64)), i64),
+                    output(builder, state)]
+            return context.make_tuple(builder, signature.return_type, vals)
+
+        return types.UniTuple(u64, 3)(u64, u64, u64, u64), codegen
+
+    return step, load, store, next_
 
 
-pcg64_step = _Step()
+_BUILT: list = []
 
 
-@jit(inline=True)
-def next64(gen):
-    """The bit generator's next 64 bits (its ``next_uint64``): PCG64 stepped here, any other through its call."""
-    if gen[3]:
-        return pcg64_step(gen[3])
-    return next_uint64(gen[0], gen[2])
+def _built(k):
+    if not _BUILT:
+        _BUILT.extend(_intrinsics())
+    return _BUILT[k]
+
+
+pcg64_step = _Native(lambda: _built(0), pcg64_step_in_python)  # the state in memory stepped, and its draw
+pcg64_load = _Native(lambda: _built(1), _load_in_python)
+pcg64_store = _Native(lambda: _built(2), _store_in_python)
+pcg64_next = _Native(lambda: _built(3), _next_in_python)  # the state in registers stepped: a loop's draws
 
 _KI, _WI, _FI = _z.KI, _z.WI, _z.FI
 _NOR_R, _NOR_INV_R = _z.ZIGGURAT_NOR_R, _z.ZIGGURAT_NOR_INV_R
+# Draws made at a time for the normals that take them (fill_normal): at most one a normal still to draw.
+_BATCH = 64
+
+
+@jit(inline=True)
+def _unit(r):
+    """PCG64's ``next_double`` of the draw ``r``: its top 53 bits, scaled (exact, and as exact through a signed
+    integer, which converts in one instruction)."""
+    return np.float64(np.int64(r >> np.uint64(11))) * _TWO_M53
 
 
 @jit(inline=True)
 def uniform(gen):
-    """``rng.random()``: the bit generator's next double in [0, 1) (PCG64's ``next_double``: its top 53 bits
-    of a draw, scaled; exact, and as exact through a signed integer, which converts in one instruction)."""
+    """``rng.random()``: the bit generator's next double in [0, 1)."""
     if gen[3]:
-        return np.float64(np.int64(pcg64_step(gen[3]) >> np.uint64(11))) * _TWO_M53
+        return _unit(pcg64_step(gen[3]))
     return next_double(gen[1], gen[2])
 
 
 @jit(inline=True)
+def _rectangle(r):
+    """numpy's ziggurat on the draw ``r``, its common case: (x, its layer, the bits of |x|, whether x lies in
+    the layer's rectangle, as 99.3 % of draws do)."""
+    idx = np.int64(r & np.uint64(0xFF))
+    r = r >> np.uint64(8)
+    sign = r & np.uint64(1)
+    rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
+    x = np.float64(np.int64(rabs)) * _WI[idx]  # rabs < 2^52: exact either way, signed in one instruction
+    if sign:
+        x = -x
+    return x, idx, rabs, rabs < _KI[idx]
+
+
+@jit(inline=True)
+def _tail(rabs, u1, u2):
+    """numpy's ziggurat beyond r (layer 0), given two uniforms: the normal, or NaN where they are rejected."""
+    xx = -_NOR_INV_R * np.log1p(-u1)
+    yy = -np.log1p(-u2)
+    if yy + yy > xx * xx:
+        return -(_NOR_R + xx) if (rabs >> np.uint64(8)) & np.uint64(1) else _NOR_R + xx
+    return np.nan
+
+
+@jit(inline=True)
+def _wedge(idx, x, u):
+    """numpy's ziggurat: whether ``x``, outside its layer's rectangle, lies under the density, given a uniform."""
+    return (_FI[idx - 1] - _FI[idx]) * u + _FI[idx] < np.exp(-0.5 * x * x)
+
+
+# What fill_normal's next draw is for: a new normal, the wedge's uniform, the first or the second of the
+# tail's. It draws at one place and calls each of the ziggurat's functions there once: numba types and
+# inlines each call on its own, a tenth of a second each.
+_NEW, _WEDGE, _TAIL, _TAIL2 = 0, 1, 2, 3
+
+
+@jit(inline=True)
 def normal(gen):
-    """``rng.standard_normal()``: numpy's ziggurat, operation for operation."""
-    while True:
-        r = next64(gen)
-        idx = np.int64(r & np.uint64(0xFF))
-        r = r >> np.uint64(8)
-        sign = r & np.uint64(1)
-        rabs = (r >> np.uint64(1)) & np.uint64(0x000FFFFFFFFFFFFF)
-        x = np.float64(np.int64(rabs)) * _WI[idx]  # rabs < 2^52: exact either way, signed in one instruction
-        if sign:
-            x = -x
-        if rabs < _KI[idx]:
-            return x  # 99.3 % of draws
-        if idx == 0:  # the tail beyond r
-            while True:
-                xx = -_NOR_INV_R * np.log1p(-uniform(gen))
-                yy = -np.log1p(-uniform(gen))
-                if yy + yy > xx * xx:
-                    return -(_NOR_R + xx) if (rabs >> np.uint64(8)) & np.uint64(1) else _NOR_R + xx
-        elif (_FI[idx - 1] - _FI[idx]) * uniform(gen) + _FI[idx] < np.exp(-0.5 * x * x):
-            return x
+    """``rng.standard_normal()``: :func:`fill_normal` of one."""
+    out = np.empty(1)
+    fill_normal(gen, out)
+    return out[0]
 
 
 @jit(inline=True)
 def fill_uniform(gen, out):
-    """``out[:] = rng.random(len(out))``."""
+    """``out[:] = rng.random(len(out))``; PCG64's state in registers through the loop."""
+    s = gen[3]
+    if s == 0:
+        for i in range(len(out)):
+            out[i] = uniform(gen)
+        return
+    lo, hi, inc_lo, inc_hi = pcg64_load(s)
     for i in range(len(out)):
-        out[i] = uniform(gen)
+        lo, hi, r = pcg64_next(lo, hi, inc_lo, inc_hi)
+        out[i] = _unit(r)
+    pcg64_store(s, lo, hi)
 
 
 @jit
 def fill_normal(gen, out):
-    """``out[:] = rng.standard_normal(len(out))``."""
-    for i in range(len(out)):
-        out[i] = normal(gen)
+    """``out[:] = rng.standard_normal(len(out))``: numpy's ziggurat, operation for operation.
+
+    For PCG64 the draws come in batches of :data:`_BATCH`: drawing, with the state in registers, and the
+    ziggurat's common case each run as a loop of their own, twice as fast as a normal at a time. The normals
+    then take the draws in order, one outside its rectangle (1.5 % of draws) the next as its uniforms, as
+    the ziggurat takes the generator's next. Any other generator is drawn a value at a time, through its C
+    functions: a draw for a new normal by ``next_uint64``, a uniform by ``next_double``."""
+    m = len(out)
+    s = gen[3]
+    raw, xs, inside = np.empty(_BATCH, dtype=np.uint64), np.empty(_BATCH), np.empty(_BATCH, dtype=np.bool_)
+    lo = hi = inc_lo = inc_hi = np.uint64(0)
+    if s:
+        lo, hi, inc_lo, inc_hi = pcg64_load(s)
+    cur = n = i = 0
+    want = _NEW
+    x, idx, rabs, u1 = 0.0, 0, np.uint64(0), 0.0
+    while i < m:
+        if s and cur == n:
+            n = min(_BATCH, m - i)  # at most one draw a normal still to draw: none that numpy would not make
+            for k in range(n):
+                lo, hi, r = pcg64_next(lo, hi, inc_lo, inc_hi)
+                raw[k] = r
+            for k in range(n):
+                xs[k], _, _, inside[k] = _rectangle(raw[k])
+            cur = 0
+        if want == _NEW:
+            if s:
+                while cur < n and inside[cur]:  # the common case, a run of them
+                    out[i] = xs[cur]
+                    i += 1
+                    cur += 1
+                if cur == n:
+                    continue
+                r = raw[cur]
+                cur += 1
+            else:
+                r = next_uint64(gen[0], gen[2])
+            x, idx, rabs, ok = _rectangle(r)
+            if ok:  # another generator's common case
+                out[i] = x
+                i += 1
+            else:
+                want = _TAIL if idx == 0 else _WEDGE
+            continue
+        if s:
+            u = _unit(raw[cur])
+            cur += 1
+        else:
+            u = next_double(gen[1], gen[2])
+        if want == _WEDGE:
+            want = _NEW  # x, or the normal drawn again
+            if _wedge(idx, x, u):
+                out[i] = x
+                i += 1
+        elif want == _TAIL:
+            u1, want = u, _TAIL2
+        else:
+            t = _tail(rabs, u1, u)
+            want = _NEW if t == t else _TAIL
+            if t == t:
+                out[i] = t
+                i += 1
+    if s:
+        pcg64_store(s, lo, hi)

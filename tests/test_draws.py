@@ -80,6 +80,21 @@ def test_every_path_of_the_ziggurat_is_numpys():
     assert (np.abs(out) > ZIGGURAT_NOR_R).sum() > 30
 
 
+def test_normals_across_batches_are_numpys():
+    """fill_normal draws PCG64 in batches of _BATCH (at most one a normal still to draw), a normal outside its
+    rectangle taking the batch's next draws as its uniforms: every size around a batch's edges, fill after fill
+    from one generator, with numpy's calls between, is numpy's stream."""
+    b = draws._BATCH
+    ours, numpys = np.random.default_rng(21), np.random.default_rng(21)
+    h = draws.handle(ours)
+    for n in (1, 2, b - 1, b, b + 1, 2 * b - 1, 2 * b, 2 * b + 1, 3 * b + 5, 1000, 5000):
+        for _ in range(3):
+            out = np.empty(n)
+            draws.fill_normal(h, out)
+            assert np.array_equal(out, numpys.standard_normal(n)), n
+        assert ours.random() == numpys.random()
+
+
 def test_a_handle_keeps_its_generator_alive():
     h = draws.handle(np.random.default_rng(5))  # the only reference to the generator is the handle's
     gc.collect()

@@ -300,8 +300,10 @@ class ContinuousFilter:
             return self._weigh(z_node)
         n = self.n_particles
         normals, elem, t, cell = self._scratch
+        gen = self._gen.of(self.rng)
+        draws.fill_normal(gen, normals)  # predict()'s, first: a kernel of its own, compiled once
         theta, d2, logw, w = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        top, total, n_off = _move_weigh(self._gen.of(self.rng), normals, *move, self.xy, self.theta, theta,
+        top, total, n_off = _move_weigh(gen, normals, *move, self.xy, self.theta, theta,
                                         *grid.tables, elem, t, d2, cell, sigma, logw, w)
         self.theta = theta
         if n_off:
@@ -388,11 +390,13 @@ class ContinuousFilter:
             return self._predict_weigh(m)
         n = self.n_particles
         normals, elem, t, cell = self._scratch
+        gen = self._gen.of(self.rng)
+        draws.fill_normal(gen, normals)  # predict()'s, first: a kernel of its own, compiled once
         theta, d2, u, count, su, first, counts, distinct = self._runs_scratch
         logw, w, a = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
         xy, theta_next = np.empty((n, 2)), np.empty(n)
         top, total, n_off, k, j, spread, near, link, x, heading = _step_estimate(
-            self._gen.of(self.rng), normals, *move, self.xy, self.theta, theta, *grid.tables, elem, t, d2, cell, sigma,
+            gen, normals, *move, self.xy, self.theta, theta, *grid.tables, elem, t, d2, cell, sigma,
             logw, w, LOG_TINY, u, count, su, a, xy, theta_next, first, counts, distinct, *self._estimate_args)
         if n_off:
             self.theta = theta.copy()  # theta is scratch

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ..draws import fill_normal, fill_uniform
+from ..draws import fill_uniform
 from ..exact import pairwise_sum, select_pair
 from ..jit import jit
 from ..network.candidates import _nearest, _on_link
@@ -41,12 +41,11 @@ def _move(u, scale, dx, cos_half_bend, half_bend, heading_change, omega, sd_omeg
 @jit(inline=True)
 def _move_weigh(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
                 frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w):
-    """predict() and the weighting of :meth:`ContinuousFilter._eq16` in one call: ``normals`` drawn as
-    predict() draws them (psi, then omega), :func:`_move`, the squared distances (``_nearest`` on the grid
-    ``frame ... seg``) and :func:`_eq16`. Returns (top, sum, 0), or (0, 0, the number of particles off the
-    grid), their ``d2`` -1 and eq. 16 not yet taken."""
+    """predict() and the weighting of :meth:`ContinuousFilter._eq16` in one call: ``normals`` as predict()
+    draws them (psi, then omega; the caller draws them, :func:`pipeloc_cli.draws.fill_normal`), :func:`_move`,
+    the squared distances (``_nearest`` on the grid ``frame ... seg``) and :func:`_eq16`. Returns (top, sum,
+    0), or (0, 0, the number of particles off the grid), their ``d2`` -1 and eq. 16 not yet taken."""
     m = len(theta)
-    fill_normal(gen, normals)
     _move(normals[:m], scale, dx, cos_half_bend, half_bend, heading_change, normals[m:], sd_omega, xy, theta,
           theta_out)
     n_off = _nearest(xy, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell)

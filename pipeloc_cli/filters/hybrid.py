@@ -208,6 +208,7 @@ class HybridFilter:
         self._maxdeg = int(self._deg.max()) if m.n_nodes else 0
         self._net = hybridstep.pack_net(m)
         self._passed = self._arr_row = _NO_ROWS
+        self._psi = _NO_WEIGHTS  # eq. 18's normals of a step: scratch, made with _passed
         # Node of each incidence row, and the row's index k (1-based) at its node.
         self._row_node = np.repeat(np.arange(m.n_nodes), self._deg)
         self._row_k = np.arange(len(self._alink)) - self._ptr[self._row_node] + 1
@@ -283,16 +284,19 @@ class HybridFilter:
         (None, None) when no particle reached the end of its link. With
         ``rows`` False the rows are None: only a node detection reads them.
         """
-        if self.drift:  # eq. 4 per particle; the bias of a full step, scaled to this step's odometry
-            self.b = noise.drift_step(self.b, self.k_psi, self.u_psi, self.rng.random(self.n_particles))
-            u, scale = self.b, dx / self.step_dx
-        else:  # eq. 18, its standard normals drawn in the kernel
-            u, scale = _NO_WEIGHTS, noise.std(self.sigma_psi, abs(dx), self.std_reading)
         M = self.n_particles
         if len(self._passed) != M:
             self._passed, self._arr_row = np.empty(M, dtype=np.int64), np.empty(M, dtype=np.int64)
+            self._psi = np.empty(M)
         passed, arr_row = self._passed, self._arr_row  # scratch: read only within the step
-        if hybridstep.predict(self._gen.of(self.rng), u, scale, dx, self.x, self.d, self.idx, rows, self._net, self._L,
+        gen = self._gen.of(self.rng)
+        if self.drift:  # eq. 4 per particle; the bias of a full step, scaled to this step's odometry
+            self.b = noise.drift_step(self.b, self.k_psi, self.u_psi, self.rng.random(M))
+            u, scale = self.b, dx / self.step_dx
+        else:  # eq. 18's standard normals, before any pass through a node draws (a kernel of its own)
+            u, scale = self._psi, noise.std(self.sigma_psi, abs(dx), self.std_reading)
+            draws.fill_normal(gen, u)
+        if hybridstep.predict(gen, u, scale, dx, self.x, self.d, self.idx, rows, self._net, self._L,
                               passed, arr_row, _MAX_PASSES) == 0:
             return None, None
         return passed, (arr_row if rows else None)

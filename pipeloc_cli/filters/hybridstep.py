@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..draws import fill_uniform, normal, uniform
+from ..draws import fill_uniform, uniform
 from ..exact import pairwise_sum
 from ..jit import jit, pack, part
 from .resampling import residual_hits
@@ -35,12 +35,13 @@ def predict(gen, u, scale, dx, x, d, idx, rows, net, L, passed, arr_row, max_pas
     did, ``passed`` gets the nodes each particle passed and ``arr_row`` (with ``rows``) the row of its last
     arrival (-1: none); both are left as they were where none did.
 
-    ``u``: each particle's eq. 4 drift, or empty for eq. 18's standard normals, drawn here as
-    ``rng.standard_normal(M)`` would; then each pass draws its uniforms as ``rng.random(len(j))``."""
+    ``u``: each particle's eq. 4 drift, or eq. 18's standard normals (``rng.standard_normal(M)``, which the
+    caller draws by :func:`pipeloc_cli.draws.fill_normal`); then each pass draws its uniforms from ``gen`` as
+    ``rng.random(len(j))``."""
     M = len(x)
     over = np.empty(M)
     j = np.empty(M, dtype=np.int64)
-    n = advance(gen, u, scale, dx, x, d, idx, L, over, j)
+    n = advance(u, scale, dx, x, d, idx, L, over, j)
     n_first = n
     if n == 0:
         return 0
@@ -60,14 +61,13 @@ def predict(gen, u, scale, dx, x, d, idx, rows, net, L, passed, arr_row, max_pas
 
 
 @jit(inline=True)
-def advance(gen, u, scale, dx, x, d, idx, L, over, beyond):
+def advance(u, scale, dx, x, d, idx, L, over, beyond):
     """Eq. 18's move ``s = max(dx + scale u, 0)`` (D5: no turning round in a pipe) along each particle's
     direction; ``beyond`` gets the particles past the end ahead and ``over`` (at theirs alone) how far. Returns
-    how many there are. ``u`` empty: standard normals drawn from ``gen``."""
+    how many there are."""
     n_over = 0
-    draw = len(u) == 0
     for i in range(len(x)):
-        s = (normal(gen) if draw else u[i]) * scale + dx
+        s = u[i] * scale + dx
         if s < 0.0:
             s = 0.0
         x[i] += s * d[i]
