@@ -1,0 +1,196 @@
+"""Where the continuous filter's step goes, part by part, timed in place inside its kernel.
+
+Timing a kernel's parts one by one on a snapshot of the particles leaves out
+what the real sequence of steps costs them (caches, the cloud moving over
+the distance grid). This runs the filter over a simulated L-Town trajectory
+with its step kernel replaced by a copy of ``continuousstep._step_estimate``
+that reads the processor's cycle counter (``llvm.readcyclecounter``)
+between its parts and adds up each part's cycles; ``draws.fill_normal``,
+which the filter calls before the kernel, is timed around its call. A
+second filter, built alike, runs the real kernel on the same measurements,
+and the two filters' estimates are checked equal at every step, so the copy
+cannot drift from the kernel it measures without this failing. The cycles
+are turned into time by the counter's rate over the run.
+
+    python benchmarks/continuous_parts.py                  # 1000 particles
+    python benchmarks/continuous_parts.py --particles 400 --steps 3000
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import record  # noqa: E402  (benchmarks/record.py)
+
+from pipeloc_cli import draws  # noqa: E402
+from pipeloc_cli.filters import continuous as C  # noqa: E402
+from pipeloc_cli.filters import continuousstep as CS  # noqa: E402
+from pipeloc_cli.filters import run as filtering  # noqa: E402
+from pipeloc_cli.filters.median import median_in_kernel  # noqa: E402
+from pipeloc_cli.flows.simulate import simulate_in_memory  # noqa: E402
+from pipeloc_cli.jit import import_numba  # noqa: E402
+from pipeloc_cli.network.bundled import bundled_map  # noqa: E402
+from pipeloc_cli.network.candidates import _nearest, _on_link  # noqa: E402
+from pipeloc_cli.network.mapfile import read_map  # noqa: E402
+from pipeloc_cli.scenario import filter_params, load_scenario  # noqa: E402
+
+PARTS = ("normals (fill_normal, with its call)", "move: eq. 13-14 (sincos)", "distances to the grid (eq. 7)",
+         "eq. 16 and the normalisation", "resampling's uniforms", "their sort", "eq. 17's walk and the gather",
+         "median particle (section III-4)", "its spread", "its point on the links")
+
+
+def compiled(f):
+    return f.compiled() if hasattr(f, "compiled") else f
+
+
+def instrumented_kernel():
+    numba = import_numba()
+    from llvmlite import ir
+    from numba.core import types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def cycles(typingctx):
+        def codegen(context, builder, signature, args):
+            fn = builder.module.declare_intrinsic("llvm.readcyclecounter", fnty=ir.FunctionType(ir.IntType(64), []))
+            return builder.call(fn, [])
+
+        return types.int64(), codegen
+
+    fill_uniform, nearest, on_link = compiled(draws.fill_uniform), compiled(_nearest), compiled(_on_link)
+    move, eq16, sort_unit = compiled(CS._move), compiled(CS._eq16), compiled(CS._sort_unit)
+    gather_runs, spread_near, median = compiled(CS._gather_runs), compiled(CS._spread_near), compiled(median_in_kernel)
+
+    # _step_estimate's body (continuousstep.py), its parts between cycle stamps; st[1..9] the parts, st[10] steps.
+    @numba.njit
+    def step(st, gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
+             frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w, log_tiny, u,
+             count, su, a, xy_out, theta_next, first, counts, distinct, dirs, c_max, brute_below, radius,
+             lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, link_table):
+        c0 = cycles()
+        m = len(theta)
+        move(normals[:m], scale, dx, cos_half_bend, half_bend, heading_change, normals[m:], sd_omega, xy, theta,
+             theta_out)
+        c1 = cycles()
+        st[1] += c1 - c0
+        n_off = nearest(xy, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell)
+        c2 = cycles()
+        st[2] += c2 - c1
+        if n_off:
+            return 0.0, 0.0, n_off, 0, -1, 0.0, 0, -1, 0.0, 0.0
+        top, total = eq16(d2, sigma, logw, w)
+        n = len(w)
+        if not top >= log_tiny:
+            for q in range(n):
+                w[q] = 1.0 / n
+        else:
+            for q in range(n):
+                w[q] = w[q] / total
+        c3 = cycles()
+        st[3] += c3 - c2
+        fill_uniform(gen, u)
+        c4 = cycles()
+        st[4] += c4 - c3
+        sort_unit(u, count, su)
+        c5 = cycles()
+        st[5] += c5 - c4
+        none = theta_next[:0]
+        k = gather_runs(su, w, xy, theta_out, none, a, xy_out, theta_next, none, first, counts, distinct)
+        c6 = cycles()
+        st[6] += c6 - c5
+        i = median(distinct[:k], counts[:k], dirs, c_max, brute_below)
+        c7 = cycles()
+        st[7] += c7 - c6
+        if i < 0:
+            return top, total, 0, k, -1, 0.0, 0, -1, 0.0, 0.0
+        j = first[i]
+        spread, near = spread_near(xy_out, j, radius)
+        c8 = cycles()
+        st[8] += c8 - c7
+        if nearest(xy_out[j : j + 1], lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, elem[:1], t[:1], d2[:1],
+                   cell[:1]):
+            return top, total, 0, k, j, spread, near, -1, 0.0, 0.0
+        link, x, heading = on_link(link_table, elem[0], t[0])
+        st[9] += cycles() - c8
+        st[10] += 1
+        return top, total, 0, k, j, spread, near, link, x, heading
+
+    return step, cycles
+
+
+class Timed:
+    """The filter module's ``draws`` with fill_normal timed around its call (in seconds, into ``spent``)."""
+
+    def __init__(self):
+        self.spent, self.calls = 0.0, 0
+        self._fill = draws.fill_normal
+
+    def fill_normal(self, gen, out):
+        t = time.perf_counter()
+        self._fill(gen, out)
+        self.spent += time.perf_counter() - t
+        self.calls += 1
+
+    def __getattr__(self, name):
+        return getattr(draws, name)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--particles", type=int, default=1000)
+    ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--seed", type=int, default=2021)
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "continuous_parts.json"))
+    a = ap.parse_args(argv)
+    hmap = read_map(bundled_map())
+    sc = load_scenario(None, ())
+    start, meas, _ = simulate_in_memory(hmap, sc, np.random.default_rng(a.seed), a.steps)
+    params = dataclasses.replace(filter_params(sc, "continuous"), particles=a.particles)
+    timed = filtering.start(filtering.make("continuous", hmap, params, np.random.default_rng(a.seed + 1)), "known", start)
+    real = filtering.start(filtering.make("continuous", hmap, params, np.random.default_rng(a.seed + 1)), "known", start)
+    step, cycles = instrumented_kernel()
+    kernel, shim = C._step_estimate, Timed()
+    st = np.zeros(11, dtype=np.int64)
+    warm = min(300, a.steps // 4)
+
+    def with_parts(*args):
+        return step(st, *args)
+
+    @import_numba().njit
+    def now():
+        return cycles()
+
+    c_start, t_start = now(), time.perf_counter()
+    for i, m in enumerate(meas):
+        if i == warm:  # the first steps compile and settle: left out
+            st[:] = 0
+            shim.spent, shim.calls = 0.0, 0
+            c_start, t_start = now(), time.perf_counter()
+        C._step_estimate, C.draws = with_parts, shim
+        try:
+            e = timed.step(m)
+        finally:
+            C._step_estimate, C.draws = kernel, draws
+        if e != real.step(m):
+            raise SystemExit(f"the timed copy's estimate differs from the kernel's at step {i + 1}")
+    rate = (now() - c_start) / (time.perf_counter() - t_start)  # cycles a second
+    steps = int(st[10])
+    us = [1e6 * shim.spent / max(shim.calls, 1)] + [1e6 * float(v) / rate / steps for v in st[1:10]]
+    total = sum(us)
+    for name, v in zip(PARTS, us):
+        print(f"  {name:40s} {v:7.1f} us  {100 * v / total:5.1f} %")
+    print(f"  {'the kernel parts and the normals':40s} {total:7.1f} us  ({steps} steps timed of {len(meas) - warm})")
+    record.write(a.out, {"machine": record.machine(), "particles": a.particles, "steps_timed": steps,
+                         "parts_us": dict(zip(PARTS, us)), "counter_hz": rate})
+
+
+if __name__ == "__main__":
+    main()
