@@ -119,6 +119,8 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=2021)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "draws.json"))
     a = ap.parse_args(argv)
+    if a.steps < 30 or a.repeat < 1:
+        ap.error("--steps must be at least 30 (the first 10 are left out) and --repeat at least 1")
     fill = time_fill(a.repeat)
     print("  ".join(f"{k} {v:.1f}" for k, v in fill.items()), flush=True)
     hmap = read_map(bundled_map())

@@ -4,8 +4,9 @@ Timing a kernel's parts one by one on a snapshot of the particles leaves out
 what the real sequence of steps costs them (caches, the cloud moving over
 the distance grid). This runs the filter over a simulated L-Town trajectory
 with its step kernel replaced by a copy of ``continuousstep._step_estimate``
-that reads the processor's cycle counter (``llvm.readcyclecounter``)
-between its parts and adds up each part's cycles; ``draws.fill_normal``,
+that reads the processor's time-stamp counter (``llvm.readcyclecounter``,
+x86-64) between its parts and adds up each part's counts over the steps that
+run every part; ``draws.fill_normal``,
 which the filter calls before the kernel, is timed around its call. A
 second filter, built alike, runs the real kernel on the same measurements,
 and the two filters' estimates are checked equal at every step, so the copy
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import platform
 import sys
 import time
 from pathlib import Path
@@ -80,10 +82,8 @@ def instrumented_kernel():
         move(normals[:m], scale, dx, cos_half_bend, half_bend, heading_change, normals[m:], sd_omega, xy, theta,
              theta_out)
         c1 = cycles()
-        st[1] += c1 - c0
         n_off = nearest(xy, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell)
         c2 = cycles()
-        st[2] += c2 - c1
         if n_off:
             return 0.0, 0.0, n_off, 0, -1, 0.0, 0, -1, 0.0, 0.0
         top, total = eq16(d2, sigma, logw, w)
@@ -95,31 +95,35 @@ def instrumented_kernel():
             for q in range(n):
                 w[q] = w[q] / total
         c3 = cycles()
-        st[3] += c3 - c2
         fill_uniform(gen, u)
         c4 = cycles()
-        st[4] += c4 - c3
         sort_unit(u, count, su)
         c5 = cycles()
-        st[5] += c5 - c4
         none = theta_next[:0]
         k = gather_runs(su, w, xy, theta_out, none, a, xy_out, theta_next, none, first, counts, distinct)
         c6 = cycles()
-        st[6] += c6 - c5
         i = median(distinct[:k], counts[:k], dirs, c_max, brute_below)
         c7 = cycles()
-        st[7] += c7 - c6
         if i < 0:
             return top, total, 0, k, -1, 0.0, 0, -1, 0.0, 0.0
         j = first[i]
         spread, near = spread_near(xy_out, j, radius)
         c8 = cycles()
-        st[8] += c8 - c7
         if nearest(xy_out[j : j + 1], lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, elem[:1], t[:1], d2[:1],
                    cell[:1]):
             return top, total, 0, k, j, spread, near, -1, 0.0, 0.0
         link, x, heading = on_link(link_table, elem[0], t[0])
-        st[9] += cycles() - c8
+        c9 = cycles()
+        # Only a step that ran every part counts, in every part: the rest return early.
+        st[1] += c1 - c0
+        st[2] += c2 - c1
+        st[3] += c3 - c2
+        st[4] += c4 - c3
+        st[5] += c5 - c4
+        st[6] += c6 - c5
+        st[7] += c7 - c6
+        st[8] += c8 - c7
+        st[9] += c9 - c8
         st[10] += 1
         return top, total, 0, k, j, spread, near, link, x, heading
 
@@ -150,6 +154,9 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=2021)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "continuous_parts.json"))
     a = ap.parse_args(argv)
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        raise SystemExit("continuous_parts.py reads x86-64's time-stamp counter (llvm.readcyclecounter); "
+                         f"this machine is {platform.machine()}")
     hmap = read_map(bundled_map())
     sc = load_scenario(None, ())
     start, meas, _ = simulate_in_memory(hmap, sc, np.random.default_rng(a.seed), a.steps)

@@ -1,5 +1,5 @@
 """The tables of numpy's ziggurat for standard normals (numpy/random/src/distributions/ziggurat_constants.h,
-BSD-licensed, 256 levels): :func:`pipeloc_cli.draws.normal` reads them to draw numpy's own normals.
+BSD-licensed, 256 levels): :func:`pipeloc_cli.draws.fill_normal` reads them to draw numpy's own normals.
 
 tests/test_draws.py checks the draws against ``Generator.standard_normal``, so a table that drifted from
 numpy's would fail there.

@@ -18,9 +18,10 @@ tests/test_draws.py holds them to the Generator's methods, bit for bit.
 numpy's PCG64 (``default_rng``'s, every generator pipeloc makes) is stepped
 in the kernels themselves: its 128-bit state is ``state * MULTIPLIER +
 increment`` and each draw is the XSL-RR output of the new state (numpy's
-pcg64.h), LLVM intrinsics on 128-bit integers (:data:`pcg64_step` on the
-state in memory, :data:`pcg64_next` on it in registers through a loop).
-The fills keep the state in registers: :func:`fill_normal` draws in
+pcg64.h): an LLVM intrinsic on 128-bit integers (:data:`pcg64_next`, the
+state in registers), with a load and a store of the state's words in
+numpy's order (:func:`pcg64_step`: a draw here and there). The fills keep
+the state in registers through their loops: :func:`fill_normal` draws in
 batches, then takes the ziggurat's common case of a whole batch as a loop of
 its own, twice as fast as a normal at a time, where a call to the bit
 generator through its address cost a fifth of a normal's time. Any other
@@ -65,40 +66,56 @@ def pcg64_output(state: int) -> int:
     return ((x >> rot) | (x << (-rot & 63))) & _M64
 
 
-def _pcg64_state(bg) -> int:
-    """The address of a PCG64's 128-bit state and increment, or 0 where they are not where pipeloc steps them.
+# Where the words of a PCG64's state and increment are, by word order: (state's low, high, increment's low,
+# high). numpy's pcg64.h holds them as two native 128-bit integers where the compiler has them (low word first
+# on a little-endian machine), else as structs of (high, low) (MSVC).
+_ORDERS = ((0, 1, 2, 3), (1, 0, 3, 2))
+_LAYOUT: list = []  # (the C state's and the words' offsets in the object, word order), once found in this process
 
-    numpy keeps them (``pcg64_random_t``, two little-endian 128-bit integers) inside the bit generator's
-    own object, and its C state (``state_address``) begins with a pointer to them. That pointer is read
-    from memory only after the C state is found inside the object, and used only if it too points inside
-    the object, at the four words ``bit_generator.state`` gives: any other layout reads as 0 (drawn through
-    the C functions)."""
+
+def _pcg64_state(bg) -> tuple[int, int]:
+    """(The address of a PCG64's 128-bit state and increment, their word order), or (0, 0) where they are not
+    where pipeloc steps them.
+
+    numpy keeps them (``pcg64_random_t``) inside the bit generator's own object, and its C state
+    (``state_address``) begins with a pointer to them. That pointer is read from memory only after the C
+    state is found inside the object, aligned, and used only if it too points inside the object, aligned, at
+    the four words ``bit_generator.state`` gives in one order and not the other. Any other layout reads as
+    (0, 0): drawn through the C functions. The layout found is kept: a later PCG64 whose C state and words lie
+    at the same offsets in its object is taken without reading its state (``bit_generator.state`` costs
+    5 us)."""
     if type(bg) is not np.random.PCG64:
-        return 0
+        return 0, 0
     lo, hi = id(bg), id(bg) + type(bg).__basicsize__
     c_state = bg.ctypes.state_address
-    if not lo <= c_state <= hi - 8:
-        return 0
+    if not (lo <= c_state <= hi - 8 and c_state % 8 == 0):
+        return 0, 0
     addr = ctypes.c_void_p.from_address(c_state).value or 0
-    if not lo <= addr <= hi - 32:
-        return 0
+    if not (lo <= addr <= hi - 32 and addr % 8 == 0):
+        return 0, 0
+    offsets = (c_state - lo, addr - lo)
+    if _LAYOUT and _LAYOUT[0][0] == offsets:
+        return addr, _LAYOUT[0][1]
     w = (ctypes.c_uint64 * 4).from_address(addr)
     st = bg.state["state"]
-    if (w[1] << 64 | w[0]) != st["state"] or (w[3] << 64 | w[2]) != st["inc"]:
-        return 0
-    return addr
+    found = [k for k, (a, b, c, d) in enumerate(_ORDERS)
+             if (w[b] << 64 | w[a]) == st["state"] and (w[d] << 64 | w[c]) == st["inc"]]
+    if len(found) != 1:  # neither order, or both (equal halves): not known
+        return 0, 0
+    _LAYOUT[:] = [(offsets, found[0])]
+    return addr, found[0]
 
 
 def handle(rng: np.random.Generator) -> np.ndarray:
     """The addresses a kernel draws ``rng``'s numbers by: its next_uint64, its next_double, its state, and
-    where it is numpy's PCG64 its 128-bit state (:func:`_pcg64_state`; 0 where not).
+    where it is numpy's PCG64 its 128-bit state and their word order (:func:`_pcg64_state`; 0 and 0 where not).
 
     The array keeps ``rng`` alive (its buffer holds a reference), so the addresses stay valid while it does."""
     bg = rng.bit_generator
     c = bg.ctypes
     addr = [ctypes.cast(c.next_uint64, ctypes.c_void_p).value, ctypes.cast(c.next_double, ctypes.c_void_p).value,
-            c.state_address, _pcg64_state(bg)]
-    buf = (ctypes.c_uint64 * 4)(*addr)
+            c.state_address, *_pcg64_state(bg)]
+    buf = (ctypes.c_uint64 * 5)(*addr)
     buf.generator = rng
     return np.frombuffer(buf, dtype=np.int64)
 
@@ -136,7 +153,8 @@ class _Call(Lazy):
         return self.dispatcher
 
     def __call__(self, fn, state):
-        return self.proto(int(fn))(int(state))
+        v = self.proto(int(fn))(int(state))
+        return np.uint64(v) if self.name == "next_uint64" else v  # as the kernel types it (numpy 1.x mixes no int)
 
 
 def _intrinsic(name: str):
@@ -164,8 +182,8 @@ next_double = _Call("next_double", _F64)
 
 
 class _Native(Lazy):
-    """A step of PCG64 for the kernels: an LLVM intrinsic (128-bit integers, which numba does not have) made
-    by ``build``, and in Python (``NUMBA_DISABLE_JIT``) the same arithmetic on Python integers, ``python``."""
+    """A part of PCG64's step for the kernels: an LLVM intrinsic (128-bit integers, which numba does not have)
+    made by ``build``, and in Python (``NUMBA_DISABLE_JIT``) the same arithmetic on Python integers, ``python``."""
 
     def __init__(self, build, python):
         self.build, self.python = build, python
@@ -186,98 +204,75 @@ def _words(addr):
     return (ctypes.c_uint64 * 4).from_address(int(addr))
 
 
-def pcg64_step_in_python(addr) -> int:
-    """The PCG64 state at ``addr`` stepped, and the draw of the new state."""
-    w = _words(addr)
-    state = ((w[1] << 64 | w[0]) * PCG64_MULTIPLIER + (w[3] << 64 | w[2])) & _M128
-    w[0], w[1] = state & _M64, state >> 64
-    return pcg64_output(state)
+def _load_in_python(addr, order):
+    """The PCG64 state and increment at ``addr`` in word ``order``: (state's low and high words, increment's)."""
+    w, (a, b, c, d) = _words(addr), _ORDERS[int(order)]
+    return np.uint64(w[a]), np.uint64(w[b]), np.uint64(w[c]), np.uint64(w[d])
 
 
-def _load_in_python(addr):
-    """The PCG64 state and increment at ``addr``: (state's low and high words, increment's low and high)."""
-    w = _words(addr)
-    return w[0], w[1], w[2], w[3]
-
-
-def _store_in_python(addr, lo, hi) -> None:
-    """The state at ``addr`` set to (lo, hi)."""
-    w = _words(addr)
-    w[0], w[1] = int(lo), int(hi)
+def _store_in_python(addr, order, lo, hi) -> None:
+    """The state at ``addr`` set to (lo, hi), in word ``order``."""
+    w, (a, b, _, _) = _words(addr), _ORDERS[int(order)]
+    w[a], w[b] = int(lo), int(hi)
 
 
 def _next_in_python(lo, hi, inc_lo, inc_hi):
-    """One step of the state (lo, hi) held in registers: (its new low and high words, the draw)."""
+    """One step of the state (lo, hi): (its new low and high words, the draw of the new state)."""
     state = ((int(hi) << 64 | int(lo)) * PCG64_MULTIPLIER + (int(inc_hi) << 64 | int(inc_lo))) & _M128
-    return state & _M64, state >> 64, pcg64_output(state)
+    return np.uint64(state & _M64), np.uint64(state >> 64), np.uint64(pcg64_output(state))
 
 
 def _intrinsics():
-    """The four intrinsics: step in memory, load, store, step in registers."""
+    """The three intrinsics: load, store, step in registers."""
     from llvmlite import ir
     from numba.core import types
     from numba.extending import intrinsic
 
-    i64, i128 = ir.IntType(64), ir.IntType(128)
+    i32, i64, i128 = ir.IntType(32), ir.IntType(64), ir.IntType(128)
     u64 = types.uint64
 
-    def lcg(builder, state, inc):
-        return builder.add(builder.mul(state, ir.Constant(i128, PCG64_MULTIPLIER)), inc)
-
-    def output(builder, state):
-        """XSL-RR: a funnel shift of x with itself is x rotated right."""
-        x = builder.xor(builder.trunc(builder.lshr(state, ir.Constant(i128, 64)), i64), builder.trunc(state, i64))
-        rot = builder.trunc(builder.lshr(state, ir.Constant(i128, 122)), i64)
-        rotr = builder.module.declare_intrinsic("llvm.fshr", [i64], fnty=ir.FunctionType(i64, [i64, i64, i64]))
-        return builder.call(rotr, [x, x, rot])
-
-    def join(builder, lo, hi):
-        return builder.or_(builder.shl(builder.zext(hi, i128), ir.Constant(i128, 64)), builder.zext(lo, i128))
-
-    def words(builder, addr):
-        return builder.inttoptr(addr, i64.as_pointer())
+    def word(builder, p, order, k):
+        """The address of word k of _ORDERS[0], in ``order`` (0 or 1): k, or k xor 1."""
+        k = builder.xor(ir.Constant(i64, k), builder.and_(order, ir.Constant(i64, 1)))
+        return builder.gep(p, [builder.trunc(k, i32)])
 
     @intrinsic
-    def step(typingctx, addr):
+    def load(typingctx, addr, order):
         def codegen(context, builder, signature, args):
-            p = builder.inttoptr(args[0], i128.as_pointer())
-            inc = builder.load(builder.gep(p, [ir.Constant(ir.IntType(32), 1)]), align=8)
-            state = lcg(builder, builder.load(p, align=8), inc)
-            builder.store(state, p, align=8)
-            return output(builder, state)
-
-        return u64(types.int64), codegen
-
-    @intrinsic
-    def load(typingctx, addr):
-        def codegen(context, builder, signature, args):
-            p = words(builder, args[0])
-            vals = [builder.load(builder.gep(p, [ir.Constant(ir.IntType(32), k)]), align=8) for k in range(4)]
+            p = builder.inttoptr(args[0], i64.as_pointer())
+            vals = [builder.load(word(builder, p, args[1], k), align=8) for k in range(4)]
             return context.make_tuple(builder, signature.return_type, vals)
 
-        return types.UniTuple(u64, 4)(types.int64), codegen
+        return types.UniTuple(u64, 4)(types.int64, types.int64), codegen
 
     @intrinsic
-    def store(typingctx, addr, lo, hi):
+    def store(typingctx, addr, order, lo, hi):
         def codegen(context, builder, signature, args):
-            p = words(builder, args[0])
-            builder.store(args[1], p, align=8)
-            builder.store(args[2], builder.gep(p, [ir.Constant(ir.IntType(32), 1)]), align=8)
+            p = builder.inttoptr(args[0], i64.as_pointer())
+            builder.store(args[2], word(builder, p, args[1], 0), align=8)
+            builder.store(args[3], word(builder, p, args[1], 1), align=8)
             return context.get_dummy_value()
 
-        return types.void(types.int64, u64, u64), codegen
+        return types.void(types.int64, types.int64, u64, u64), codegen
 
     @intrinsic
     def next_(typingctx, lo, hi, inc_lo, inc_hi):
         def codegen(context, builder, signature, args):
-            state = lcg(builder, join(builder, args[0], args[1]), join(builder, args[2], args[3]))
-            vals = [builder.trunc(state, i64), builder.trunc(builder.lshr(state, ir.Constant(i128, 64)), i64),
-                    output(builder, state)]
+            def join(lo, hi):
+                return builder.or_(builder.shl(builder.zext(hi, i128), ir.Constant(i128, 64)), builder.zext(lo, i128))
+
+            state = builder.add(builder.mul(join(args[0], args[1]), ir.Constant(i128, PCG64_MULTIPLIER)),
+                                join(args[2], args[3]))
+            x = builder.xor(builder.trunc(builder.lshr(state, ir.Constant(i128, 64)), i64), builder.trunc(state, i64))
+            rot = builder.trunc(builder.lshr(state, ir.Constant(i128, 122)), i64)
+            rotr = builder.module.declare_intrinsic("llvm.fshr", [i64], fnty=ir.FunctionType(i64, [i64, i64, i64]))
+            out = builder.call(rotr, [x, x, rot])  # XSL-RR: a funnel shift of x with itself is x rotated right
+            vals = [builder.trunc(state, i64), builder.trunc(builder.lshr(state, ir.Constant(i128, 64)), i64), out]
             return context.make_tuple(builder, signature.return_type, vals)
 
         return types.UniTuple(u64, 3)(u64, u64, u64, u64), codegen
 
-    return step, load, store, next_
+    return load, store, next_
 
 
 _BUILT: list = []
@@ -289,10 +284,19 @@ def _built(k):
     return _BUILT[k]
 
 
-pcg64_step = _Native(lambda: _built(0), pcg64_step_in_python)  # the state in memory stepped, and its draw
-pcg64_load = _Native(lambda: _built(1), _load_in_python)
-pcg64_store = _Native(lambda: _built(2), _store_in_python)
-pcg64_next = _Native(lambda: _built(3), _next_in_python)  # the state in registers stepped: a loop's draws
+pcg64_load = _Native(lambda: _built(0), _load_in_python)
+pcg64_store = _Native(lambda: _built(1), _store_in_python)
+pcg64_next = _Native(lambda: _built(2), _next_in_python)  # a step of the state held in registers, and its draw
+
+
+@jit(inline=True)
+def pcg64_step(gen):
+    """The next draw of the PCG64 of handle ``gen``, its state stepped in memory (a draw here and there)."""
+    lo, hi, inc_lo, inc_hi = pcg64_load(gen[3], gen[4])
+    lo, hi, r = pcg64_next(lo, hi, inc_lo, inc_hi)
+    pcg64_store(gen[3], gen[4], lo, hi)
+    return r
+
 
 _KI, _WI, _FI = _z.KI, _z.WI, _z.FI
 _NOR_R, _NOR_INV_R = _z.ZIGGURAT_NOR_R, _z.ZIGGURAT_NOR_INV_R
@@ -311,14 +315,14 @@ def _unit(r):
 def uniform(gen):
     """``rng.random()``: the bit generator's next double in [0, 1)."""
     if gen[3]:
-        return _unit(pcg64_step(gen[3]))
+        return _unit(pcg64_step(gen))
     return next_double(gen[1], gen[2])
 
 
 @jit(inline=True)
 def _rectangle(r):
     """numpy's ziggurat on the draw ``r``, its common case: (x, its layer, the bits of |x|, whether x lies in
-    the layer's rectangle, as 99.3 % of draws do)."""
+    the layer's rectangle, as 98.5 % of draws do)."""
     idx = np.int64(r & np.uint64(0xFF))
     r = r >> np.uint64(8)
     sign = r & np.uint64(1)
@@ -362,16 +366,16 @@ def normal(gen):
 @jit(inline=True)
 def fill_uniform(gen, out):
     """``out[:] = rng.random(len(out))``; PCG64's state in registers through the loop."""
-    s = gen[3]
+    s, order = gen[3], gen[4]
     if s == 0:
         for i in range(len(out)):
             out[i] = uniform(gen)
         return
-    lo, hi, inc_lo, inc_hi = pcg64_load(s)
+    lo, hi, inc_lo, inc_hi = pcg64_load(s, order)
     for i in range(len(out)):
         lo, hi, r = pcg64_next(lo, hi, inc_lo, inc_hi)
         out[i] = _unit(r)
-    pcg64_store(s, lo, hi)
+    pcg64_store(s, order, lo, hi)
 
 
 @jit
@@ -384,11 +388,11 @@ def fill_normal(gen, out):
     the ziggurat takes the generator's next. Any other generator is drawn a value at a time, through its C
     functions: a draw for a new normal by ``next_uint64``, a uniform by ``next_double``."""
     m = len(out)
-    s = gen[3]
+    s, order = gen[3], gen[4]
     raw, xs, inside = np.empty(_BATCH, dtype=np.uint64), np.empty(_BATCH), np.empty(_BATCH, dtype=np.bool_)
     lo = hi = inc_lo = inc_hi = np.uint64(0)
     if s:
-        lo, hi, inc_lo, inc_hi = pcg64_load(s)
+        lo, hi, inc_lo, inc_hi = pcg64_load(s, order)
     cur = n = i = 0
     want = _NEW
     x, idx, rabs, u1 = 0.0, 0, np.uint64(0), 0.0
@@ -439,4 +443,4 @@ def fill_normal(gen, out):
                 out[i] = t
                 i += 1
     if s:
-        pcg64_store(s, lo, hi)
+        pcg64_store(s, order, lo, hi)

@@ -15,8 +15,8 @@ expressions it replaced, so seeded results do not change
   numpy, outside the kernels; the continuous filter's distances and ``exp``
   are its kernels' since decision D23 (docs/decisions.md);
 - the random numbers are numpy's generator's: drawn by numpy, or in a kernel
-  by the generator's own C functions in the order numpy drew them
-  (:mod:`pipeloc_cli.draws`);
+  in the order numpy drew them, PCG64 stepped there and any other generator
+  by its own C functions (:mod:`pipeloc_cli.draws`);
 - a kernel's ``exp``, ``sin`` and ``cos`` are libm's: numba would replace
   them in a vectorised loop by Intel's SVML where its LLVM is built for it and
   ``icc_rt`` is installed (conda's numba), whose last bits differ from libm's

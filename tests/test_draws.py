@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import ctypes
 import gc
 import os
 import pickle
@@ -11,6 +12,7 @@ import sys
 import textwrap
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -36,19 +38,85 @@ def test_kernel_draws_are_the_generators_own(seed, n_normal, n_uniform):
     assert np.array_equal(ours.standard_normal(5), numpys.standard_normal(5))
 
 
+def _pcg64(state: int, inc: int) -> np.random.PCG64:
+    bg = np.random.PCG64(0)
+    bg.state = {"bit_generator": "PCG64", "state": {"state": state, "inc": inc}, "has_uint32": 0, "uinteger": 0}
+    return bg
+
+
 @settings(max_examples=40, deadline=None, derandomize=True)
 @given(st.integers(0, 2**128 - 1), st.integers(0, 2**127 - 1), st.integers(1, 40))
-def test_pcg64_stepped_in_place_is_numpys(state, inc, k):
-    """The step kernels take (pcg64_step, in Python here; the fills above hold the kernels' to numpy) is
-    numpy's PCG64: its raw draws from any state."""
-    ours, numpys = np.random.PCG64(0), np.random.PCG64(0)
-    for bg in (ours, numpys):
-        bg.state = {"bit_generator": "PCG64", "state": {"state": state, "inc": 2 * inc + 1}, "has_uint32": 0,
-                    "uinteger": 0}
-    addr = draws._pcg64_state(ours)
+def test_pcg64_stepped_here_is_numpys_from_any_state(state, inc, k):
+    """PCG64's step as the kernels take it is numpy's from any state and increment: in Python (the load, the
+    step in registers, the store), and compiled, through the fills and the single draws."""
+    ours, numpys = _pcg64(state, 2 * inc + 1), _pcg64(state, 2 * inc + 1)
+    addr, order = draws._pcg64_state(ours)
     assert addr
-    assert [draws.pcg64_step_in_python(addr) for _ in range(k)] == [int(v) for v in numpys.random_raw(k)]
+    raw = []
+    for _ in range(k):
+        lo, hi, inc_lo, inc_hi = draws._load_in_python(addr, order)
+        lo, hi, r = draws._next_in_python(lo, hi, inc_lo, inc_hi)
+        draws._store_in_python(addr, order, lo, hi)
+        raw.append(int(r))
+    assert raw == [int(v) for v in numpys.random_raw(k)]
     assert ours.state == numpys.state
+    g, ref = np.random.Generator(ours), np.random.Generator(numpys)
+    h = draws.handle(g)
+    out = np.empty(k)
+    draws.fill_uniform(h, out)
+    assert np.array_equal(out, ref.random(k))
+    draws.fill_normal(h, out)
+    assert np.array_equal(out, ref.standard_normal(k))
+    assert draws.uniform(h) == ref.random() and draws.normal(h) == ref.standard_normal()
+    assert ours.state == numpys.state
+
+
+@pytest.mark.parametrize("order", [0, 1])
+def test_either_word_order_is_stepped_as_numpy_steps_it(order):
+    """The state's words in numpy's other layout (structs of high and low words, as MSVC builds it), on a
+    buffer of four words with a handle made for it: the same draws, and the buffer left holding numpy's
+    state in that order."""
+    state, inc = 0x0123456789ABCDEF_FEDCBA9876543210, 0x5851F42D4C957F2D_14057B7EF767814F
+    words = [state & (2**64 - 1), state >> 64, inc & (2**64 - 1), inc >> 64]
+    buf = (ctypes.c_uint64 * 4)(*(words if order == 0 else [words[1], words[0], words[3], words[2]]))
+    h = np.array([0, 0, 0, ctypes.addressof(buf), order], dtype=np.int64)
+    ref = np.random.Generator(_pcg64(state, inc))
+    for n in (1, 70, 3000):
+        out = np.empty(n)
+        draws.fill_normal(h, out)
+        assert np.array_equal(out, ref.standard_normal(n))
+        draws.fill_uniform(h, out)
+        assert np.array_equal(out, ref.random(n))
+    assert draws.uniform(h) == ref.random()
+    st_ = ref.bit_generator.state["state"]
+    want = [st_["state"] & (2**64 - 1), st_["state"] >> 64, st_["inc"] & (2**64 - 1), st_["inc"] >> 64]
+    assert list(buf) == (want if order == 0 else [want[1], want[0], want[3], want[2]])
+
+
+def test_rare_normals_at_a_batch_edge_are_numpys():
+    """Normals outside their rectangle (the wedge's uniform, the tail's two) as the last or next to last draw
+    of fill_normal's batch, or the first of a batch of one: their uniforms come from the next batch, which
+    holds no more draws than normals still to draw. Found in a raw stream, then reached with advance()."""
+    from pipeloc_cli._ziggurat import KI
+
+    raw = np.random.PCG64(123).random_raw(400_000)
+    idx = (raw & 0xFF).astype(np.int64)
+    outside = ((raw >> 9) & 0x000FFFFFFFFFFFFF) >= KI[idx]
+    tails, wedges = np.flatnonzero(outside & (idx == 0))[:6], np.flatnonzero(outside & (idx != 0))[:6]
+    assert len(tails) == 6 and len(wedges) == 6
+    b = draws._BATCH
+    for p in np.concatenate([tails, wedges]):
+        for at in (b - 1, b - 2, 0):
+            if p < at:
+                continue
+            for m in (b, at + 1, at + 2, 3 * b):
+                ours, numpys = np.random.PCG64(123), np.random.PCG64(123)
+                ours.advance(int(p - at))
+                numpys.advance(int(p - at))
+                out = np.empty(m)
+                draws.fill_normal(draws.handle(np.random.Generator(ours)), out)
+                assert np.array_equal(out, np.random.Generator(numpys).standard_normal(m)), (p, at, m)
+                assert ours.state == numpys.state
 
 
 def test_pcg64_is_stepped_in_the_kernels_and_other_generators_through_their_functions():
@@ -96,6 +164,9 @@ def test_normals_across_batches_are_numpys():
 
 
 def test_a_handle_keeps_its_generator_alive():
+    rng = np.random.default_rng(5)
+    assert draws.handle(rng).base.generator is rng
+    del rng
     h = draws.handle(np.random.default_rng(5))  # the only reference to the generator is the handle's
     gc.collect()
     out = np.empty(100)
@@ -143,6 +214,9 @@ def test_the_same_draws_without_numba():
         draws.fill_normal(draws.handle(a), out)
         assert np.array_equal(out, b.standard_normal(2000))
         assert draws.uniform(draws.handle(a)) == b.random()
+        u = np.empty(300)
+        draws.fill_uniform(draws.handle(a), u)
+        assert np.array_equal(u, b.random(300))
         c, d = np.random.Generator(np.random.MT19937(11)), np.random.Generator(np.random.MT19937(11))
         draws.fill_normal(draws.handle(c), out)
         assert np.array_equal(out, d.standard_normal(2000)) and draws.uniform(draws.handle(c)) == d.random()

@@ -443,7 +443,7 @@ class HybridFilter:
         if not self.kld:
             return resample(self.resampling, W, self.n_particles, self.rng, self._gen.of(self.rng))
         top = int(self.params.particles_max)
-        a = self.rng.permutation(resample(self.resampling, W, top, self.rng))  # random order: every prefix a sample
+        a = self.rng.permutation(resample(self.resampling, W, top, self.rng, self._gen.of(self.rng)))  # random order: every prefix a sample
         bins = np.where(is_node[a], -1 - idx[a], idx[a])  # one bin per link and per node
         _, first = np.unique(bins, return_index=True)
         k = np.zeros(top, dtype=np.int64)

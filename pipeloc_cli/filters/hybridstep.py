@@ -4,7 +4,8 @@ transitions, eq. 22-23's turn kernel and eq. 24-28's proposals.
 
 Each loop does numpy's operations in numpy's order, so the filter's seeded numbers are the numpy
 code's; ``exp`` stays in numpy, in :mod:`.hybrid`, which calls these. The random numbers are the
-filter's generator's, drawn here (:mod:`pipeloc_cli.draws`) in the order the numpy code drew them.
+filter's generator's (:mod:`pipeloc_cli.draws`), in the order the numpy code drew them: eq. 18's normals
+by the caller before :func:`predict`, the uniforms here.
 """
 
 from __future__ import annotations
