@@ -300,10 +300,9 @@ class ContinuousFilter:
             return self._weigh(z_node)
         n = self.n_particles
         normals, elem, t, cell = self._scratch
-        gen = self._gen.of(self.rng)
-        draws.fill_normal(gen, normals)  # predict()'s, first: a kernel of its own, compiled once
+        draws.fill_normal(self._gen.of(self.rng), normals)  # predict()'s, first: a kernel of its own, compiled once
         theta, d2, logw, w = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        top, total, n_off = _move_weigh(gen, normals, *move, self.xy, self.theta, theta,
+        top, total, n_off = _move_weigh(normals, *move, self.xy, self.theta, theta,
                                         *grid.tables, elem, t, d2, cell, sigma, logw, w)
         self.theta = theta
         if n_off:

@@ -39,7 +39,7 @@ def _move(u, scale, dx, cos_half_bend, half_bend, heading_change, omega, sd_omeg
 
 
 @jit(inline=True)
-def _move_weigh(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
+def _move_weigh(normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
                 frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w):
     """predict() and the weighting of :meth:`ContinuousFilter._eq16` in one call: ``normals`` as predict()
     draws them (psi, then omega; the caller draws them, :func:`pipeloc_cli.draws.fill_normal`), :func:`_move`,
@@ -157,7 +157,7 @@ def _step_estimate(gen, normals, scale, dx, cos_half_bend, half_bend, heading_ch
     link, x along it, the heading there). Where particles are off the grid, it returns right after the move
     and distances, as _move_weigh, with index -1; the index is -1 too where the median particle is the
     caller's to find (median_in_kernel), and the link -1 where the median particle is off the link grid."""
-    top, total, n_off = _move_weigh(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy,
+    top, total, n_off = _move_weigh(normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy,
                                     theta, theta_out, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2,
                                     cell, sigma, logw, w)
     if n_off:
