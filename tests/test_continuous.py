@@ -13,8 +13,9 @@ from scipy import stats
 
 from pipeloc_cli.filters.base import Measurement
 from pipeloc_cli.filters.continuous import ContinuousFilter
-from pipeloc_cli.filters.median import (BRUTE_BELOW, _KS, _direction_bounds, _median_particle, direction_table,
-                                        median_in_kernel, median_particle, total_distance)
+from pipeloc_cli.filters.median import (BRUTE_BELOW, CUTS, _KS, _bound_tangent, _direction_bounds, _median_particle,
+                                        _total_grad, direction_table, median_in_kernel, median_particle,
+                                        total_distance)
 from pipeloc_cli.network.model import HybridMap, HybridPose, wrap_angle
 
 from conftest import params
@@ -184,24 +185,90 @@ def point_sets(draw):
     return xy, counts, k
 
 
-@settings(max_examples=80, deadline=None, derandomize=True)
-@given(point_sets())
-def test_median_particle_is_the_brute_force_argmin(case):
+@settings(max_examples=120, deadline=None, derandomize=True)
+@given(point_sets(), st.sampled_from([CUTS, 0, 5]))
+def test_median_particle_is_the_brute_force_argmin(case, cuts):
+    """At every size, by the tangent planes (CUTS), by the projections alone (0), and by the planes giving way
+    to the projections after a few totals (5): the point of least total, and the same point as every total's."""
     xy, counts, k = case
     w = np.ones(len(xy)) if counts is None else counts.astype(float)
     d = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=-1)
     total = d @ w  # brute force: the full M x M matrix
-    i = median_particle(xy, counts, n_directions=k, brute_below=0)  # the bounds at every size
+    i = median_particle(xy, counts, n_directions=k, brute_below=0, cuts=cuts)  # the bounds at every size
     assert total[i] <= total.min() * (1 + 1e-12) + 1e-9
     assert median_particle(xy, counts, n_directions=k, brute_below=len(xy)) == i  # every total: the same point
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(point_sets())
+def test_the_total_and_its_tangent_plane(case):
+    """_total_grad's total at a point of the set is _total's, bit for bit (the search's totals are the
+    projections' search's); its gradient and sum of w / d are numpy's within the rounding of n terms; and the
+    plane at that point, less the search's slack, is below every point's computed total (the total is
+    convex, and the slack covers the rounding of both)."""
+    from pipeloc_cli.filters.median import _EPS, _total
+
+    xy, counts, _ = case
+    n = len(xy)
+    w = np.ones(n) if counts is None else counts.astype(float)
+    xs, ys = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    bufs = [np.empty(256) for _ in range(4)]
+    totals = total_distance(xy, w, np.arange(n))
+    span = w.sum() * (np.ptp(xs) + np.ptp(ys))
+    for q in sorted({0, n // 2, n - 1}):
+        f, gx, gy, s = _total_grad(xs, ys, w, xs[q], ys[q], *bufs)
+        assert f == _total(xs, ys, w, q, bufs[0])
+        dx, dy = xs - xs[q], ys - ys[q]
+        d = np.hypot(dx, dy)
+        r = np.divide(w, d, out=np.zeros(n), where=d > 0)
+        bound = 8 * n * np.finfo(float).eps * w.sum() + 1e-300
+        assert abs(gx + (r * dx).sum()) <= bound and abs(gy + (r * dy).sum()) <= bound
+        assert abs(s - r.sum()) <= 8 * n * np.finfo(float).eps * r.sum() + 1e-300
+        slack = 4.0 * (n + 16) * _EPS * (f + span)
+        assert np.all(f + gx * dx + gy * dy - slack <= totals)
+
+
+def test_the_tangent_planes_take_few_totals_around_one_mode():
+    """A cloud around one mode, a blob or particles along a pipe, at any size: the planes at a few points
+    near the minimum rule out every other, so the search ends well within CUTS totals, and at the least."""
+    rng = np.random.default_rng(9)
+    for n in (300, 3000, 20000):
+        for xy in (rng.normal(0, 10, (n, 2)), np.column_stack([rng.normal(0, 30, n), rng.normal(0, 0.3, n)])):
+            xy = xy @ np.array([[0.6, 0.8], [-0.8, 0.6]]) + 2000.0
+            w = rng.integers(1, 4, n).astype(float)
+            i, n_exact = _bound_tangent(xy, w, np.int64(CUTS))
+            assert 0 <= i and n_exact <= CUTS // 2
+            assert i == _median_particle(xy, w, None, 0, cuts=0)[0]
+
+
+def test_the_tangent_planes_give_way_where_every_point_ties():
+    """Points evenly spaced on a circle all have the same total (but for rounding, far inside D22's 1e-12):
+    every one is tied with the least, so every one must be evaluated. The search gives way to the projections
+    (-1) once it has taken its budget of totals, and median_particle's answer is the brute force's, the first
+    point."""
+    n = 600
+    a = 2 * np.pi * np.arange(n) / n
+    xy = np.column_stack([100 * np.cos(a), 100 * np.sin(a)]) + 1500.0
+    i, n_exact = _bound_tangent(xy, np.ones(n), np.int64(CUTS))
+    assert i == -1 and n_exact == CUTS
+    total = total_distance(xy, np.ones(n), np.arange(n))
+    assert np.all(total <= total.min() * (1 + 1e-12))
+    assert median_particle(xy, brute_below=0) == median_particle(xy, brute_below=n) == 0
+
+
+def test_the_tangent_planes_decline_points_that_are_not_finite():
+    xy = np.random.default_rng(11).normal(0, 1, (100, 2))
+    xy[7, 0] = np.nan
+    assert _bound_tangent(xy, np.ones(100), np.int64(CUTS)) == (-1, 0)
 
 
 @settings(max_examples=80, deadline=None, derandomize=True)
 @given(point_sets())
 def test_the_step_kernels_median_particle_is_the_brute_force_argmin(case):
-    """median_in_kernel, the step kernel's own median particle, with K chosen from the table of every K by the
-    number of points: the point of least total with D22's ties (every total computed), or -1 where
-    median_particle computes every total or the bins crowd, and then only."""
+    """median_in_kernel, the step kernel's own median particle (the tangent planes, then the projections with K
+    chosen from the table of every K by the number of points): the point of least total with D22's ties
+    (every total computed), or -1 where median_particle computes every total or, the planes giving way, the
+    bins crowd, and then only."""
     from pipeloc_cli.filters.median import _bound_binned
 
     xy, counts, _ = case
@@ -209,7 +276,8 @@ def test_the_step_kernels_median_particle_is_the_brute_force_argmin(case):
     dirs, c_max = direction_table()
     i = median_in_kernel(np.ascontiguousarray(xy), w, dirs, c_max, BRUTE_BELOW)
     if i < 0:
-        assert len(xy) <= BRUTE_BELOW or all(_bound_binned(xy, w, *_direction_bounds(k))[0] == -1 for k in _KS)
+        assert len(xy) <= BRUTE_BELOW or (_bound_tangent(xy, w, np.int64(CUTS))[0] == -1
+                                          and all(_bound_binned(xy, w, *_direction_bounds(k))[0] == -1 for k in _KS))
         return
     assert i == median_particle(xy, counts, brute_below=len(xy))
 
@@ -258,7 +326,8 @@ def test_median_particle_ties_go_to_the_smallest_index():
 
 def test_median_particle_with_far_outliers_is_the_brute_force_argmin():
     """A far outlier stretches every projection's range until its bins crowd: the bounds then come from the
-    sorted projections (the bins decline), and the answer is still the brute force's. A blob takes the bins."""
+    sorted projections (the bins decline), and the answer is still the brute force's, with the tangent planes
+    or without (cuts=0: the projections' bounds at once). A blob takes the bins."""
     from pipeloc_cli.filters.median import _bound_binned
 
     rng = np.random.default_rng(12)
@@ -269,8 +338,9 @@ def test_median_particle_with_far_outliers_is_the_brute_force_argmin():
         w = np.ones(len(xy)) if counts is None else counts.astype(float)
         assert _bound_binned(xy, w, u, c_max)[0] == -1  # crowded bins: the sorted projections
         total = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=-1) @ w
-        i = median_particle(xy, counts, brute_below=0)
-        assert total[i] <= total.min() * (1 + 1e-12)
+        for cuts in (CUTS, 0):
+            i = median_particle(xy, counts, brute_below=0, cuts=cuts)
+            assert total[i] <= total.min() * (1 + 1e-12)
     blob = rng.normal(0, 2, (900, 2)) + 500.0
     assert _bound_binned(blob, np.ones(900), u, c_max)[0] >= 0
 
@@ -278,7 +348,7 @@ def test_median_particle_with_far_outliers_is_the_brute_force_argmin():
 def test_median_particle_needs_few_exact_totals():
     rng = np.random.default_rng(4)
     xy = rng.normal(0, 10, (4000, 2)) + 1000.0
-    i, n_exact = _median_particle(xy, None, None, 128)
+    i, n_exact = _median_particle(xy, None, None, 128, cuts=0)
     assert n_exact < 400  # the projection bounds rule out more than 90 % of the particles
     f = total_distance(xy - xy.mean(axis=0), np.ones(len(xy)), np.arange(len(xy)))
     assert f[i] <= f.min() * (1 + 1e-12)
@@ -479,7 +549,7 @@ def test_a_step_is_predict_weigh_resample_and_estimate(z_node, motion, layout):
     call (without drift): the same particles, log-weights, draws, ancestors and estimate as predict(), weigh(),
     resample() and the estimate of the ancestors on the same generator. Also with particles beyond the
     distance grid (their distances from the exact index, then the resampling in a call of its own), and with
-    a blob and a few particles far along the map, which crowd the median's bins (its sorted bounds then)."""
+    a blob and a few particles far along the map, which crowd the median's bins (its tangent planes find it)."""
     hmap, _ = corner_and_curve_map()
     rng = np.random.default_rng(11)
     m = 2000 if layout == "crowd" else 300
@@ -495,13 +565,16 @@ def test_a_step_is_predict_weigh_resample_and_estimate(z_node, motion, layout):
     for f in (a, b):
         f.init_particles(xyt)
     meas = Measurement(DX, 0.2, 1.0 if z_node else None, z_node)
-    crowded = []
-    a._estimate_from = lambda *args, _f=a._estimate_from: crowded.append(1) or _f(*args)
     estimate = a.step(meas)
     b.predict(meas.dx, meas.bend, meas.turn)
     ll = b._weigh(z_node)
-    if layout == "crowd" and motion == "gaussian":  # the kernel's median declined: the bins crowd
-        assert crowded
+    if layout == "crowd" and motion == "gaussian":  # the bins crowd; the tangent planes find the median in the kernel
+        from pipeloc_cli.filters.median import _K_BELOW, _bound_binned
+
+        _, first, counts = np.unique(a.last_parents, return_index=True, return_counts=True)
+        xy, w = np.ascontiguousarray(a.xy[first]), counts.astype(float)
+        assert _bound_binned(xy, w, *_direction_bounds(_KS[sum(len(xy) >= k for k in _K_BELOW)]))[0] == -1
+        assert _bound_tangent(xy, w, np.int64(CUTS))[0] >= 0
     if layout == "far":
         assert np.isfinite(b.log_weights[:40]).all() and (b.log_weights[:40] < -1e6).all()  # far, but exact
     np.testing.assert_array_equal(a.log_weights, b.log_weights)

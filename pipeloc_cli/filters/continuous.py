@@ -56,12 +56,15 @@ paper's four steps, all vectorized over the M particles:
    smallest total distance to all others, computed exactly on the
    resampled set. Resampling makes copies, so the total is taken over the
    distinct ancestors with their copy counts, and the argmin is found by
-   :func:`pipeloc_cli.filters.median.median_particle`: lower bounds for
-   all particles from 6, 8, 16 or 32 projections (bins and prefix sums each,
-   O(M), or a sort where the bins crowd), then exact totals only for the few particles whose bound does
-   not rule them out (a few per cent). Exact, with no M x M matrix, and far
-   less than O(M^2) time in practice (benchmarks/bench_filters_speed.py
-   times it against the blocked brute force).
+   :func:`pipeloc_cli.filters.median.median_particle`: exact totals only for
+   the few particles that lower bounds do not rule out. The bounds are the
+   total's tangent planes (it is convex) at the particles evaluated, best
+   first, from those nearest a few Weiszfeld steps' point (5 to 20 totals
+   around one mode, whatever M); where that would take many (far modes),
+   6, 8, 16 or 32 projections (bins and prefix sums each, O(M), or a sort
+   where the bins crowd). Exact, with no M x M matrix, and far less than
+   O(M^2) time in practice (benchmarks/bench_filters_speed.py times it
+   against the blocked brute force).
 
    The hybrid pose of the estimate is the nearest point of the map
    (``locate``: link, x along it); d = +1 when the median particle's

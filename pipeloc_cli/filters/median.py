@@ -1,9 +1,11 @@
 r"""The median particle of the continuous filter's estimate (paper III-4), exact.
 
-``argmin_i sum_j w_j |p_i - p_j|`` without the M x M matrix: lower bounds for
-every point from K projections (bins and prefix sums each, or a sort where
-the bins crowd), exact totals only for the few points whose bound does not
-rule them out (compiled kernels, :mod:`pipeloc_cli.jit`).
+``argmin_i sum_j w_j |p_i - p_j|`` without the M x M matrix, by branch and
+bound: exact totals only for the few points that lower bounds do not rule
+out. The bounds are first the total's tangent planes (it is convex) at the
+points evaluated, best first; where that search would take many totals (a
+cloud in far modes), K projections (bins and prefix sums each, or a sort
+where the bins crowd). Compiled kernels, :mod:`pipeloc_cli.jit`.
 """
 
 from __future__ import annotations
@@ -40,6 +42,14 @@ BRUTE_BELOW = 40  # up to this many points every total is computed: sooner than 
 _TIE = 1e-12  # relative: totals this close are equal, and the smallest index wins
 _PER_BIN = 4  # points per bin of a projection, on average
 _CROWD = 32 * _PER_BIN  # more points than this in one bin, and the bound sorts the projections instead
+# The tangent-plane search (_bound_tangent): Weiszfeld steps from the weighted mean, the points nearest the point
+# reached as its first anchors, and at most CUTS exact totals (the anchors' among them) before it gives way to the
+# projections' bounds. A cloud around one mode takes 5 to 20 (docs/benchmarks.md, "The median particle by
+# tangent planes").
+_WEISZFELD = 2
+_ANCHORS = 4
+CUTS = 32
+_EPS = 2.220446049250313e-16
 
 
 def total_distance(xy, w, rows) -> np.ndarray:
@@ -82,11 +92,152 @@ def _total(xs, ys, w, i, buf):
     return f
 
 
-def median_particle(xy, counts=None, n_directions: int | None = None, brute_below: int = BRUTE_BELOW) -> int:
+@jit
+def _total_grad(xs, ys, w, x, y, buf, bx, by, bs):
+    """(f, gx, gy, s) at the point (x, y): f = sum_j w_j |p - p_j| summed as :func:`_total` sums it (the same
+    operations in the same order: the same value at a point of the set), its gradient and sum_j w_j / |p - p_j|,
+    the terms of points at p itself left out. Each sum a block at a time, as f's, so that it vectorizes."""
+    n = len(xs)
+    size = len(buf)
+    f, gx, gy, s = 0.0, 0.0, 0.0, 0.0
+    for start in range(0, n, size):
+        m = min(size, n - start)
+        xb, yb, wb = xs[start : start + m], ys[start : start + m], w[start : start + m]
+        for j in range(m):
+            dx = xb[j] - x
+            dy = yb[j] - y
+            d = math.sqrt(dx * dx + dy * dy)
+            buf[j] = wb[j] * d
+            r = wb[j] / d if d > 0.0 else 0.0
+            bx[j] = r * dx
+            by[j] = r * dy
+            bs[j] = r
+        f += _block(buf, np.int64(0), m)
+        gx -= _block(bx, np.int64(0), m)
+        gy -= _block(by, np.int64(0), m)
+        s += _block(bs, np.int64(0), m)
+    return f, gx, gy, s
+
+
+@jit
+def _bound_tangent(xy, w, cuts):
+    """The search by tangent planes (median_particle): (the median particle, the number of exact totals), or
+    (-1, that number) where it would take more than ``cuts`` totals, or the points are not all finite.
+
+    A plane at q bounds f(p) by f(q) + g . (p - q) as computed, within (n + 10) eps (f(q) + W |p - q|) of the
+    exact plane (f(q), a sum of n positive terms, within (n + 4) eps of its own; each gradient component, a sum
+    of n terms each at most w_j, within (n + 6) eps W; the bound's own three products and sums), and the
+    computed total of p is within (n + 4) eps of f(p): the slack below, with |p - q| at most the points'
+    width plus height, covers both twice over."""
+    n = len(xy)
+    xs, ys = _columns(xy)
+    buf, bx, by, bs = np.empty(_BLOCK), np.empty(_BLOCK), np.empty(_BLOCK), np.empty(_BLOCK)
+    wtot, cx, cy = 0.0, 0.0, 0.0
+    lo_x, hi_x, lo_y, hi_y = np.inf, -np.inf, np.inf, -np.inf
+    for j in range(n):
+        wtot += w[j]
+        cx += w[j] * xs[j]
+        cy += w[j] * ys[j]
+        lo_x, hi_x = min(lo_x, xs[j]), max(hi_x, xs[j])
+        lo_y, hi_y = min(lo_y, ys[j]), max(hi_y, ys[j])
+    span = wtot * ((hi_x - lo_x) + (hi_y - lo_y))
+    # A NaN or an infinity (the sums carry it; min and max skip a NaN): the projections' bounds decide.
+    if not (abs(cx) < np.inf and abs(cy) < np.inf and span < np.inf and wtot > 0.0):
+        return np.int64(-1), np.int64(0)
+    cx, cy = cx / wtot, cy / wtot
+    for _ in range(_WEISZFELD):  # Weiszfeld's step, c - grad f(c) / sum_j w_j / |c - p_j|: towards f's minimum
+        _, gx, gy, s = _total_grad(xs, ys, w, cx, cy, buf, bx, by, bs)
+        if s > 0.0:
+            cx, cy = cx - gx / s, cy - gy / s
+    na = min(_ANCHORS, n)
+    near, nd = np.full(na, -1, dtype=np.int64), np.full(na, np.inf)  # the points nearest c, nearest first
+    for j in range(n):
+        d = (xs[j] - cx) ** 2 + (ys[j] - cy) ** 2
+        if d < nd[na - 1]:
+            q = na - 1
+            while q > 0 and nd[q - 1] > d:
+                nd[q], near[q] = nd[q - 1], near[q - 1]
+                q -= 1
+            nd[q], near[q] = d, j
+    limit = max(cuts, na)
+    rows_f, f_of = np.empty(limit, dtype=np.int64), np.empty(limit)  # the points evaluated and their totals
+    fa, gxa, gya = np.empty(na), np.empty(na), np.empty(na)
+    cap, fmax = np.inf, 0.0
+    for a in range(na):
+        j = near[a]
+        fa[a], gxa[a], gya[a], _ = _total_grad(xs, ys, w, xs[j], ys[j], buf, bx, by, bs)
+        rows_f[a], f_of[a] = j, fa[a]
+        cap, fmax = min(cap, fa[a] * (1.0 + _TIE)), max(fmax, fa[a])
+    ne = na
+    slack = 4.0 * (n + 16) * _EPS * (fmax + span)
+    rows, b = np.empty(n, dtype=np.int64), np.empty(n)  # the points not yet ruled out nor evaluated, their bounds
+    m = 0
+    for j in range(n):
+        bj = -np.inf
+        for a in range(na):
+            bj = max(bj, fa[a] + gxa[a] * (xs[j] - xs[near[a]]) + gya[a] * (ys[j] - ys[near[a]]))
+        if bj - slack <= cap:
+            seen = False
+            for a in range(na):
+                seen = seen or near[a] == j
+            if not seen:
+                rows[m], b[m] = j, bj
+                m += 1
+    while m > 0:
+        best = 0
+        for q in range(1, m):
+            if b[q] < b[best]:
+                best = q
+        if b[best] - slack > cap:
+            break
+        if ne == limit:
+            return np.int64(-1), ne
+        j = rows[best]
+        f, gx, gy, _ = _total_grad(xs, ys, w, xs[j], ys[j], buf, bx, by, bs)
+        rows_f[ne], f_of[ne] = j, f
+        ne += 1
+        cap, fmax = min(cap, f * (1.0 + _TIE)), max(fmax, f)
+        slack = 4.0 * (n + 16) * _EPS * (fmax + span)
+        k = 0
+        for q in range(m):  # the new plane: the points it rules out leave
+            r = rows[q]
+            bq = max(b[q], f + gx * (xs[r] - xs[j]) + gy * (ys[r] - ys[j]))
+            if q != best and bq - slack <= cap:
+                rows[k], b[k] = r, bq
+                k += 1
+        m = k
+    least = np.inf
+    for q in range(ne):
+        least = min(least, f_of[q])
+    i = np.int64(n)
+    for q in range(ne):  # D22: the smallest index within _TIE of the least
+        if f_of[q] <= least * (1.0 + _TIE) and rows_f[q] < i:
+            i = rows_f[q]
+    if i == n:
+        return np.int64(-1), ne
+    return i, ne
+
+
+def median_particle(xy, counts=None, n_directions: int | None = None, brute_below: int = BRUTE_BELOW,
+                    cuts: int = CUTS) -> int:
     """Index of the point with the smallest total (count-weighted) distance to all points, exact.
 
-    The total ``f(i) = sum_j w_j |p_i - p_j|`` is bounded below for every
-    point at once from K projections: with unit vectors ``u_k`` at angles
+    Branch and bound on the total ``f(p) = sum_j w_j |p - p_j|``, two ways.
+
+    First by its tangent planes (:func:`_bound_tangent`): ``f`` is convex,
+    so ``f(p) >= f(q) + grad f(q) . (p - q)`` for every p and q, the
+    gradient's terms at ``p_j = q`` left out (a subgradient). The anchors are
+    the points nearest a point a few Weiszfeld steps take from the weighted
+    mean, near the minimum of ``f``; every point is bounded by their planes,
+    and the point of least bound that is not ruled out is evaluated next,
+    its total and plane computed in one pass, until none is left. Near the
+    minimum ``f`` grows as the square of the distance and a plane only
+    linearly, so planes at a few points close to it rule out all points
+    farther away: a cloud around one mode takes 5 to 20 totals whatever its
+    size, O(M) each. Where the search would take more than ``cuts`` totals
+    (0: not at all), the projections' bounds take over.
+
+    Then, from K projections: with unit vectors ``u_k`` at angles
     ``k pi / K``, ``sum_k |u_k . v| <= c_max |v|`` for every vector ``v``
     (``c_max`` from :func:`_direction_bounds`), so
 
@@ -120,11 +271,16 @@ def median_particle(xy, counts=None, n_directions: int | None = None, brute_belo
     O(S M) for the S points evaluated (a few per cent of M), memory O(M),
     instead of O(M^2) for both. Up to ``brute_below`` points, every total
     is computed (the same answer, sooner).
+
+    The answer does not depend on the bounds, only on the totals: both
+    searches evaluate every point whose bound is not above (1 + 1e-12) times
+    the least total found so far, so every point tied with the least is
+    evaluated, and the smallest index among them wins.
     """
-    return _median_particle(xy, counts, n_directions, brute_below)[0]
+    return _median_particle(xy, counts, n_directions, brute_below, cuts)[0]
 
 
-def _median_particle(xy, counts, n_directions, brute_below=None):
+def _median_particle(xy, counts, n_directions, brute_below=None, cuts=CUTS):
     """median_particle, and the number of points whose total distance was computed exactly."""
     xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
     n = len(xy)
@@ -137,6 +293,10 @@ def _median_particle(xy, counts, n_directions, brute_below=None):
         _DIRS[n_directions] = _direction_bounds(n_directions)
     if n <= (BRUTE_BELOW if brute_below is None else brute_below):
         return int(_least_total(xy, w)), n
+    if cuts > 0:
+        i, n_exact = _bound_tangent(xy, w, np.int64(cuts))
+        if i >= 0:
+            return int(i), int(n_exact)
     u, c_max = _DIRS[n_directions]
     i, n_exact = _bound_binned(xy, w, u, c_max)
     if i < 0:
@@ -163,15 +323,18 @@ def direction_table() -> tuple[np.ndarray, np.ndarray]:
 
 @jit(inline=True)
 def median_in_kernel(xy, w, dirs, c_max, brute_below):
-    """median_particle by the binned bounds for a kernel's caller, with K chosen as there (``dirs, c_max``:
-    :func:`direction_table`); -1 where median_particle would compute every total (up to ``brute_below``
-    points) or the bins crowd (it sorts then), for the caller to call it: neither is common, and compiling
-    them into every caller costs more than the call."""
+    """median_particle for a kernel's caller: the tangent planes, then the binned bounds with K chosen as
+    there (``dirs, c_max``: :func:`direction_table`); -1 where median_particle would compute every total (up
+    to ``brute_below`` points) or the bins crowd (it sorts then), for the caller to call it: neither is
+    common, and compiling them into every caller costs more than the call."""
     n = len(xy)
     if n == 1:
         return 0
     if n <= brute_below:
         return -1
+    i, _ = _bound_tangent(xy, w, np.int64(CUTS))
+    if i >= 0:
+        return i
     q = (n >= _K_BELOW[0]) + (n >= _K_BELOW[1]) + (n >= _K_BELOW[2])  # K = _KS[q], in rows lo ... lo + K
     lo = _KS[0] * (q > 0) + _KS[1] * (q > 1) + _KS[2] * (q > 2)
     i, _ = _bound_binned(xy, w, dirs[lo : lo + _KS[q]], c_max[q])
