@@ -203,29 +203,35 @@ def test_median_particle_is_the_brute_force_argmin(case, cuts):
 @given(point_sets())
 def test_the_total_and_its_tangent_plane(case):
     """_total_grad's total at a point of the set is _total's, bit for bit (the search's totals are the
-    projections' search's); its gradient and sum of w / d are numpy's within the rounding of n terms; and the
-    plane at that point, less the search's slack, is below every point's computed total (the total is
-    convex, and the slack covers the rounding of both)."""
-    from pipeloc_cli.filters.median import _EPS, _total
+    projections' search's); its gradient is numpy's within the rounding of n terms; the plane there, less the
+    search's slack, is below every point's computed total (the total is convex, and the slack covers the
+    rounding of both); and Weiszfeld's step from near that point is numpy's within rounding."""
+    from pipeloc_cli.filters.median import _EPS, _total, _weiszfeld
 
     xy, counts, _ = case
     n = len(xy)
     w = np.ones(n) if counts is None else counts.astype(float)
     xs, ys = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
-    bufs = [np.empty(256) for _ in range(4)]
+    bufs = [np.empty(256) for _ in range(3)]
     totals = total_distance(xy, w, np.arange(n))
     span = w.sum() * (np.ptp(xs) + np.ptp(ys))
     for q in sorted({0, n // 2, n - 1}):
-        f, gx, gy, s = _total_grad(xs, ys, w, xs[q], ys[q], *bufs)
+        f, gx, gy = _total_grad(xs, ys, w, q, *bufs)
         assert f == _total(xs, ys, w, q, bufs[0])
         dx, dy = xs - xs[q], ys - ys[q]
         d = np.hypot(dx, dy)
         r = np.divide(w, d, out=np.zeros(n), where=d > 0)
         bound = 8 * n * np.finfo(float).eps * w.sum() + 1e-300
         assert abs(gx + (r * dx).sum()) <= bound and abs(gy + (r * dy).sum()) <= bound
-        assert abs(s - r.sum()) <= 8 * n * np.finfo(float).eps * r.sum() + 1e-300
         slack = 4.0 * (n + 16) * _EPS * (f + span)
         assert np.all(f + gx * dx + gy * dy - slack <= totals)
+        x, y = xs[q] + 0.25, ys[q]
+        d = np.hypot(xs - x, ys - y)
+        r = np.divide(w, d, out=np.zeros(n), where=d > 0)
+        want = ((r * xs).sum() / r.sum(), (r * ys).sum() / r.sum()) if r.sum() > 0 else (x, y)
+        got = _weiszfeld(xs, ys, w, x, y, *bufs)
+        scale = np.abs(xy).max()
+        assert np.allclose(got, want, rtol=0, atol=16 * n * np.finfo(float).eps * scale)
 
 
 def test_the_tangent_planes_take_few_totals_around_one_mode():

@@ -93,13 +93,14 @@ def _total(xs, ys, w, i, buf):
 
 
 @jit
-def _total_grad(xs, ys, w, x, y, buf, bx, by, bs):
-    """(f, gx, gy, s) at the point (x, y): f = sum_j w_j |p - p_j| summed as :func:`_total` sums it (the same
-    operations in the same order: the same value at a point of the set), its gradient and sum_j w_j / |p - p_j|,
-    the terms of points at p itself left out. Each sum a block at a time, as f's, so that it vectorizes."""
+def _total_grad(xs, ys, w, i, buf, bx, by):
+    """(f, gx, gy) at point ``i``: its total as :func:`_total` sums it (the same operations in the same order:
+    the same value) and the total's gradient there, the terms of points at p_i itself left out (a
+    subgradient). The gradient's sums a block at a time too, so that they vectorize."""
+    x, y = xs[i], ys[i]
     n = len(xs)
     size = len(buf)
-    f, gx, gy, s = 0.0, 0.0, 0.0, 0.0
+    f, gx, gy = 0.0, 0.0, 0.0
     for start in range(0, n, size):
         m = min(size, n - start)
         xb, yb, wb = xs[start : start + m], ys[start : start + m], w[start : start + m]
@@ -111,12 +112,34 @@ def _total_grad(xs, ys, w, x, y, buf, bx, by, bs):
             r = wb[j] / d if d > 0.0 else 0.0
             bx[j] = r * dx
             by[j] = r * dy
-            bs[j] = r
         f += _block(buf, np.int64(0), m)
         gx -= _block(bx, np.int64(0), m)
         gy -= _block(by, np.int64(0), m)
+    return f, gx, gy
+
+
+@jit
+def _weiszfeld(xs, ys, w, x, y, bx, by, bs):
+    """Weiszfeld's step from (x, y) towards the total's minimum: sum_j r_j p_j / sum_j r_j, r_j = w_j / |p_j - (x, y)|
+    (points at (x, y) left out); (x, y) itself where every point is there."""
+    n = len(xs)
+    size = len(bx)
+    sx, sy, s = 0.0, 0.0, 0.0
+    for start in range(0, n, size):
+        m = min(size, n - start)
+        xb, yb, wb = xs[start : start + m], ys[start : start + m], w[start : start + m]
+        for j in range(m):
+            dx = xb[j] - x
+            dy = yb[j] - y
+            d = math.sqrt(dx * dx + dy * dy)
+            r = wb[j] / d if d > 0.0 else 0.0
+            bx[j] = r * xb[j]
+            by[j] = r * yb[j]
+            bs[j] = r
+        sx += _block(bx, np.int64(0), m)
+        sy += _block(by, np.int64(0), m)
         s += _block(bs, np.int64(0), m)
-    return f, gx, gy, s
+    return (sx / s, sy / s) if s > 0.0 else (x, y)
 
 
 @jit
@@ -145,10 +168,8 @@ def _bound_tangent(xy, w, cuts):
     if not (abs(cx) < np.inf and abs(cy) < np.inf and span < np.inf and wtot > 0.0):
         return np.int64(-1), np.int64(0)
     cx, cy = cx / wtot, cy / wtot
-    for _ in range(_WEISZFELD):  # Weiszfeld's step, c - grad f(c) / sum_j w_j / |c - p_j|: towards f's minimum
-        _, gx, gy, s = _total_grad(xs, ys, w, cx, cy, buf, bx, by, bs)
-        if s > 0.0:
-            cx, cy = cx - gx / s, cy - gy / s
+    for _ in range(_WEISZFELD):
+        cx, cy = _weiszfeld(xs, ys, w, cx, cy, bx, by, bs)
     na = min(_ANCHORS, n)
     near, nd = np.full(na, -1, dtype=np.int64), np.full(na, np.inf)  # the points nearest c, nearest first
     for j in range(n):
@@ -165,7 +186,7 @@ def _bound_tangent(xy, w, cuts):
     cap, fmax = np.inf, 0.0
     for a in range(na):
         j = near[a]
-        fa[a], gxa[a], gya[a], _ = _total_grad(xs, ys, w, xs[j], ys[j], buf, bx, by, bs)
+        fa[a], gxa[a], gya[a] = _total_grad(xs, ys, w, j, buf, bx, by)
         rows_f[a], f_of[a] = j, fa[a]
         cap, fmax = min(cap, fa[a] * (1.0 + _TIE)), max(fmax, fa[a])
     ne = na
@@ -193,7 +214,7 @@ def _bound_tangent(xy, w, cuts):
         if ne == limit:
             return np.int64(-1), ne
         j = rows[best]
-        f, gx, gy, _ = _total_grad(xs, ys, w, xs[j], ys[j], buf, bx, by, bs)
+        f, gx, gy = _total_grad(xs, ys, w, j, buf, bx, by)
         rows_f[ne], f_of[ne] = j, f
         ne += 1
         cap, fmax = min(cap, f * (1.0 + _TIE)), max(fmax, f)
