@@ -76,12 +76,13 @@ def searches():
 
     tangent, binned = compiled(M._bound_tangent), compiled(M._bound_binned)
     project, bound_sorted = compiled(M._project), compiled(M._bound_sorted)
-    dirs, c_max = M.direction_table()
+    table = [M._direction_bounds(k) for k in M._KS]  # every K's directions in turn, and their c_max
+    dirs, c_max = np.concatenate([u for u, _ in table]), np.array([c for _, c in table])
 
     @numba.njit
     def projections_of(xy, w, dirs, c_max):
-        # median_particle's projections: K chosen by the number of points, the bins, or the sorted projections
-        # where the bins crowd (numba's sort here, numpy's there: the keys differ, so the order is the same)
+        # median_particle's projections: K chosen by the number of points (_K_BELOW), the bins, or the sorted
+        # projections where the bins crowd (numba's sort here, numpy's there: the keys differ, so the order is the same)
         n = len(xy)
         q = (n >= M._K_BELOW[0]) + (n >= M._K_BELOW[1]) + (n >= M._K_BELOW[2])
         lo = M._KS[0] * (q > 0) + M._KS[1] * (q > 1) + M._KS[2] * (q > 2)
@@ -130,7 +131,8 @@ def main(argv=None):
     if a.steps <= 50 + a.every or a.every < 1 or a.repeat < 1:
         ap.error("--steps must exceed 50 + --every, and --every and --repeat be at least 1")
     numba = import_numba()
-    M.direction_table()  # every K's directions in M._DIRS
+    for k in M._KS:  # every K's directions in M._DIRS, for the count of crowded bins
+        M._DIRS[k] = M._direction_bounds(k)
     run, dirs, c_max = searches()
     rows = []
     for name in a.maps:

@@ -75,7 +75,7 @@ def instrumented_kernel():
     @numba.njit
     def step(st, gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
              frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w, log_tiny, u,
-             count, su, a, xy_out, theta_next, first, counts, distinct, dirs, c_max, brute_below, radius,
+             count, su, a, xy_out, theta_next, first, counts, distinct, brute_below, radius,
              lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, link_table):
         c0 = cycles()
         m = len(theta)
@@ -102,7 +102,7 @@ def instrumented_kernel():
         none = theta_next[:0]
         k = gather_runs(su, w, xy, theta_out, none, a, xy_out, theta_next, none, first, counts, distinct)
         c6 = cycles()
-        i = median(distinct[:k], counts[:k], dirs, c_max, brute_below)
+        i = median(distinct[:k], counts[:k], brute_below)
         c7 = cycles()
         if i < 0:
             return top, total, 0, k, -1, 0.0, 0, -1, 0.0, 0.0

@@ -14,8 +14,7 @@ from scipy import stats
 from pipeloc_cli.filters.base import Measurement
 from pipeloc_cli.filters.continuous import ContinuousFilter
 from pipeloc_cli.filters.median import (BRUTE_BELOW, CUTS, _KS, _bound_tangent, _direction_bounds, _median_particle,
-                                        _total_grad, direction_table, median_in_kernel, median_particle,
-                                        total_distance)
+                                        _total_grad, median_in_kernel, median_particle, total_distance)
 from pipeloc_cli.network.model import HybridMap, HybridPose, wrap_angle
 
 from conftest import params
@@ -263,40 +262,29 @@ def test_the_tangent_planes_give_way_where_every_point_ties():
 
 
 def test_the_tangent_planes_decline_points_that_are_not_finite():
-    xy = np.random.default_rng(11).normal(0, 1, (100, 2))
+    """A NaN among the points, or squared distances beyond the floats' range: the search declines before
+    any total, and the projections' bounds decide."""
+    rng = np.random.default_rng(11)
+    xy = rng.normal(0, 1, (100, 2))
     xy[7, 0] = np.nan
     assert _bound_tangent(xy, np.ones(100), np.int64(CUTS)) == (-1, 0)
+    huge = rng.normal(0, 1, (100, 2)) * 1e160
+    assert _bound_tangent(huge, np.ones(100), np.int64(CUTS)) == (-1, 0)
 
 
 @settings(max_examples=80, deadline=None, derandomize=True)
 @given(point_sets())
 def test_the_step_kernels_median_particle_is_the_brute_force_argmin(case):
-    """median_in_kernel, the step kernel's own median particle (the tangent planes, then the projections with K
-    chosen from the table of every K by the number of points): the point of least total with D22's ties
-    (every total computed), or -1 where median_particle computes every total or, the planes giving way, the
-    bins crowd, and then only."""
-    from pipeloc_cli.filters.median import _bound_binned
-
+    """median_in_kernel, the step kernel's own median particle (the tangent planes): the point of least total
+    with D22's ties (every total computed), or -1 where median_particle computes every total or the planes
+    give way, and then only."""
     xy, counts, _ = case
     w = np.ones(len(xy)) if counts is None else counts.astype(float)
-    dirs, c_max = direction_table()
-    i = median_in_kernel(np.ascontiguousarray(xy), w, dirs, c_max, BRUTE_BELOW)
+    i = median_in_kernel(np.ascontiguousarray(xy), w, BRUTE_BELOW)
     if i < 0:
-        assert len(xy) <= BRUTE_BELOW or (_bound_tangent(xy, w, np.int64(CUTS))[0] == -1
-                                          and all(_bound_binned(xy, w, *_direction_bounds(k))[0] == -1 for k in _KS))
+        assert len(xy) <= BRUTE_BELOW or _bound_tangent(xy, w, np.int64(CUTS))[0] == -1
         return
     assert i == median_particle(xy, counts, brute_below=len(xy))
-
-
-def test_the_direction_table_holds_each_k_in_turn():
-    dirs, c_max = direction_table()
-    assert len(dirs) == sum(_KS) and len(c_max) == len(_KS)
-    lo = 0
-    for q, k in enumerate(_KS):
-        u, c = _direction_bounds(k)
-        np.testing.assert_array_equal(dirs[lo : lo + k], u)
-        assert c_max[q] == c
-        lo += k
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)

@@ -139,7 +139,7 @@ class ContinuousFilter:
     resampling = "multinomial"  # sequential importance resampling, eq. 17
 
     def __init__(self, hmap: HybridMap, params: ContinuousParams, rng: np.random.Generator):
-        from .median import BRUTE_BELOW, direction_table, median_particle
+        from .median import BRUTE_BELOW, median_particle
 
         p = params
         for k in ("sigma_psi", "sigma_omega", "sigma_omega_min", "sigma_l", "sigma_n"):
@@ -174,10 +174,9 @@ class ContinuousFilter:
         self._resample = SCHEMES[self.resampling]
         self._dist = map_distance(hmap)
         self._median = median_particle
-        # The kernel's estimate: the median's directions, when it computes every total, the confidence's radius,
-        # the link grid and its table (the estimate's nearest point of the links).
-        self._estimate_args = (*direction_table(), BRUTE_BELOW, self.radius, *self._dist.links.tables,
-                               self._dist.link_table)
+        # The kernel's estimate: when the median computes every total, the confidence's radius, the link grid and
+        # its table (the estimate's nearest point of the links).
+        self._estimate_args = (BRUTE_BELOW, self.radius, *self._dist.links.tables, self._dist.link_table)
         self.xy = np.zeros((0, 2))
         self.theta = np.zeros(0)
         self.log_weights = np.zeros(0)  # eq. 16 log-likelihoods of the last step (before resampling)
@@ -409,7 +408,7 @@ class ContinuousFilter:
         self.xy, self.theta = xy, theta_next
         self.last_parents = a
         log_likelihood = self._likelihood(z_node, top, total)
-        if j < 0:  # few distinct particles, or the median's bins crowd: median_particle
+        if j < 0:  # few distinct particles, or the median's tangent planes gave way: median_particle
             self.last_estimate = self._estimate_from(first[:k], counts[:k], log_likelihood, distinct[:k])
         elif link < 0:  # the median particle is off the link grid
             self.last_estimate = self._pose_estimate(xy[j, 0], xy[j, 1], theta_next[j], spread, near / n,

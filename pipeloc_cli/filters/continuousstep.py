@@ -143,7 +143,7 @@ def _sort_unit(u, count, out):
 @jit
 def _step_estimate(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
                    frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w, log_tiny, u,
-                   count, su, a, xy_out, theta_next, first, counts, distinct, dirs, c_max, brute_below, radius,
+                   count, su, a, xy_out, theta_next, first, counts, distinct, brute_below, radius,
                    lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, link_table):
     """A step without drift in one call: :func:`_move_weigh`; the weights normalised (uniform where none is
     above ``log_tiny``: the collapse); multinomial resampling's sorted uniforms (``rng.random(n)``, sorted);
@@ -173,7 +173,7 @@ def _step_estimate(gen, normals, scale, dx, cos_half_bend, half_bend, heading_ch
     _sort_unit(u, count, su)
     none = theta_next[:0]  # no drift to gather; 1-D 'C' as the Python caller's, so _gather_runs compiles once
     k = _gather_runs(su, w, xy, theta_out, none, a, xy_out, theta_next, none, first, counts, distinct)
-    i = median_in_kernel(distinct[:k], counts[:k], dirs, c_max, brute_below)
+    i = median_in_kernel(distinct[:k], counts[:k], brute_below)
     if i < 0:
         return top, total, 0, k, -1, 0.0, 0, -1, 0.0, 0.0
     j = first[i]

@@ -37,7 +37,7 @@ _DIRS: dict[int, tuple[np.ndarray, float]] = {}
 # not depend on K, only the time does (docs/benchmarks.md, "The continuous step with its estimate in one call").
 _KS = (6, 8, 16, 32)
 _K_BELOW = (1000, 3000, 30000)
-assert len(_KS) == len(_K_BELOW) + 1 == 4  # median_in_kernel's choice of K
+assert len(_KS) == len(_K_BELOW) + 1
 BRUTE_BELOW = 40  # up to this many points every total is computed: sooner than the bounds (docs/benchmarks.md)
 _TIE = 1e-12  # relative: totals this close are equal, and the smallest index wins
 _PER_BIN = 4  # points per bin of a projection, on average
@@ -121,7 +121,8 @@ def _total_grad(xs, ys, w, i, buf, bx, by):
 @jit
 def _weiszfeld(xs, ys, w, x, y, bx, by, bs):
     """Weiszfeld's step from (x, y) towards the total's minimum: sum_j r_j p_j / sum_j r_j, r_j = w_j / |p_j - (x, y)|
-    (points at (x, y) left out); (x, y) itself where every point is there."""
+    (points at (x, y) left out); (x, y) itself where every point is there or the step is not finite (distances
+    so small that r_j overflows)."""
     n = len(xs)
     size = len(bx)
     sx, sy, s = 0.0, 0.0, 0.0
@@ -139,7 +140,10 @@ def _weiszfeld(xs, ys, w, x, y, bx, by, bs):
         sx += _block(bx, np.int64(0), m)
         sy += _block(by, np.int64(0), m)
         s += _block(bs, np.int64(0), m)
-    return (sx / s, sy / s) if s > 0.0 else (x, y)
+    if not s > 0.0:
+        return x, y
+    nx, ny = sx / s, sy / s
+    return (nx, ny) if abs(nx) < np.inf and abs(ny) < np.inf else (x, y)
 
 
 @jit
@@ -170,47 +174,29 @@ def _bound_tangent(xy, w, cuts):
     cx, cy = cx / wtot, cy / wtot
     for _ in range(_WEISZFELD):
         cx, cy = _weiszfeld(xs, ys, w, cx, cy, bx, by, bs)
-    na = min(_ANCHORS, n)
-    near, nd = np.full(na, -1, dtype=np.int64), np.full(na, np.inf)  # the points nearest c, nearest first
+    # The points not yet ruled out nor evaluated, their bounds and squared distances to c: the first _ANCHORS
+    # evaluated are the nearest c, then the least bound, each adding its plane to every bound.
+    rows, b, near = np.empty(n, dtype=np.int64), np.empty(n), np.empty(n)
     for j in range(n):
-        d = (xs[j] - cx) ** 2 + (ys[j] - cy) ** 2
-        if d < nd[na - 1]:
-            q = na - 1
-            while q > 0 and nd[q - 1] > d:
-                nd[q], near[q] = nd[q - 1], near[q - 1]
-                q -= 1
-            nd[q], near[q] = d, j
-    limit = max(cuts, na)
+        rows[j], b[j], near[j] = j, -np.inf, (xs[j] - cx) ** 2 + (ys[j] - cy) ** 2
+    limit = max(cuts, min(_ANCHORS, n))
     rows_f, f_of = np.empty(limit, dtype=np.int64), np.empty(limit)  # the points evaluated and their totals
-    fa, gxa, gya = np.empty(na), np.empty(na), np.empty(na)
-    cap, fmax = np.inf, 0.0
-    for a in range(na):
-        j = near[a]
-        fa[a], gxa[a], gya[a] = _total_grad(xs, ys, w, j, buf, bx, by)
-        rows_f[a], f_of[a] = j, fa[a]
-        cap, fmax = min(cap, fa[a] * (1.0 + _TIE)), max(fmax, fa[a])
-    ne = na
-    slack = 4.0 * (n + 16) * _EPS * (fmax + span)
-    rows, b = np.empty(n, dtype=np.int64), np.empty(n)  # the points not yet ruled out nor evaluated, their bounds
-    m = 0
-    for j in range(n):
-        bj = -np.inf
-        for a in range(na):
-            bj = max(bj, fa[a] + gxa[a] * (xs[j] - xs[near[a]]) + gya[a] * (ys[j] - ys[near[a]]))
-        if bj - slack <= cap:
-            seen = False
-            for a in range(na):
-                seen = seen or near[a] == j
-            if not seen:
-                rows[m], b[m] = j, bj
-                m += 1
+    m, ne = n, 0
+    cap, fmax, slack = np.inf, 0.0, 0.0
     while m > 0:
         best = 0
-        for q in range(1, m):
-            if b[q] < b[best]:
-                best = q
-        if b[best] - slack > cap:
-            break
+        if ne < _ANCHORS:
+            for q in range(1, m):
+                if near[q] < near[best]:
+                    best = q
+            if not near[best] < np.inf:  # distances beyond the floats' range: the projections' bounds decide
+                return np.int64(-1), ne
+        else:
+            for q in range(1, m):
+                if b[q] < b[best]:
+                    best = q
+            if b[best] - slack > cap:
+                break
         if ne == limit:
             return np.int64(-1), ne
         j = rows[best]
@@ -224,7 +210,7 @@ def _bound_tangent(xy, w, cuts):
             r = rows[q]
             bq = max(b[q], f + gx * (xs[r] - xs[j]) + gy * (ys[r] - ys[j]))
             if q != best and bq - slack <= cap:
-                rows[k], b[k] = r, bq
+                rows[k], b[k], near[k] = r, bq, near[q]
                 k += 1
         m = k
     least = np.inf
@@ -333,32 +319,18 @@ def _median_particle(xy, counts, n_directions, brute_below=None, cuts=CUTS):
     return int(i), int(n_exact)
 
 
-def direction_table() -> tuple[np.ndarray, np.ndarray]:
-    """The directions of each K of _KS in one array, in turn (rows 0-5 for K = 6, then 6-13, ...), and their
-    c_max, for :func:`median_in_kernel`."""
-    for k in _KS:
-        if k not in _DIRS:
-            _DIRS[k] = _direction_bounds(k)
-    return np.concatenate([_DIRS[k][0] for k in _KS]), np.array([_DIRS[k][1] for k in _KS])
-
-
 @jit(inline=True)
-def median_in_kernel(xy, w, dirs, c_max, brute_below):
-    """median_particle for a kernel's caller: the tangent planes, then the binned bounds with K chosen as
-    there (``dirs, c_max``: :func:`direction_table`); -1 where median_particle would compute every total (up
-    to ``brute_below`` points) or the bins crowd (it sorts then), for the caller to call it: neither is
-    common, and compiling them into every caller costs more than the call."""
+def median_in_kernel(xy, w, brute_below):
+    """median_particle for a kernel's caller, by the tangent planes; -1 where median_particle would compute every
+    total (up to ``brute_below`` points) or the planes give way, for the caller to call it: neither is common
+    (the planes gave way in none of the sets of docs/benchmarks.md's "The median particle by tangent
+    planes"), and compiling the projections' bounds into every caller costs more than the call."""
     n = len(xy)
     if n == 1:
         return 0
     if n <= brute_below:
         return -1
     i, _ = _bound_tangent(xy, w, np.int64(CUTS))
-    if i >= 0:
-        return i
-    q = (n >= _K_BELOW[0]) + (n >= _K_BELOW[1]) + (n >= _K_BELOW[2])  # K = _KS[q], in rows lo ... lo + K
-    lo = _KS[0] * (q > 0) + _KS[1] * (q > 1) + _KS[2] * (q > 2)
-    i, _ = _bound_binned(xy, w, dirs[lo : lo + _KS[q]], c_max[q])
     return i
 
 
