@@ -59,9 +59,9 @@ paper's four steps, all vectorized over the M particles:
    :func:`pipeloc_cli.filters.median.median_particle`: exact totals only for
    the few particles that lower bounds do not rule out. The bounds are the
    total's tangent planes (it is convex) at the particles evaluated, best
-   first, from those nearest a few Weiszfeld steps' point (5 to 20 totals
-   around one mode, whatever M); where that would take many (far modes),
-   6, 8, 16 or 32 projections (bins and prefix sums each, O(M), or a sort
+   first, from those nearest a few Weiszfeld steps' point (4 to 20 totals
+   around one mode, whatever M); where that would take many (ties
+   everywhere), 6, 8, 16 or 32 projections (bins and prefix sums each, O(M), or a sort
    where the bins crowd). Exact, with no M x M matrix, and far less than
    O(M^2) time in practice (benchmarks/bench_filters_speed.py times it
    against the blocked brute force).

@@ -42,10 +42,9 @@ BRUTE_BELOW = 40  # up to this many points every total is computed: sooner than 
 _TIE = 1e-12  # relative: totals this close are equal, and the smallest index wins
 _PER_BIN = 4  # points per bin of a projection, on average
 _CROWD = 32 * _PER_BIN  # more points than this in one bin, and the bound sorts the projections instead
-# The tangent-plane search (_bound_tangent): Weiszfeld steps from the weighted mean, the points nearest the point
-# reached as its first anchors, and at most CUTS exact totals (the anchors' among them) before it gives way to the
-# projections' bounds. A cloud around one mode takes 5 to 20 (docs/benchmarks.md, "The median particle by
-# tangent planes").
+# The tangent-plane search (_bound_tangent): Weiszfeld steps from the weighted mean, the _ANCHORS points nearest the
+# point reached evaluated first, and at most CUTS exact totals before it gives way to the projections' bounds. A
+# cloud around one mode takes 4 to 20 (docs/benchmarks.md, "The median particle by tangent planes").
 _WEISZFELD = 2
 _ANCHORS = 4
 CUTS = 32
@@ -233,16 +232,18 @@ def median_particle(xy, counts=None, n_directions: int | None = None, brute_belo
 
     First by its tangent planes (:func:`_bound_tangent`): ``f`` is convex,
     so ``f(p) >= f(q) + grad f(q) . (p - q)`` for every p and q, the
-    gradient's terms at ``p_j = q`` left out (a subgradient). The anchors are
-    the points nearest a point a few Weiszfeld steps take from the weighted
-    mean, near the minimum of ``f``; every point is bounded by their planes,
-    and the point of least bound that is not ruled out is evaluated next,
-    its total and plane computed in one pass, until none is left. Near the
+    gradient's terms at ``p_j = q`` left out (a subgradient). Two Weiszfeld
+    steps from the weighted mean come near the minimum of ``f``; the first
+    points evaluated are the four nearest that point, then the point of least
+    bound, each its total and plane in one pass, each plane raising every
+    bound and ruling out the points it lifts above the least total found,
+    until none is left. Near the
     minimum ``f`` grows as the square of the distance and a plane only
     linearly, so planes at a few points close to it rule out all points
-    farther away: a cloud around one mode takes 5 to 20 totals whatever its
+    farther away: a cloud around one mode takes 4 to 20 totals whatever its
     size, O(M) each. Where the search would take more than ``cuts`` totals
-    (0: not at all), the projections' bounds take over.
+    (0: not at all), the projections' bounds take over (the step kernel's
+    :func:`median_in_kernel` then returns -1, for its caller to call this).
 
     Then, from K projections: with unit vectors ``u_k`` at angles
     ``k pi / K``, ``sum_k |u_k . v| <= c_max |v|`` for every vector ``v``
