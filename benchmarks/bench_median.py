@@ -4,15 +4,17 @@ The continuous filter runs over a simulated trajectory of each map (``--maps``)
 at each particle count (``--particles``) from a known or a global start
 (``--inits``); every ``--every`` steps its distinct resampled particles and
 their copy counts, the set the step's kernel takes the median particle of,
-are kept. On those sets, in this process and in compiled loops (no Python
-between two sets), the two searches of ``median.median_particle`` each find
-the median particle of every set:
+are kept. On those sets, in this process, each search finds the median
+particle of every set as the filter does: the step's kernel in a compiled
+loop over the sets (no Python between two), then, for the sets the kernel
+declines, ``median_particle`` from Python without the planes (the bins
+again, then numpy's sort of the projections: the filter's own path):
 
-- ``tangent``: the tangent planes first, the projections where they give
-  way (``cuts=CUTS``, the default);
-- ``projections``: the projections' bounds alone (``cuts=0``, the code
-  before the planes): the bins, or the sorted projections where the bins
-  crowd (a cloud in far modes; the sets where they do are counted).
+- ``tangent``: the kernel's tangent planes (``_bound_tangent``), declining
+  where they would take more than ``CUTS`` totals;
+- ``projections``: the kernel before the planes, the projections' bins
+  with K by the number of points, declining where the bins crowd (a cloud
+  in far modes; the sets where they do are counted).
 
 Their answers are checked equal on every set. Reported per map, start and
 count: the sets and their median number of distinct points; each search's
@@ -68,53 +70,42 @@ def clouds(hmap, particles: int, init: str, steps: int, every: int, seed: int) -
 
 
 def searches():
-    """Compiled loops over the sets, one per search: (answers, exact totals) of each set."""
+    """Compiled loops over the sets, one per search, as the step's kernel runs it: (answer, exact totals) of each
+    set, the answer -1 where the kernel declines (the filter then calls median_particle, :func:`declined`)."""
     numba = import_numba()
 
     def compiled(f):
         return f.compiled() if hasattr(f, "compiled") else f
 
     tangent, binned = compiled(M._bound_tangent), compiled(M._bound_binned)
-    project, bound_sorted = compiled(M._project), compiled(M._bound_sorted)
     table = [M._direction_bounds(k) for k in M._KS]  # every K's directions in turn, and their c_max
     dirs, c_max = np.concatenate([u for u, _ in table]), np.array([c for _, c in table])
 
     @numba.njit
-    def projections_of(xy, w, dirs, c_max):
-        # median_particle's projections: K chosen by the number of points (_K_BELOW), the bins, or the sorted
-        # projections where the bins crowd (numba's sort here, numpy's there: the keys differ, so the order is the same)
-        n = len(xy)
-        q = (n >= M._K_BELOW[0]) + (n >= M._K_BELOW[1]) + (n >= M._K_BELOW[2])
-        lo = M._KS[0] * (q > 0) + M._KS[1] * (q > 1) + M._KS[2] * (q > 2)
-        u = dirs[lo : lo + M._KS[q]]
-        i, e = binned(xy, w, u, c_max[q])
-        if i >= 0:
-            return i, e
-        b = 1
-        while (1 << b) < n:
-            b += 1
-        keys = np.empty((len(u), n), dtype=np.uint64)
-        project(xy, u, np.uint64(b), keys)
-        for k in range(len(u)):
-            keys[k].sort()
-        return bound_sorted(xy, w, keys, np.uint64((1 << b) - 1), 2.0 ** (b - 52), c_max[q])
+    def run_tangent(xys, ws, dirs, c_max, out, n_exact):
+        for s in range(len(xys)):  # the kernel now: the planes, -1 where they give way
+            out[s], n_exact[s] = tangent(xys[s], ws[s], np.int64(M.CUTS))
 
     @numba.njit
-    def run_tangent(xys, ws, dirs, c_max, out, n_exact, gave_way, crowd):
-        for s in range(len(xys)):
-            i, e = tangent(xys[s], ws[s], np.int64(M.CUTS))
-            gave_way[s] = i < 0
-            if i < 0:
-                i, e2 = projections_of(xys[s], ws[s], dirs, c_max)
-                e += e2
-            out[s], n_exact[s] = i, e
-
-    @numba.njit
-    def run_projections(xys, ws, dirs, c_max, out, n_exact, gave_way, crowd):
-        for s in range(len(xys)):
-            out[s], n_exact[s] = projections_of(xys[s], ws[s], dirs, c_max)
+    def run_projections(xys, ws, dirs, c_max, out, n_exact):
+        for s in range(len(xys)):  # the kernel before: the bins with K by the number of points, -1 where they crowd
+            n = len(xys[s])
+            q = (n >= M._K_BELOW[0]) + (n >= M._K_BELOW[1]) + (n >= M._K_BELOW[2])
+            lo = M._KS[0] * (q > 0) + M._KS[1] * (q > 1) + M._KS[2] * (q > 2)
+            out[s], n_exact[s] = binned(xys[s], ws[s], dirs[lo : lo + M._KS[q]], c_max[q])
 
     return {"tangent": run_tangent, "projections": run_projections}, dirs, c_max
+
+
+def declined(sets, out, n_exact) -> float:
+    """The sets a kernel declined, as the filter then finds their median particle (median_particle without the
+    planes: the bins again, then numpy's sort of the projections); their answers and totals into ``out`` and
+    ``n_exact``; returns the time it took."""
+    t = time.perf_counter()
+    for s in np.flatnonzero(out < 0):
+        out[s], e = M._median_particle(sets[s][0], sets[s][1], None, 0, cuts=0)
+        n_exact[s] = max(n_exact[s], 0) + e
+    return time.perf_counter() - t
 
 
 def main(argv=None):
@@ -131,8 +122,6 @@ def main(argv=None):
     if a.steps <= 50 + a.every or a.every < 1 or a.repeat < 1:
         ap.error("--steps must exceed 50 + --every, and --every and --repeat be at least 1")
     numba = import_numba()
-    for k in M._KS:  # every K's directions in M._DIRS, for the count of crowded bins
-        M._DIRS[k] = M._direction_bounds(k)
     run, dirs, c_max = searches()
     rows = []
     for name in a.maps:
@@ -141,22 +130,22 @@ def main(argv=None):
             for m in a.particles:
                 sets = clouds(hmap, m, init, a.steps, a.every, a.seed)
                 xys, ws = numba.typed.List([s[0] for s in sets]), numba.typed.List([s[1] for s in sets])
-                res = {k: (np.empty(len(sets), np.int64), np.empty(len(sets), np.int64), np.zeros(len(sets), np.bool_),
-                           np.zeros(len(sets), np.bool_)) for k in run}
-                best = {k: np.inf for k in run}
+                res = {k: (np.empty(len(sets), np.int64), np.empty(len(sets), np.int64)) for k in run}
+                best, declines = {k: np.inf for k in run}, {}
                 for r in range(a.repeat + 1):  # the first compiles and warms: left out
                     for k in (run if r % 2 == 0 else list(run)[::-1]):
                         t = time.perf_counter()
                         run[k](xys, ws, dirs, c_max, *res[k])
+                        loop = time.perf_counter() - t
+                        declines[k] = int((res[k][0] < 0).sum())
+                        spent = loop + declined(sets, *res[k])
                         if r:
-                            best[k] = min(best[k], time.perf_counter() - t)
-                crowd = sum(M._bound_binned(xy, w, *M._DIRS[M._KS[sum(len(xy) >= b for b in M._K_BELOW)]])[0] < 0
-                            for xy, w in sets)
+                            best[k] = min(best[k], spent)
                 if not np.array_equal(res["tangent"][0], res["projections"][0]):
                     raise SystemExit(f"{name} {init} M={m}: the two searches' median particles differ")
                 row = {"map": name, "init": init, "particles": m, "sets": len(sets),
                        "distinct_median": float(np.median([len(s[0]) for s in sets])),
-                       "gave_way": int(res["tangent"][2].sum()), "bins_crowd": crowd}
+                       "gave_way": declines["tangent"], "bins_crowd": declines["projections"]}
                 for k in run:
                     row[f"{k}_us"] = 1e6 * best[k] / len(sets)
                     row[f"{k}_exact_median"] = float(np.median(res[k][1]))
@@ -167,7 +156,7 @@ def main(argv=None):
                       f"tangent {row['tangent_us']:8.1f} us ({row['tangent_exact_median']:.0f} totals, "
                       f"at most {row['tangent_exact_max']}; gave way {row['gave_way']})  "
                       f"projections {row['projections_us']:8.1f} us ({row['projections_exact_median']:.0f}, "
-                      f"at most {row['projections_exact_max']}; bins crowd {crowd})  x{row['speedup']:.2f}", flush=True)
+                      f"at most {row['projections_exact_max']}; bins crowd {row['bins_crowd']})  x{row['speedup']:.2f}", flush=True)
     record.write(a.out, {"command": "python benchmarks/bench_median.py " + " ".join(sys.argv[1:] if argv is None else argv),
                          "machine": record.machine(), "cuts": M.CUTS, "rows": rows})
 

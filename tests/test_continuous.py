@@ -270,6 +270,32 @@ def test_the_tangent_planes_decline_points_that_are_not_finite():
     assert _bound_tangent(xy, np.ones(100), np.int64(CUTS)) == (-1, 0)
     huge = rng.normal(0, 1, (100, 2)) * 1e160
     assert _bound_tangent(huge, np.ones(100), np.int64(CUTS)) == (-1, 0)
+    # Distances between the points beyond the floats' range, though not to their middle: every total is inf, a
+    # tie, and the first point is the answer.
+    apart = np.zeros((50, 2))
+    apart[:24, 0], apart[24:, 0] = 0.8e154, -0.7e154
+    assert _bound_tangent(apart, np.ones(50), np.int64(CUTS)) == (-1, 0)
+    assert median_particle(apart, brute_below=0) == median_particle(apart, brute_below=50) == 0
+    # Spread over less than 1e-100, where squared distances underflow: declined too; but one point, or copies of
+    # one, total 0 each, exactly: the first.
+    assert _bound_tangent(rng.normal(0, 1, (100, 2)) * 1e-120, np.ones(100), np.int64(CUTS)) == (-1, 0)
+    for copies in (np.full((1, 2), 3.0), np.full((60, 2), 3.0)):
+        assert _bound_tangent(copies, np.arange(1.0, len(copies) + 1), np.int64(CUTS)) == (0, 0)
+        assert median_particle(copies, brute_below=0) == 0
+
+
+def test_median_particle_is_a_point_of_the_set_where_distances_underflow():
+    """Points spread over 1e-170 to 1e-140: squared distances underflow and no bound is rigorous any more (the
+    planes decline; median_particle's docstring). The projections' search still answers a point of the set:
+    where rounding put every bound above the first point's own total, it evaluated none and read an index
+    never written."""
+    rng = np.random.default_rng(13)
+    for scale in (1e-170, 1e-160, 1e-150, 1e-140):
+        for _ in range(25):
+            n = int(rng.integers(41, 300))
+            xy = rng.normal(0, 1, (n, 2)) * scale
+            for cuts in (CUTS, 0):
+                assert 0 <= median_particle(xy, brute_below=0, cuts=cuts) < n
 
 
 @settings(max_examples=80, deadline=None, derandomize=True)
@@ -281,10 +307,11 @@ def test_the_step_kernels_median_particle_is_the_brute_force_argmin(case):
     xy, counts, _ = case
     w = np.ones(len(xy)) if counts is None else counts.astype(float)
     i = median_in_kernel(np.ascontiguousarray(xy), w, BRUTE_BELOW)
-    if i < 0:
-        assert len(xy) <= BRUTE_BELOW or _bound_tangent(xy, w, np.int64(CUTS))[0] == -1
+    every = median_particle(xy, counts, brute_below=len(xy))
+    if i < 0:  # the caller's median_particle then, without the planes (as the filter calls it)
+        assert median_particle(xy, counts, brute_below=0, cuts=0) == every
         return
-    assert i == median_particle(xy, counts, brute_below=len(xy))
+    assert i == every
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)

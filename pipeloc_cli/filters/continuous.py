@@ -59,8 +59,8 @@ paper's four steps, all vectorized over the M particles:
    :func:`pipeloc_cli.filters.median.median_particle`: exact totals only for
    the few particles that lower bounds do not rule out. The bounds are the
    total's tangent planes (it is convex) at the particles evaluated, best
-   first, from those nearest a few Weiszfeld steps' point (4 to 20 totals
-   around one mode, whatever M); where that would take many (ties
+   first, from those nearest a few Weiszfeld steps' point (4 to 22 totals
+   in the filter's clouds, whatever M); where that would take many (ties
    everywhere), 6, 8, 16 or 32 projections (bins and prefix sums each, O(M), or a sort
    where the bins crowd). Exact, with no M x M matrix, and far less than
    O(M^2) time in practice (benchmarks/bench_filters_speed.py times it
@@ -408,8 +408,8 @@ class ContinuousFilter:
         self.xy, self.theta = xy, theta_next
         self.last_parents = a
         log_likelihood = self._likelihood(z_node, top, total)
-        if j < 0:  # few distinct particles, or the median's tangent planes gave way: median_particle
-            self.last_estimate = self._estimate_from(first[:k], counts[:k], log_likelihood, distinct[:k])
+        if j < 0:  # few distinct particles, or the median's tangent planes gave way: median_particle, without them
+            self.last_estimate = self._estimate_from(first[:k], counts[:k], log_likelihood, distinct[:k], cuts=0)
         elif link < 0:  # the median particle is off the link grid
             self.last_estimate = self._pose_estimate(xy[j, 0], xy[j, 1], theta_next[j], spread, near / n,
                                                      log_likelihood)
@@ -450,9 +450,12 @@ class ContinuousFilter:
         return self._estimate_from(first, counts, log_likelihood)
 
     def _estimate_from(self, first: np.ndarray, counts: np.ndarray, log_likelihood: float | None = None,
-                       distinct=None) -> Estimate:
+                       distinct=None, cuts: int | None = None) -> Estimate:
+        """The estimate at the median particle of the distinct particles ``first`` with their copy counts;
+        ``cuts``: median_particle's (0 where the step's kernel found that its tangent planes give way)."""
         if len(first) > 1:
-            k = first[self._median(np.take(self.xy, first, axis=0) if distinct is None else distinct, counts)]
+            xy = np.take(self.xy, first, axis=0) if distinct is None else distinct
+            k = first[self._median(xy, counts) if cuts is None else self._median(xy, counts, cuts=cuts)]
         else:
             k = first[0]
         spread, near = _spread_near(self.xy, int(k), self.radius)

@@ -3,9 +3,10 @@ r"""The median particle of the continuous filter's estimate (paper III-4), exact
 ``argmin_i sum_j w_j |p_i - p_j|`` without the M x M matrix, by branch and
 bound: exact totals only for the few points that lower bounds do not rule
 out. The bounds are first the total's tangent planes (it is convex) at the
-points evaluated, best first; where that search would take many totals (a
-cloud in far modes), K projections (bins and prefix sums each, or a sort
-where the bins crowd). Compiled kernels, :mod:`pipeloc_cli.jit`.
+points evaluated, best first; where that search would take many totals
+(ties everywhere, as points evenly spaced on a circle), K projections (bins
+and prefix sums each, or a sort where the bins crowd). Compiled kernels,
+:mod:`pipeloc_cli.jit`.
 """
 
 from __future__ import annotations
@@ -43,12 +44,17 @@ _TIE = 1e-12  # relative: totals this close are equal, and the smallest index wi
 _PER_BIN = 4  # points per bin of a projection, on average
 _CROWD = 32 * _PER_BIN  # more points than this in one bin, and the bound sorts the projections instead
 # The tangent-plane search (_bound_tangent): Weiszfeld steps from the weighted mean, the _ANCHORS points nearest the
-# point reached evaluated first, and at most CUTS exact totals before it gives way to the projections' bounds. A
-# cloud around one mode takes 4 to 20 (docs/benchmarks.md, "The median particle by tangent planes").
+# point reached evaluated first, and at most CUTS exact totals before it gives way to the projections' bounds. The
+# filter's clouds took 4 to 22 (docs/benchmarks.md, "The median particle by tangent planes").
 _WEISZFELD = 2
 _ANCHORS = 4
 CUTS = 32
 _EPS = 2.220446049250313e-16
+# Points closer than _COINCIDENT count as one in a plane's gradient (their term's subgradient 0, which errs by at most
+# w_j times their distance), and the planes decline points whose width plus height is under _TINY: beyond it a
+# distance's square underflows, and its rounding is no longer relative.
+_COINCIDENT = 1e-150
+_TINY = 1e-100
 
 
 def total_distance(xy, w, rows) -> np.ndarray:
@@ -94,8 +100,8 @@ def _total(xs, ys, w, i, buf):
 @jit
 def _total_grad(xs, ys, w, i, buf, bx, by):
     """(f, gx, gy) at point ``i``: its total as :func:`_total` sums it (the same operations in the same order:
-    the same value) and the total's gradient there, the terms of points at p_i itself left out (a
-    subgradient). The gradient's sums a block at a time too, so that they vectorize."""
+    the same value) and the total's gradient there, the terms of points at p_i itself (within _COINCIDENT) left
+    out: a subgradient. The gradient's sums a block at a time too, so that they vectorize."""
     x, y = xs[i], ys[i]
     n = len(xs)
     size = len(buf)
@@ -108,7 +114,7 @@ def _total_grad(xs, ys, w, i, buf, bx, by):
             dy = yb[j] - y
             d = math.sqrt(dx * dx + dy * dy)
             buf[j] = wb[j] * d
-            r = wb[j] / d if d > 0.0 else 0.0
+            r = wb[j] / d if d > _COINCIDENT else 0.0
             bx[j] = r * dx
             by[j] = r * dy
         f += _block(buf, np.int64(0), m)
@@ -148,13 +154,19 @@ def _weiszfeld(xs, ys, w, x, y, bx, by, bs):
 @jit
 def _bound_tangent(xy, w, cuts):
     """The search by tangent planes (median_particle): (the median particle, the number of exact totals), or
-    (-1, that number) where it would take more than ``cuts`` totals, or the points are not all finite.
+    (-1, that number) where it would take more than max(``cuts``, 4) totals, or where the points' rounding is not
+    the one reasoned on here: a coordinate or weight that is not finite, squared distances beyond the floats'
+    range, or points spread over less than _TINY but not all at one place.
 
-    A plane at q bounds f(p) by f(q) + g . (p - q) as computed, within (n + 10) eps (f(q) + W |p - q|) of the
-    exact plane (f(q), a sum of n positive terms, within (n + 4) eps of its own; each gradient component, a sum
-    of n terms each at most w_j, within (n + 6) eps W; the bound's own three products and sums), and the
-    computed total of p is within (n + 4) eps of f(p): the slack below, with |p - q| at most the points'
-    width plus height, covers both twice over."""
+    A point p is ruled out where a computed plane less the slack is above ``cap``, (1 + _TIE) times the least
+    computed total so far; then p's computed total is above ``cap`` too. The computed plane at q, f(q) +
+    g . (p - q), is within (n + 10) eps (f(q) + W (|dx| + |dy|)) of the exact plane (f(q), a sum of n positive
+    terms, within (n + 4) eps of its own; each gradient component, a sum of n terms each at most w_j, within
+    (n + 6) eps W, and points within _COINCIDENT of q err by w_j _COINCIDENT more, far less where the points
+    spread over _TINY; the plane's own products and sums), which is below f(p) (convexity); and p's computed
+    total is at least (1 - (n + 4) eps) f(p). With f(q) at most ``fmax``, |dx| + |dy| at most the points'
+    width plus height, and a plane at most fmax + W (width + height), the two errors together are at most
+    (2 n + 14) eps (fmax + span): the slack, 4 (n + 16) eps (fmax + span), covers them twice over."""
     n = len(xy)
     xs, ys = _columns(xy)
     buf, bx, by, bs = np.empty(_BLOCK), np.empty(_BLOCK), np.empty(_BLOCK), np.empty(_BLOCK)
@@ -166,10 +178,15 @@ def _bound_tangent(xy, w, cuts):
         cy += w[j] * ys[j]
         lo_x, hi_x = min(lo_x, xs[j]), max(hi_x, xs[j])
         lo_y, hi_y = min(lo_y, ys[j]), max(hi_y, ys[j])
-    span = wtot * ((hi_x - lo_x) + (hi_y - lo_y))
-    # A NaN or an infinity (the sums carry it; min and max skip a NaN): the projections' bounds decide.
-    if not (abs(cx) < np.inf and abs(cy) < np.inf and span < np.inf and wtot > 0.0):
+    width = (hi_x - lo_x) + (hi_y - lo_y)
+    span = wtot * width
+    # A NaN or an infinity (the sums carry it; min and max skip a NaN), squared distances beyond the floats' range,
+    # or an extent where they underflow: the projections' bounds decide.
+    if not (abs(cx) < np.inf and abs(cy) < np.inf and span < np.inf and wtot > 0.0 and width * width < np.inf
+            and (width >= _TINY or width == 0.0)):
         return np.int64(-1), np.int64(0)
+    if width == 0.0:  # one point, or copies of one: every total is 0, and the first point is the answer
+        return np.int64(0), np.int64(0)
     cx, cy = cx / wtot, cy / wtot
     for _ in range(_WEISZFELD):
         cx, cy = _weiszfeld(xs, ys, w, cx, cy, bx, by, bs)
@@ -188,8 +205,6 @@ def _bound_tangent(xy, w, cuts):
             for q in range(1, m):
                 if near[q] < near[best]:
                     best = q
-            if not near[best] < np.inf:  # distances beyond the floats' range: the projections' bounds decide
-                return np.int64(-1), ne
         else:
             for q in range(1, m):
                 if b[q] < b[best]:
@@ -200,6 +215,8 @@ def _bound_tangent(xy, w, cuts):
             return np.int64(-1), ne
         j = rows[best]
         f, gx, gy = _total_grad(xs, ys, w, j, buf, bx, by)
+        if not f < np.inf:  # a total beyond the floats' range (weights beyond it): the projections' bounds decide
+            return np.int64(-1), ne + 1
         rows_f[ne], f_of[ne] = j, f
         ne += 1
         cap, fmax = min(cap, f * (1.0 + _TIE)), max(fmax, f)
@@ -240,10 +257,12 @@ def median_particle(xy, counts=None, n_directions: int | None = None, brute_belo
     until none is left. Near the
     minimum ``f`` grows as the square of the distance and a plane only
     linearly, so planes at a few points close to it rule out all points
-    farther away: a cloud around one mode takes 4 to 20 totals whatever its
-    size, O(M) each. Where the search would take more than ``cuts`` totals
-    (0: not at all), the projections' bounds take over (the step kernel's
-    :func:`median_in_kernel` then returns -1, for its caller to call this).
+    farther away: the filter's clouds take 4 to 22 totals whatever their
+    size, O(M) each, around one mode or several. Where the search would take
+    more than ``cuts`` totals (at least the four first points'; 0: no planes),
+    as where every point ties, the projections' bounds take over (the step
+    kernel's :func:`median_in_kernel` then returns -1, for its caller to call
+    this).
 
     Then, from K projections: with unit vectors ``u_k`` at angles
     ``k pi / K``, ``sum_k |u_k . v| <= c_max |v|`` for every vector ``v``
@@ -283,7 +302,10 @@ def median_particle(xy, counts=None, n_directions: int | None = None, brute_belo
     The answer does not depend on the bounds, only on the totals: both
     searches evaluate every point whose bound is not above (1 + 1e-12) times
     the least total found so far, so every point tied with the least is
-    evaluated, and the smallest index among them wins.
+    evaluated, and the smallest index among them wins. The bounds' rounding
+    is reasoned on for points spread over at least 1e-100 (the planes
+    decline below it): where squared distances underflow no bound is
+    rigorous, and the answer is a point of the set, perhaps not the least.
     """
     return _median_particle(xy, counts, n_directions, brute_below, cuts)[0]
 
@@ -301,10 +323,11 @@ def _median_particle(xy, counts, n_directions, brute_below=None, cuts=CUTS):
         _DIRS[n_directions] = _direction_bounds(n_directions)
     if n <= (BRUTE_BELOW if brute_below is None else brute_below):
         return int(_least_total(xy, w)), n
+    n_planes = 0
     if cuts > 0:
-        i, n_exact = _bound_tangent(xy, w, np.int64(cuts))
+        i, n_planes = _bound_tangent(xy, w, np.int64(cuts))
         if i >= 0:
-            return int(i), int(n_exact)
+            return int(i), int(n_planes)
     u, c_max = _DIRS[n_directions]
     i, n_exact = _bound_binned(xy, w, u, c_max)
     if i < 0:
@@ -317,7 +340,7 @@ def _median_particle(xy, counts, n_directions, brute_below=None, cuts=CUTS):
         _project(xy, u, np.uint64(b), keys)
         keys.sort(axis=1)
         i, n_exact = _bound_sorted(xy, w, keys, np.uint64((1 << b) - 1), 2.0 ** (b - 52), c_max)
-    return int(i), int(n_exact)
+    return int(i), int(n_planes + n_exact)
 
 
 @jit(inline=True)
@@ -517,4 +540,6 @@ def _search(xy, w, g, c_max, slack):
         f[m] = _total(xs, ys, w, i, buf)
         cap = min(cap, f[m] * (1.0 + _TIE))
         m += 1
+    if m == 0:  # every bound above the first point's own total (rounding beyond the slack, as under underflow): it
+        return first, m
     return _first_least(f, rows, m), m
