@@ -45,7 +45,8 @@ from pipeloc_cli.network.mapfile import read_map  # noqa: E402
 from pipeloc_cli.scenario import filter_params, load_scenario  # noqa: E402
 
 PARTS = ("normals (fill_normal, with its call)", "move: eq. 13-14 (sincos)", "distances to the grid (eq. 7)",
-         "eq. 16 and the normalisation", "resampling's uniforms", "their sort", "eq. 17's walk and the gather",
+         "eq. 16 and the normalisation", "resampling's uniforms", "eq. 17's ancestors (by buckets)",
+         "the gather of the survivors",
          "median particle (section III-4)", "its spread", "its point on the links")
 
 
@@ -68,14 +69,14 @@ def instrumented_kernel():
         return types.int64(), codegen
 
     fill_uniform, nearest, on_link = compiled(draws.fill_uniform), compiled(_nearest), compiled(_on_link)
-    move, eq16, sort_unit = compiled(CS._move), compiled(CS._eq16), compiled(CS._sort_unit)
-    gather_runs, spread_near, median = compiled(CS._gather_runs), compiled(CS._spread_near), compiled(median_in_kernel)
+    move, eq16, ancestors = compiled(CS._move), compiled(CS._eq16), compiled(CS._multinomial_runs)
+    spread_near, median = compiled(CS._spread_near), compiled(median_in_kernel)
 
     # _step_estimate's body (continuousstep.py), its parts between cycle stamps; st[1..9] the parts, st[10] steps.
     @numba.njit
     def step(st, gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
              frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w, log_tiny, u,
-             count, su, a, xy_out, theta_next, first, counts, distinct, brute_below, radius,
+             count, su, a, xy_out, theta_next, first, counts, parent, distinct, brute_below, radius,
              lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, link_table):
         c0 = cycles()
         m = len(theta)
@@ -97,10 +98,14 @@ def instrumented_kernel():
         c3 = cycles()
         fill_uniform(gen, u)
         c4 = cycles()
-        sort_unit(u, count, su)
+        k = ancestors(u, w, count, su, a, first, counts, parent)
         c5 = cycles()
-        none = theta_next[:0]
-        k = gather_runs(su, w, xy, theta_out, none, a, xy_out, theta_next, none, first, counts, distinct)
+        for q in range(len(a)):  # _gather_runs's gather, without drift
+            j = a[q]
+            xy_out[q, 0], xy_out[q, 1], theta_next[q] = xy[j, 0], xy[j, 1], theta_out[j]
+        for r in range(k):
+            j = parent[r]
+            distinct[r, 0], distinct[r, 1] = xy[j, 0], xy[j, 1]
         c6 = cycles()
         i = median(distinct[:k], counts[:k], brute_below)
         c7 = cycles()

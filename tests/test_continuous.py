@@ -608,24 +608,6 @@ def test_a_step_is_predict_weigh_resample_and_estimate(z_node, motion, layout):
     assert estimate == b._estimate(parents, ll)
 
 
-@settings(max_examples=200, deadline=None, derandomize=True)
-@given(st.integers(1, 3000), st.integers(0, 2**32 - 1), st.booleans())
-def test_the_steps_sort_of_uniforms_is_numpys(n, seed, ties):
-    """Multinomial resampling's uniforms sorted inside the step's kernel: numpy.sort's array, also for
-    equal values and for values next to 0 and 1 (the first and last buckets)."""
-    from pipeloc_cli.filters.continuousstep import _sort_unit
-
-    rng = np.random.default_rng(seed)
-    u = rng.random(n)
-    if ties:
-        u = np.round(u, 2)
-    u[rng.integers(0, n, n // 10)] = np.nextafter(1.0, 0.0)
-    u[rng.integers(0, n, n // 10)] = 0.0
-    out = np.empty(n)
-    _sort_unit(u, np.empty(n + 1, dtype=np.int64), out)
-    assert np.array_equal(out, np.sort(u))
-
-
 def test_the_continuous_step_calls_no_numpy_transcendental():
     """D23, D25: numpy computes float64 cos, exp, log, ... with SIMD code on CPUs with AVX-512 and libm's
     elsewhere, so a value it computes in a step could move the particles' last bits from one CPU to another.

@@ -49,6 +49,91 @@ def test_inverse_cdf_is_a_search_of_the_cumulative_weights(w, M, seed):
     np.testing.assert_array_equal(_inverse_cdf(su, W), np.searchsorted(c, su, side="right"))
 
 
+def _walk_and_runs(u, W):
+    """The reference: the merge walk of the sorted uniforms, and the runs of its ancestors by numpy."""
+    from pipeloc_cli.filters.resampling import _walk
+
+    a = np.empty(len(u), dtype=np.int64)
+    _walk(np.sort(u), np.ascontiguousarray(W, dtype=np.float64), a)
+    parent, first, counts = np.unique(a, return_index=True, return_counts=True)
+    return a, first, counts, parent
+
+
+def _runs_of(u, W):
+    from pipeloc_cli.filters.resampling import _multinomial_runs
+
+    m, n = len(u), len(W)
+    room, guard = max(1, min(m, n + 1)), 4  # the room the docstring asks for, and guards past it that must stay
+    a, first, counts, parent = (np.full(m + guard, -7, dtype=np.int64), np.full(room + guard, -7, dtype=np.int64),
+                                np.full(room + guard, -7.0), np.full(room + guard, -7, dtype=np.int64))
+    su = np.full(m + 2, np.nan)  # two past the end, read but never counted
+    k = _multinomial_runs(u, np.ascontiguousarray(W, dtype=np.float64), np.empty(m + 1, dtype=np.int64), su,
+                          a[:m], first[:room], counts[:room], parent[:room])
+    assert k <= room and (a[m:] == -7).all()
+    assert (first[room:] == -7).all() and (counts[room:] == -7).all() and (parent[room:] == -7).all()
+    return a[:m], first[:k], counts[:k], parent[:k]
+
+
+_weight_values = st.sampled_from([0.0, 1e-300, 1e-17, 0.1, 0.3, 1.0, 7.0, -0.2, np.nan, np.inf, -np.inf])
+
+
+@settings(max_examples=400, derandomize=True, deadline=None)
+@given(w=st.lists(_weight_values, min_size=0, max_size=50), M=st.integers(0, 80), seed=st.integers(0, 2**31),
+       normalised=st.booleans(), crowd=st.sampled_from([0, 1, 2]))
+def test_multinomials_ancestors_are_the_walks_of_the_sorted_uniforms(w, M, seed, normalised, crowd):
+    """The ancestors by buckets, without sorting the uniforms, are the walk's of the sorted uniforms bit for
+    bit, with the walk's runs: for any weights (zeros that repeat a cumulative weight, weights that do not sum
+    to 1, negative, infinite and NaN ones), uniforms equal to a cumulative weight or to 0, many uniforms in a
+    bucket, more uniforms than weights and fewer, and none of either."""
+    W = np.array(w, dtype=np.float64)
+    if normalised and len(W) and np.isfinite(W).all() and (W >= 0).all() and W.sum() > 0:
+        W = W / W.sum()
+    rng = np.random.default_rng(seed)
+    u = rng.random(M)
+    if M and crowd == 1:  # a bucket of many: values that share their first digits
+        u = 0.5 + u * 1e-9
+    elif M and crowd == 2:  # the cumulative weights themselves, 0, and repeats
+        with np.errstate(invalid="ignore"):
+            c = np.cumsum(W) if len(W) else np.zeros(1)
+        c = c[(c >= 0) & (c < 1)]
+        pool = np.concatenate([c, [0.0, np.nextafter(1.0, 0.0)], u[:3]])
+        u = rng.choice(pool, M)
+    got, want = _runs_of(u, W), _walk_and_runs(u, W)
+    for g, e in zip(got, want):
+        np.testing.assert_array_equal(g, e)
+
+
+@settings(max_examples=200, derandomize=True, deadline=None)
+@given(w=st.lists(_weight_values, min_size=0, max_size=30),
+       u=st.lists(st.sampled_from([0.0, 0.3, 0.999, 1.0, 2.5, -0.1, -np.inf, np.inf, np.nan]), max_size=40))
+def test_multinomial_runs_stay_in_range_for_uniforms_outside_0_1(w, u):
+    """Uniforms outside [0, 1) are outside the kernel's contract, but it stays in its arrays: the ancestors
+    sorted and in [0, n], and the runs the runs of those ancestors."""
+    W, u = np.array(w, dtype=np.float64), np.array(u, dtype=np.float64)
+    a, first, counts, parent = _runs_of(u, W)
+    assert np.all(np.diff(a) >= 0) and np.all((a >= 0) & (a <= len(W)))
+    p, f, c = np.unique(a, return_index=True, return_counts=True)
+    for g, e in zip((first, counts, parent), (f, c, p)):
+        np.testing.assert_array_equal(g, e)
+
+
+@settings(max_examples=30, derandomize=True, deadline=None)
+@given(n=st.integers(1, 5000), seed=st.integers(0, 2**31), peaked=st.booleans())
+def test_multinomial_at_filter_sizes(n, seed, peaked):
+    """The same at the continuous filter's sizes, with weights like eq. 16's (most mass on a few particles
+    when peaked), and ``multinomial``'s ancestors the walk's of numpy's sorted draws from the same seed."""
+    from pipeloc_cli.filters.resampling import multinomial
+
+    rng = np.random.default_rng(seed)
+    W = np.exp(-rng.exponential(30.0 if peaked else 1.0, n))
+    W /= W.sum()
+    u = rng.random(n)
+    for g, e in zip(_runs_of(u, W), _walk_and_runs(u, W)):
+        np.testing.assert_array_equal(g, e)
+    a = multinomial(W, n, np.random.default_rng(seed + 1))
+    np.testing.assert_array_equal(a, _walk_and_runs(np.random.default_rng(seed + 1).random(n), W)[0])
+
+
 @settings(max_examples=60, derandomize=True, deadline=None)
 @given(w=weights, M=st.integers(1, 60), seed=st.integers(0, 2**31))
 def test_low_variance_guarantees(w, M, seed):

@@ -238,10 +238,11 @@ class ContinuousFilter:
         m = self.n_particles
         # _predict_weigh's buffers: the normals, and the nearest element, its t and the cell of each particle
         self._scratch = (np.empty(2 * m), np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=np.int64))
-        # _step_estimate's: the moved headings, the squared distances, the uniforms, their buckets and sorted, the
-        # runs (first copy, count, position)
-        self._runs_scratch = (np.empty(m), np.empty(m), np.empty(m), np.empty(m + 1, dtype=np.int64), np.empty(m),
-                              np.empty(m, dtype=np.int64), np.empty(m), np.empty((m, 2)))
+        # _step_estimate's: the moved headings, the squared distances, the uniforms, their buckets and in bucket
+        # order, the runs (first copy, count, ancestor, position)
+        self._runs_scratch = (np.empty(m), np.empty(m), np.empty(m), np.empty(m + 1, dtype=np.int64),
+                              np.empty(m + 2), np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=np.int64),
+                              np.empty((m, 2)))
         self.b = np.zeros(m)  # the robot's drift starts at v_0 = 0 (eq. 4)
         self.log_weights = np.zeros(m)
         self.weights = np.full(m, 1.0 / m)
@@ -393,12 +394,12 @@ class ContinuousFilter:
         normals, elem, t, cell = self._scratch
         gen = self._gen.of(self.rng)
         draws.fill_normal(gen, normals)  # predict()'s, first: a kernel of its own, compiled once
-        theta, d2, u, count, su, first, counts, distinct = self._runs_scratch
+        theta, d2, u, count, su, first, counts, parent, distinct = self._runs_scratch
         logw, w, a = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
         xy, theta_next = np.empty((n, 2)), np.empty(n)
         top, total, n_off, k, j, spread, near, link, x, heading = _step_estimate(
             gen, normals, *move, self.xy, self.theta, theta, *grid.tables, elem, t, d2, cell, sigma,
-            logw, w, LOG_TINY, u, count, su, a, xy, theta_next, first, counts, distinct, *self._estimate_args)
+            logw, w, LOG_TINY, u, count, su, a, xy, theta_next, first, counts, parent, distinct, *self._estimate_args)
         if n_off:
             self.theta = theta.copy()  # theta is scratch
             return self._off_grid(z_node, d2, sigma, logw, w)
@@ -419,14 +420,16 @@ class ContinuousFilter:
         return None
 
     def _resample_runs(self):
-        """resample() with multinomial's sorted uniforms, and the runs of copies _estimate takes, in one
-        kernel call: (ancestors, the distinct particles' positions, the first copy and count of each)."""
+        """resample() with multinomial's uniforms, and the runs of copies _estimate takes, in one kernel call:
+        (ancestors, the distinct particles' positions, the first copy and count of each)."""
         n = self.n_particles
-        su = np.sort(self.rng.random(n))  # multinomial's draws (resampling.multinomial)
-        a, first, counts = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty(n)
+        u = self.rng.random(n)  # multinomial's draws (resampling.multinomial)
+        a, first, parent = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+        counts = np.empty(n)
         xy, theta, distinct = np.empty((n, 2)), np.empty(n), np.empty((n, 2))
         b = np.empty(n) if self.drift else self.b[:0]
-        k = _gather_runs(su, self.weights, self.xy, self.theta, self.b, a, xy, theta, b, first, counts, distinct)
+        k = _gather_runs(u, self.weights, self.xy, self.theta, self.b, np.empty(n + 1, dtype=np.int64),
+                         np.empty(n + 2), a, xy, theta, b, first, counts, parent, distinct)
         self.xy, self.theta = xy, theta
         if self.drift:
             self.b = b

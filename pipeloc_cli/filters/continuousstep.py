@@ -1,11 +1,11 @@
 """The continuous filter's step as compiled loops (:mod:`pipeloc_cli.jit`): eq. 14's move with the bend
-mid-step, eq. 7's distances and eq. 16's weights in one call, eq. 17's walk with the gather of the
-survivors and their runs of copies, the estimate's spread, and all of it with the estimate in one call
+mid-step, eq. 7's distances and eq. 16's weights in one call, eq. 17's multinomial draws with the
+gather of the survivors and their runs of copies, the estimate's spread, and all of it with the estimate in one call
 without drift (:func:`_step_estimate`).
 
 :mod:`.continuous` calls these; its module docstring says what each equation is. The distances are the
-candidate grid's own kernel (:func:`pipeloc_cli.network.candidates._nearest`), the walk resampling's
-(:func:`pipeloc_cli.filters.resampling._walk`): one implementation of each.
+candidate grid's own kernel (:func:`pipeloc_cli.network.candidates._nearest`), the ancestors multinomial
+resampling's (:func:`pipeloc_cli.filters.resampling._multinomial_runs`): one implementation of each.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from ..jit import jit
 from ..network.candidates import _nearest, _on_link
 from ..network.model import TWO_PI
 from .median import median_in_kernel
-from .resampling import _walk
+from .resampling import _multinomial_runs
 
 
 @jit(inline=True)
@@ -79,26 +79,24 @@ def _eq16(d2, sigma, logw, w):
 
 
 @jit
-def _gather_runs(su, W, xy, theta, b, a, xy_out, theta_out, b_out, first, counts, distinct):
-    """Eq. 17 by the sorted uniforms ``su`` (:func:`~pipeloc_cli.filters.resampling._walk`'s ancestors into
-    ``a``), the survivors' rows gathered (``b`` too unless ``b_out`` is empty), and the runs of copies: the
-    first index and count of each distinct ancestor, and its position in ``distinct``. Returns their number."""
-    _walk(su, W, a)
-    with_b = len(b_out) > 0
-    n = 0
-    for i in range(len(a)):
-        j = a[i]
-        x, y = xy[j, 0], xy[j, 1]
-        xy_out[i, 0], xy_out[i, 1] = x, y
-        theta_out[i] = theta[j]
-        if with_b:
-            b_out[i] = b[j]
-        if i == 0 or j != a[i - 1]:
-            first[n], counts[n] = i, 0.0
-            distinct[n, 0], distinct[n, 1] = x, y
-            n += 1
-        counts[n - 1] += 1.0
-    return n
+def _gather_runs(u, W, xy, theta, b, count, su, a, xy_out, theta_out, b_out, first, counts, parent, distinct):
+    """Eq. 17 by the uniforms ``u`` (multinomial's, :func:`~pipeloc_cli.filters.resampling._multinomial_runs`:
+    the ancestors into ``a``, the runs of copies into ``first``, ``counts`` and ``parent``, with its scratch
+    ``count`` and ``su``), the survivors' rows gathered (``b`` too unless ``b_out`` is empty), and each run's
+    particle into ``distinct``. Returns the number of runs."""
+    k = _multinomial_runs(u, W, count, su, a, first, counts, parent)
+    if len(b_out) > 0:
+        for i in range(len(a)):
+            j = a[i]
+            xy_out[i, 0], xy_out[i, 1], theta_out[i], b_out[i] = xy[j, 0], xy[j, 1], theta[j], b[j]
+    else:
+        for i in range(len(a)):
+            j = a[i]
+            xy_out[i, 0], xy_out[i, 1], theta_out[i] = xy[j, 0], xy[j, 1], theta[j]
+    for r in range(k):
+        j = parent[r]
+        distinct[r, 0], distinct[r, 1] = xy[j, 0], xy[j, 1]
+    return k
 
 
 @jit
@@ -116,37 +114,13 @@ def _runs(a, first, counts):
     return n
 
 
-@jit(inline=True)
-def _sort_unit(u, count, out):
-    """``out[:] = numpy.sort(u)`` for values in [0, 1) (uniforms): a bucket per value by ``floor(u n)``, in
-    order, then an insertion sort, which has only each bucket's few values to order. Sorted values are the
-    same whatever the algorithm. ``count``: n + 1 integers of scratch."""
-    n = len(u)
-    count[:] = 0
-    for i in range(n):
-        count[min(np.int64(u[i] * n), n - 1) + 1] += 1
-    for b in range(n):
-        count[b + 1] += count[b]
-    for i in range(n):
-        b = min(np.int64(u[i] * n), n - 1)  # monotone in u: a lower bucket holds only lower values
-        out[count[b]] = u[i]
-        count[b] += 1
-    for i in range(1, n):
-        v = out[i]
-        j = i - 1
-        while j >= 0 and out[j] > v:
-            out[j + 1] = out[j]
-            j -= 1
-        out[j + 1] = v
-
-
 @jit
 def _step_estimate(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
                    frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w, log_tiny, u,
-                   count, su, a, xy_out, theta_next, first, counts, distinct, brute_below, radius,
+                   count, su, a, xy_out, theta_next, first, counts, parent, distinct, brute_below, radius,
                    lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, link_table):
     """A step without drift in one call: :func:`_move_weigh`; the weights normalised (uniform where none is
-    above ``log_tiny``: the collapse); multinomial resampling's sorted uniforms (``rng.random(n)``, sorted);
+    above ``log_tiny``: the collapse); multinomial resampling's uniforms (``rng.random(n)``) and
     :func:`_gather_runs` into ``xy_out``, ``theta_next``; then section III-4's estimate of the resampled
     particles: the median particle of the distinct ones with their copy counts
     (:func:`~pipeloc_cli.filters.median.median_in_kernel`), its spread and the particles near it
@@ -170,9 +144,9 @@ def _step_estimate(gen, normals, scale, dx, cos_half_bend, half_bend, heading_ch
         for q in range(n):
             w[q] = w[q] / total
     fill_uniform(gen, u)
-    _sort_unit(u, count, su)
     none = theta_next[:0]  # no drift to gather; 1-D 'C' as the Python caller's, so _gather_runs compiles once
-    k = _gather_runs(su, w, xy, theta_out, none, a, xy_out, theta_next, none, first, counts, distinct)
+    k = _gather_runs(u, w, xy, theta_out, none, count, su, a, xy_out, theta_next, none, first, counts, parent,
+                     distinct)
     i = median_in_kernel(distinct[:k], counts[:k], brute_below)
     if i < 0:
         return top, total, 0, k, -1, 0.0, 0, -1, 0.0, 0.0

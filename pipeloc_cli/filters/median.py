@@ -222,12 +222,11 @@ def _bound_tangent(xy, w, cuts):
         cap, fmax = min(cap, f * (1.0 + _TIE)), max(fmax, f)
         slack = 4.0 * (n + 16) * _EPS * (fmax + span)
         k = 0
-        for q in range(m):  # the new plane: the points it rules out leave
+        for q in range(m):  # the new plane: the points it rules out leave (each written, kept by k: no branch)
             r = rows[q]
             bq = max(b[q], f + gx * (xs[r] - xs[j]) + gy * (ys[r] - ys[j]))
-            if q != best and bq - slack <= cap:
-                rows[k], b[k], near[k] = r, bq, near[q]
-                k += 1
+            rows[k], b[k], near[k] = r, bq, near[q]
+            k += (q != best) & (bq - slack <= cap)
         m = k
     least = np.inf
     for q in range(ne):

@@ -5,8 +5,9 @@ scheme draws ``M`` ancestor indices ``A`` so that particle ``n`` is copied
 ``N_n`` times with ``E[N_n] = M W_n``. The schemes differ in how the
 uniforms that invert the cumulative weights are drawn:
 
-- ``multinomial``: ``M`` independent uniforms, sorted. Plain sequential
-  importance resampling, eq. 17 (the continuous filter, paper III-3).
+- ``multinomial``: ``M`` independent uniforms, placed in order by buckets
+  rather than sorted. Plain sequential importance resampling, eq. 17 (the
+  continuous filter, paper III-3).
 - ``stratified``: one uniform in each stratum ``[m/M, (m+1)/M)``. Lower
   variance than multinomial.
 - ``systematic`` (the "low variance" sampler of Thrun et al., Probabilistic
@@ -77,9 +78,76 @@ def _walk(su, W, out):
         out[k] = j
 
 
+@jit
+def _multinomial_runs(u, W, count, su, a, first, counts, parent):
+    """``a[:] = _walk(numpy.sort(u), W)`` without sorting ``u``, and the runs of ``a``: the first index, the
+    length and the ancestor of each run of equal ancestors, into ``first``, ``counts``, ``parent`` (room for
+    min(len(u), len(W) + 1) runs, at least 1); returns their number.
+
+    The walk's ancestor of a uniform x is the first j whose cumulative weight C_j is not <= x (the last C is 1,
+    a NaN is above every x), so the number of uniforms whose ancestor is at most j is the number below the
+    running maximum M_j of C_0..C_j. The uniforms are put in m = len(u) buckets by floor(x m), a monotone
+    function of x: the count below M_j is the size of the buckets before M_j's and a count within its own,
+    which holds one uniform on average. The ancestors are then the counts' running sum.
+
+    Sorting the uniforms (an insertion sort's branches) and the walk's merge mispredict about once a
+    uniform, whatever the order of their work; these loops' branches are few and foreseeable, and the
+    answer is the walk's bit for bit (tests/test_resampling.py). ``u``: uniforms in [0, 1), as
+    ``rng.random`` draws them; values outside are kept in range of the buckets, not placed as the sort would.
+    ``count``: m + 1 integers of scratch; ``su``: m + 2 floats (the uniforms in bucket order)."""
+    m, n = len(u), len(W)
+    if m == 0:
+        return 0
+    count[:] = 0
+    for i in range(m):
+        x = u[i] if u[i] >= 0.0 else 0.0
+        count[min(np.int64(min(x, 1.0) * m), m - 1) + 1] += 1
+    for b in range(m):
+        count[b + 1] += count[b]
+    for i in range(m):  # bucket b is now su[count[b - 1]:count[b]], count[-1] read as 0
+        x = u[i] if u[i] >= 0.0 else 0.0
+        b = min(np.int64(min(x, 1.0) * m), m - 1)
+        su[count[b]] = u[i]
+        count[b] += 1
+    a[:] = 0
+    run, top, prev, k = 0.0, 0.0, 0, 0  # the sum of W, M_j (0: no uniform is below 0), r_(j-1), runs
+    for j in range(n):
+        if prev == m:  # every uniform has its ancestor
+            break
+        run += W[j]
+        c = 1.0 if j == n - 1 else run
+        top = max(top, c) if c == c else np.inf
+        b = min(np.int64(min(top, 1.0) * m), m - 1)
+        lo, hi = count[b - 1] if b > 0 else 0, count[b]
+        # r: the uniforms below top. Its bucket's first three without a branch (su has two floats past m).
+        r = lo + ((lo < hi) & (su[lo] < top)) + ((lo + 1 < hi) & (su[lo + 1] < top)) + \
+            ((lo + 2 < hi) & (su[lo + 2] < top))
+        if hi - lo > 3:
+            for q in range(lo + 3, hi):
+                r += su[q] < top
+        first[k], counts[k], parent[k] = prev, r - prev, j  # a run if it has any uniform: kept then
+        k += r > prev
+        if r < m:
+            a[r] += 1  # the ancestor is above j from the r-th sorted uniform on
+        prev = r
+    if prev < m:  # no weights, or uniforms outside [0, 1): the walk's ancestor past the last
+        first[k], counts[k], parent[k] = prev, m - prev, n
+        k += 1
+    acc = 0
+    for i in range(m):
+        acc += a[i]
+        a[i] = acc
+    return k
+
+
 def multinomial(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
-    """Sequential importance resampling (eq. 17): M iid draws from W."""
-    return _inverse_cdf(np.sort(rng.random(M)), W)
+    """Sequential importance resampling (eq. 17): M iid draws from W, their ancestors in order (the walk of
+    the sorted uniforms, :func:`_multinomial_runs`)."""
+    W = np.ascontiguousarray(W, dtype=np.float64)
+    a, k = np.empty(M, dtype=np.int64), max(1, min(M, len(W) + 1))
+    _multinomial_runs(rng.random(M), W, np.empty(M + 1, dtype=np.int64), np.empty(M + 2), a,
+                      np.empty(k, dtype=np.int64), np.empty(k), np.empty(k, dtype=np.int64))
+    return a
 
 
 def stratified(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
