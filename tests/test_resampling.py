@@ -66,10 +66,10 @@ def _runs_of(u, W):
     room, guard = max(1, min(m, n + 1)), 4  # the room the docstring asks for, and guards past it that must stay
     a, first, counts, parent = (np.full(m + guard, -7, dtype=np.int64), np.full(room + guard, -7, dtype=np.int64),
                                 np.full(room + guard, -7.0), np.full(room + guard, -7, dtype=np.int64))
-    su = np.full(m + 2, np.nan)  # two past the end, read but never counted
-    k = _multinomial_runs(u, np.ascontiguousarray(W, dtype=np.float64), np.empty(m + 1, dtype=np.int64), su,
-                          a[:m], first[:room], counts[:room], parent[:room])
-    assert k <= room and (a[m:] == -7).all()
+    su, count = np.full(m + 3 + guard, -7.0), np.full(m + 2 + guard, -7, dtype=np.int64)
+    k = _multinomial_runs(u, np.ascontiguousarray(W, dtype=np.float64), count[: m + 2], su[: m + 3], a[:m],
+                          first[:room], counts[:room], parent[:room])
+    assert k <= room and (a[m:] == -7).all() and (su[m + 3 :] == -7).all() and (count[m + 2 :] == -7).all()
     assert (first[room:] == -7).all() and (counts[room:] == -7).all() and (parent[room:] == -7).all()
     return a[:m], first[:k], counts[:k], parent[:k]
 

@@ -240,8 +240,8 @@ class ContinuousFilter:
         self._scratch = (np.empty(2 * m), np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=np.int64))
         # _step_estimate's: the moved headings, the squared distances, the uniforms, their buckets and in bucket
         # order, the runs (first copy, count, ancestor, position)
-        self._runs_scratch = (np.empty(m), np.empty(m), np.empty(m), np.empty(m + 1, dtype=np.int64),
-                              np.empty(m + 2), np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=np.int64),
+        self._runs_scratch = (np.empty(m), np.empty(m), np.empty(m), np.empty(m + 2, dtype=np.int64),
+                              np.empty(m + 3), np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=np.int64),
                               np.empty((m, 2)))
         self.b = np.zeros(m)  # the robot's drift starts at v_0 = 0 (eq. 4)
         self.log_weights = np.zeros(m)
@@ -428,8 +428,8 @@ class ContinuousFilter:
         counts = np.empty(n)
         xy, theta, distinct = np.empty((n, 2)), np.empty(n), np.empty((n, 2))
         b = np.empty(n) if self.drift else self.b[:0]
-        k = _gather_runs(u, self.weights, self.xy, self.theta, self.b, np.empty(n + 1, dtype=np.int64),
-                         np.empty(n + 2), a, xy, theta, b, first, counts, parent, distinct)
+        k = _gather_runs(u, self.weights, self.xy, self.theta, self.b, np.empty(n + 2, dtype=np.int64),
+                         np.empty(n + 3), a, xy, theta, b, first, counts, parent, distinct)
         self.xy, self.theta = xy, theta
         if self.drift:
             self.b = b

@@ -86,30 +86,34 @@ def _multinomial_runs(u, W, count, su, a, first, counts, parent):
 
     The walk's ancestor of a uniform x is the first j whose cumulative weight C_j is not <= x (the last C is 1,
     a NaN is above every x), so the number of uniforms whose ancestor is at most j is the number below the
-    running maximum M_j of C_0..C_j. The uniforms are put in m = len(u) buckets by floor(x m), a monotone
-    function of x: the count below M_j is the size of the buckets before M_j's and a count within its own,
-    which holds one uniform on average. The ancestors are then the counts' running sum.
+    running maximum M_j of C_0..C_j. The uniforms are put in m = len(u) buckets by f(x) = floor(x m), which is
+    monotone: the count below M_j is the size of the buckets before M_j's and a count within its own, which
+    holds one uniform on average. A uniform of a later bucket is above M_j (monotone f), so the bucket's first
+    three places are compared whatever they hold (three infinities past the end). The ancestors are then the
+    counts' running sum.
 
     Sorting the uniforms (an insertion sort's branches) and the walk's merge mispredict about once a
     uniform, whatever the order of their work; these loops' branches are few and foreseeable, and the
     answer is the walk's bit for bit (tests/test_resampling.py). ``u``: uniforms in [0, 1), as
     ``rng.random`` draws them; values outside are kept in range of the buckets, not placed as the sort would.
-    ``count``: m + 1 integers of scratch; ``su``: m + 2 floats (the uniforms in bucket order)."""
+    ``count``: m + 2 integers of scratch; ``su``: m + 3 floats (the uniforms in bucket order)."""
     m, n = len(u), len(W)
     if m == 0:
         return 0
     count[:] = 0
     for i in range(m):
         x = u[i] if u[i] >= 0.0 else 0.0
-        count[min(np.int64(min(x, 1.0) * m), m - 1) + 1] += 1
+        count[min(np.int64(min(x, 1.0) * m), m - 1) + 2] += 1
     for b in range(m):
-        count[b + 1] += count[b]
-    for i in range(m):  # bucket b is now su[count[b - 1]:count[b]], count[-1] read as 0
+        count[b + 2] += count[b + 1]
+    for i in range(m):  # then bucket b is su[count[b]:count[b + 1]]
         x = u[i] if u[i] >= 0.0 else 0.0
-        b = min(np.int64(min(x, 1.0) * m), m - 1)
+        b = min(np.int64(min(x, 1.0) * m), m - 1) + 1
         su[count[b]] = u[i]
         count[b] += 1
+    su[m] = su[m + 1] = su[m + 2] = np.inf
     a[:] = 0
+    one = np.uint64(1)  # unsigned indices: no test for a negative one
     run, top, prev, k = 0.0, 0.0, 0, 0  # the sum of W, M_j (0: no uniform is below 0), r_(j-1), runs
     for j in range(n):
         if prev == m:  # every uniform has its ancestor
@@ -117,13 +121,11 @@ def _multinomial_runs(u, W, count, su, a, first, counts, parent):
         run += W[j]
         c = 1.0 if j == n - 1 else run
         top = max(top, c) if c == c else np.inf
-        b = min(np.int64(min(top, 1.0) * m), m - 1)
-        lo, hi = count[b - 1] if b > 0 else 0, count[b]
-        # r: the uniforms below top. Its bucket's first three without a branch (su has two floats past m).
-        r = lo + ((lo < hi) & (su[lo] < top)) + ((lo + 1 < hi) & (su[lo + 1] < top)) + \
-            ((lo + 2 < hi) & (su[lo + 2] < top))
-        if hi - lo > 3:
-            for q in range(lo + 3, hi):
+        b = np.uint64(min(np.int64(min(top, 1.0) * m), m - 1))
+        lo, hi = np.uint64(count[b]), count[b + one]
+        r = np.int64(lo) + (su[lo] < top) + (su[lo + one] < top) + (su[lo + one + one] < top)  # below top
+        if hi - np.int64(lo) > 3:
+            for q in range(np.int64(lo) + 3, hi):
                 r += su[q] < top
         first[k], counts[k], parent[k] = prev, r - prev, j  # a run if it has any uniform: kept then
         k += r > prev
@@ -145,7 +147,7 @@ def multinomial(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
     the sorted uniforms, :func:`_multinomial_runs`)."""
     W = np.ascontiguousarray(W, dtype=np.float64)
     a, k = np.empty(M, dtype=np.int64), max(1, min(M, len(W) + 1))
-    _multinomial_runs(rng.random(M), W, np.empty(M + 1, dtype=np.int64), np.empty(M + 2), a,
+    _multinomial_runs(rng.random(M), W, np.empty(M + 2, dtype=np.int64), np.empty(M + 3), a,
                       np.empty(k, dtype=np.int64), np.empty(k), np.empty(k, dtype=np.int64))
     return a
 
