@@ -12,16 +12,25 @@ of estimates must be equal (the change measured is one for speed), and the
 difference of each pair of step times is kept: reported are each code's
 median step, the pairs' median difference (this code less the other), the
 mean of their middle half, and the share of steps where this code was
-faster.
+faster. Two copies of one code lie at different addresses (the compiled
+kernels, the arrays), which alone moves a step by a few percent: run
+``--before HEAD`` on an unchanged tree for that null difference, and read
+a change smaller than it as none.
 
 A step measured in a loop over one state repeats the same data, and the
 processor's branch predictor learns it: a loop whose branches follow the
 data then looks far faster than in a run, where each step's data are new.
-Stepping a real trajectory keeps that cost in.
+Stepping a real trajectory keeps that cost in. ``--same-state K`` shows the
+difference (the continuous filter): this code's filter is stepped over the
+trajectory again, and at each of ``--states`` steps after the first
+``--warm`` it is stepped K times from the same saved state (its particles,
+drift and random generator's state), the first of them as a run steps it;
+reported are the median of the first steps and of each state's best.
 
     python benchmarks/bench_step_pairs.py --before HEAD~1
     python benchmarks/bench_step_pairs.py --before 0bc3f5a --filter continuous --particles 400 1000 10000
     python benchmarks/bench_step_pairs.py --before HEAD~1 --filter hybrid --particles 100 --map grid --init global
+    python benchmarks/bench_step_pairs.py --before HEAD --particles 1000 --same-state 15
 
 Writes ``benchmarks/results/step_pairs.json`` (``--out``).
 """
@@ -57,7 +66,8 @@ def export(rev: str, into: Path) -> str:
     if commit.returncode != 0:
         raise SystemExit(f"error: no commit {rev!r}: {commit.stderr.strip()}")
     sha = commit.stdout.strip()
-    tar = subprocess.run(["git", "-C", str(ROOT), "archive", sha, "pipeloc_cli"], capture_output=True, check=True).stdout
+    tar = subprocess.run(["git", "-C", str(ROOT), "archive", sha, "pipeloc_cli"], capture_output=True,
+                         check=True).stdout
     with tarfile.open(fileobj=io.BytesIO(tar)) as t:
         t.extractall(into, filter="data")
     (into / "pipeloc_cli").rename(into / BEFORE)
@@ -110,6 +120,31 @@ def pairs(a, particles: int) -> dict:
             "pairs_middle_half_mean_diff_us": float(mid.mean()), "now_faster_share": float(np.mean(d < 0))}
 
 
+def same_state(a, particles: int) -> dict:
+    """This code's continuous filter stepped ``a.same_state`` times from each of ``a.states`` saved states: the
+    median first step (a run's) and the median of each state's best (a loop over one state)."""
+    f, meas = build("pipeloc_cli", a, particles)
+    for m in meas[: a.warm]:
+        f.step(m)
+    first, best, clock = [], [], time.perf_counter
+    for m in meas[a.warm : a.warm + a.states]:
+        xy, theta, b, rng_state = f.xy.copy(), f.theta.copy(), f.b.copy(), f.rng.bit_generator.state
+        spent, estimates = [], []
+        for _ in range(a.same_state):
+            f.xy, f.theta, f.b = xy.copy(), theta.copy(), b.copy()
+            f.rng.bit_generator.state = rng_state
+            t = clock()
+            estimates.append(f.step(m))
+            spent.append(clock() - t)
+        if any(not same(e, estimates[0]) for e in estimates):
+            raise SystemExit("error: a step from one saved state gave different estimates")
+        first.append(spent[0])
+        best.append(min(spent))
+    return {"particles": particles, "states": len(first), "repeats": a.same_state,
+            "first_step_median_us": 1e6 * float(np.median(first)),
+            "best_of_repeats_median_us": 1e6 * float(np.median(best))}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--before", required=True, help="the commit to compare with (any git revision)")
@@ -120,10 +155,15 @@ def main(argv=None):
     ap.add_argument("--map", default="l-town", help="a bundled map's name or a map file")
     ap.add_argument("--init", default="known", choices=["known", "global"])
     ap.add_argument("--seed", type=int, default=2021)
+    ap.add_argument("--same-state", type=int, default=0, metavar="K",
+                    help="also step this code's continuous filter K times from each of --states saved states")
+    ap.add_argument("--states", type=int, default=100)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "step_pairs.json"))
     a = ap.parse_args(argv)
     if a.steps <= a.warm or a.warm < 0:
         ap.error("--steps must exceed --warm")
+    if a.same_state and (a.filter != "continuous" or a.same_state < 2 or a.states < 1):
+        ap.error("--same-state takes the continuous filter, K of at least 2 and --states of at least 1")
     with tempfile.TemporaryDirectory() as tmp:
         sha = export(a.before, Path(tmp))
         sys.path.insert(0, tmp)
@@ -135,10 +175,16 @@ def main(argv=None):
                   f"{r['now_median_us']:.1f} us; pairs' median {r['pairs_median_diff_us']:+.2f} us (middle half "
                   f"{r['pairs_middle_half_mean_diff_us']:+.2f}), now faster in {r['now_faster_share']:.0%} of "
                   f"{r['steps_paired']} steps", flush=True)
+            if a.same_state:
+                r["same_state"] = q = same_state(a, m)
+                print(f"  this code from {q['states']} saved states, {q['repeats']} steps each: the first "
+                      f"{q['first_step_median_us']:.1f} us, the best {q['best_of_repeats_median_us']:.1f} us (medians)",
+                      flush=True)
     head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
     dirty = bool(subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "pipeloc_cli"], capture_output=True,
                                 text=True).stdout.strip())
-    record.write(a.out, {"command": "python benchmarks/bench_step_pairs.py " + " ".join(sys.argv[1:] if argv is None else argv),
+    args = sys.argv[1:] if argv is None else argv
+    record.write(a.out, {"command": "python benchmarks/bench_step_pairs.py " + " ".join(args),
                          "machine": record.machine(), "before": sha, "now": head + (" with changes" if dirty else ""),
                          "filter": a.filter, "map": a.map, "init": a.init, "rows": rows})
 

@@ -1,5 +1,7 @@
 """Resampling schemes: unbiased copy counts, the guarantees of each scheme, one signature."""
 
+import functools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -59,6 +61,17 @@ def _walk_and_runs(u, W):
     return a, first, counts, parent
 
 
+@functools.lru_cache(maxsize=None)
+def _bounds_checked():
+    """_multinomial_runs compiled with numba's bounds checks: a read past an array raises IndexError (guards
+    past the arrays see only writes)."""
+    from pipeloc_cli.filters import resampling
+    from pipeloc_cli.jit import import_numba
+
+    k = resampling._multinomial_runs
+    return import_numba().njit(boundscheck=True)(getattr(k, "py_func", None) or k.fn)
+
+
 def _runs_of(u, W):
     from pipeloc_cli.filters.resampling import _multinomial_runs
 
@@ -71,6 +84,12 @@ def _runs_of(u, W):
                           first[:room], counts[:room], parent[:room])
     assert k <= room and (a[m:] == -7).all() and (su[m + 3 :] == -7).all() and (count[m + 2 :] == -7).all()
     assert (first[room:] == -7).all() and (counts[room:] == -7).all() and (parent[room:] == -7).all()
+    checked = (np.empty(m, dtype=np.int64), np.empty(room, dtype=np.int64), np.empty(room),
+               np.empty(room, dtype=np.int64))
+    assert _bounds_checked()(u, np.ascontiguousarray(W, dtype=np.float64), np.empty(m + 2, dtype=np.int64),
+                             np.empty(m + 3), *checked) == k
+    for g, e in zip(checked, (a[:m], first[:k], counts[:k], parent[:k])):
+        np.testing.assert_array_equal(g[: len(e)], e)
     return a[:m], first[:k], counts[:k], parent[:k]
 
 

@@ -19,8 +19,11 @@ uniforms that invert the cumulative weights are drawn:
   Every particle with ``M W_n >= 1`` survives, as with the low-variance
   sampler, and the remainder has stratified variance.
 
-All run in O(N + M) after the cumulative sum (``searchsorted`` on sorted
-uniforms) and are vectorized. Inputs are weights, not log-weights: use
+All run in O(N + M): a walk of sorted uniforms along the cumulative
+weights (``searchsorted``) for stratified and systematic resampling, whose
+uniforms come sorted, and for multinomial the same ancestors counted from
+buckets of its uniforms, which are not sorted (:func:`_multinomial_runs`);
+compiled loops. Inputs are weights, not log-weights: use
 :func:`normalise_log_weights` first.
 """
 
