@@ -441,6 +441,37 @@ def test_turn_kernel_of_each_arrival_is_its_rows_own(seed, n, distinct):
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)
+@given(st.integers(1, 3000), st.integers(0, 2**32 - 1), st.sampled_from([0.0, 0.2, 0.9]))
+def test_the_estimate_is_its_definition(M, seed, at_nodes):
+    """The estimate of equally weighted particles, the filter's every step: the mode (D13), its pose (eq. 2), the
+    median distance (numpy.partition's middle value, by rank M // 2) and the share within the radius of at most
+    1024 particles, evenly strided, each at the centre of its 1 m cell; with many particles at nodes, many
+    distances are equal."""
+    from pipeloc_cli.filters.base import share_within
+    from pipeloc_cli.filters.hybrid import _strided
+    from pipeloc_cli.network.bundled import bundled_map
+    from pipeloc_cli.network.mapfile import read_map
+
+    hmap = read_map(bundled_map())
+    rng = np.random.default_rng(seed)
+    f = HybridFilter(hmap, hparams(M), rng)
+    f.init_global()
+    f.is_node[rng.random(M) < at_nodes] = True
+    f.idx[f.is_node] = rng.integers(0, min(hmap.n_nodes, 5), int(f.is_node.sum()))  # a few nodes: ties
+    is_node, idx, x, d = snap = f.snapshot()
+    got = f.estimate_of(snap)  # equal weights: the step's own kernel
+    est = f._cells_of.pose_mode(is_node, idx, x, d, None, True)
+    gx, gy, _ = hmap.pose_at(*est)
+    s = _strided(len(idx), 1024)
+    c = f._fine.cells(is_node[s], idx[s], x[s], True)
+    dist = np.sqrt((f._fine.cx[c] - gx) ** 2 + (f._fine.cy[c] - gy) ** 2)
+    assert (got.is_node, got.index, got.x, got.d) == tuple(est)
+    assert (got.gx, got.gy) == (gx, gy)
+    assert got.spread == np.partition(dist, len(dist) // 2)[len(dist) // 2]
+    assert got.confidence == share_within(dist, f.radius)
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
 @given(st.integers(1, 3000), st.integers(0, 2**32 - 1), st.booleans())
 def test_the_weighted_estimate_is_its_definition(M, seed, counts):
     """A smoother's copy counts (zeros left out) and ESS weights: the weighted mode (D13), its pose (eq. 2),

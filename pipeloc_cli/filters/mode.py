@@ -18,7 +18,7 @@ import weakref
 
 import numpy as np
 
-from ..exact import kth_smallest, pairwise_sum, stable_order, weighted_median
+from ..exact import pairwise_sum, select_pair, stable_order, weighted_median
 from ..jit import jit, pack, part
 from ..network.model import HybridMap, pose_on
 from .groups import _DENSE_FACTOR, _DENSE_MIN
@@ -97,11 +97,23 @@ def _spread(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, cx, cy, e
     _cells(is_node, idx, x, any_node, off, inv_h, last, n_link_cells, cell)
     dist = np.empty(n)
     near = 0
+    top = 0.0
+    nan = False
     for i in range(n):
         dx, dy = cx[cell[i]] - ex, cy[cell[i]] - ey
         dist[i] = math.sqrt(dx * dx + dy * dy)  # not libm's hypot, 20 times the cost, within an ulp of it (D24)
         near += dist[i] <= radius
-    return kth_smallest(dist, n // 2), near / n
+        top = max(top, dist[i])
+        nan = nan or dist[i] != dist[i]
+    return _median_value(dist, n // 2, np.nan if nan else top), near / n
+
+
+@jit
+def _median_value(dist, k, top):
+    """The k-th smallest distance (numpy.partition's value), by buckets of the distances first
+    (:func:`~pipeloc_cli.exact.select_pair`): quickselect's branches on all of them mispredict about once a
+    value. A kernel of its own: compiled into _pose_spread it made that kernel's compiling 2 s longer."""
+    return select_pair(dist, k, top)[1]
 
 
 @jit(inline=True)
