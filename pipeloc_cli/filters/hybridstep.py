@@ -492,17 +492,26 @@ def missed_resample(gen, passed, w_passed, w_stayed, is_node, idx, x, d, b, node
         U = np.empty(rest)
         fill_uniform(gen, U)
         residual_hits(U, r, r_sum, hits)
-    k = 0  # take(a, ...) for the ancestors a, in order, each repeated by its count, without making a
-    h = 0
-    with_b = len(n_b) > 0
+    # take(a, ...) for the ancestors a, in order, each repeated by its count. A loop over each particle's
+    # copies ends at a different pass from one particle to the next and mispredicts about once a particle;
+    # instead the place where each particle's copies end is marked, and a slot's ancestor is the number of
+    # marks up to it (the same ancestors, in the same order).
+    count = np.empty(M, dtype=np.int64)
     for i in range(M):
-        c = c_passed if passed[i] > 0 else c_stayed
-        while h < rest and hits[h] == i:
-            c += 1
-            h += 1
-        for _ in range(c):
-            _copy(k, i, is_node, idx, x, d, node_too, n_is, n_idx, n_x, n_d)
-            if with_b:
-                n_b[k] = b[i]
-            k += 1
+        count[i] = c_passed if passed[i] > 0 else c_stayed
+    for h in range(rest):
+        count[hits[h]] += 1
+    a = np.zeros(M, dtype=np.int64)
+    end = 0
+    for i in range(M):
+        end += count[i]
+        if end < M:
+            a[end] += 1
+    with_b = len(n_b) > 0
+    i = 0
+    for k in range(M):
+        i += a[k]
+        _copy(k, i, is_node, idx, x, d, node_too, n_is, n_idx, n_x, n_d)
+        if with_b:
+            n_b[k] = b[i]
     return tot, True
