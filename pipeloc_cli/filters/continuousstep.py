@@ -85,14 +85,12 @@ def _gather_runs(u, W, xy, theta, b, count, su, a, xy_out, theta_out, b_out, fir
     ``count`` and ``su``), the survivors' rows gathered (``b`` too unless ``b_out`` is empty), and each run's
     particle into ``distinct``. Returns the number of runs."""
     k = _multinomial_runs(u, W, count, su, a, first, counts, parent)
-    if len(b_out) > 0:
-        for i in range(len(a)):
-            j = a[i]
-            xy_out[i, 0], xy_out[i, 1], theta_out[i], b_out[i] = xy[j, 0], xy[j, 1], theta[j], b[j]
-    else:
-        for i in range(len(a)):
-            j = a[i]
-            xy_out[i, 0], xy_out[i, 1], theta_out[i] = xy[j, 0], xy[j, 1], theta[j]
+    with_b = len(b_out) > 0
+    for i in range(len(a)):
+        j = a[i]
+        xy_out[i, 0], xy_out[i, 1], theta_out[i] = xy[j, 0], xy[j, 1], theta[j]
+        if with_b:
+            b_out[i] = b[j]
     for r in range(k):
         j = parent[r]
         distinct[r, 0], distinct[r, 1] = xy[j, 0], xy[j, 1]
