@@ -258,6 +258,26 @@ def test_message_fast_path_writes_the_mcap_librarys_bytes(monkeypatch, chunk_siz
     assert log_bytes(steps, chunk_size=chunk_size) == fast
 
 
+@settings(max_examples=60, deadline=None)
+@given(cid=st.integers(0, 2**16 - 1),
+       entries=st.lists(st.tuples(st.integers(0, 2**64 - 1), st.integers(0, 2**64 - 1)), max_size=40))
+def test_a_flat_message_index_writes_the_librarys_bytes(cid, entries):
+    """The fast path's message index, its entries a flat array of words, writes MessageIndex.write's bytes."""
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import MessageIndex
+
+    from pipeloc_cli.logs.writer import _FlatIndex
+
+    flat = _FlatIndex(cid)
+    for t, offset in entries:
+        flat.records.append(t)
+        flat.records.append(offset)
+    a, b = RecordBuilder(), RecordBuilder()
+    flat.write(a)
+    MessageIndex(channel_id=cid, records=list(entries)).write(b)
+    assert a.end() == b.end()
+
+
 @pytest.mark.parametrize("chunk_size", [512 * 1024, 2000])
 def test_chunks_are_finalized_as_the_mcap_library_does(monkeypatch, chunk_size):
     """LogWriter finalizes the chunks itself (to choose zstd's level); given the library's compressor, its

@@ -16,10 +16,11 @@ the time the caller gives (docs/log-format.md, "Time base").
 from __future__ import annotations
 
 import io
-import itertools
 import struct
+import sys
 import weakref
 import zlib
+from array import array
 from typing import BinaryIO
 
 import numpy as np
@@ -41,17 +42,26 @@ _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, c
 # zstd level of the chunks: on a log's chunks level 1 compresses in half the time of the library's level 3
 # and 9 % smaller (docs/benchmarks.md, "Log I/O").
 ZSTD_LEVEL = 1
+_BIG_ENDIAN = sys.byteorder == "big"
 
 
-class _PackedIndex(MessageIndex):
-    """A chunk's message index for one channel, written in one pack: MessageIndex.write's bytes, which it
-    writes as two calls per message."""
+class _FlatIndex(MessageIndex):
+    """A chunk's message index for one channel, its entries a flat array of 64-bit words (time, offset, time,
+    offset, ...): MessageIndex.write's bytes, which it writes as two calls per message, in one write of the
+    array's own bytes (appending two words costs a third of a tuple's append and its later pack)."""
+
+    def __init__(self, channel_id: int):
+        super().__init__(channel_id=channel_id, records=array("Q"))
 
     def write(self, stream) -> None:
+        words = self.records
+        if _BIG_ENDIAN:  # MCAP is little-endian
+            words = array("Q", words)
+            words.byteswap()
         stream.start_record(Opcode.MESSAGE_INDEX)
         stream.write2(self.channel_id)
-        stream.write4(len(self.records) * 16)
-        stream.write(struct.pack(f"<{2 * len(self.records)}Q", *itertools.chain.from_iterable(self.records)))
+        stream.write4(len(words) * 8)
+        stream.write(words.tobytes())
         stream.finish_record()
 
 
@@ -106,26 +116,32 @@ class _Messages:
         st.message_count += len(items)
         counts, indices, head = st.channel_message_counts, cb.message_indices, _MESSAGE_HEAD.pack
         pos = self._pos if parts else cb.record_writer._buffer.tell()
-        if cb.num_messages == 0:
+        n = cb.num_messages  # the open chunk's messages, written back once
+        if n == 0:
             cb.message_start_time = t
         cb.message_end_time = t
         for cid, data in items:
             seq = counts[cid]  # the channel's messages so far: its sequence number
             counts[cid] = seq + 1
             index = indices.get(cid)
-            if not index:
-                index = indices[cid] = _PackedIndex(channel_id=cid, records=[])
-            index.records.append((t, pos))
+            if index is None:
+                index = indices[cid] = _FlatIndex(cid)
+            words = index.records
+            words.append(t)
+            words.append(pos)
             size = len(data)
             parts.append(head(_OP_MESSAGE, 22 + size, cid, seq & 0xFFFFFFFF, t, t))
             parts.append(data)
             pos += 31 + size
-            cb.num_messages += 1
+            n += 1
             if pos > limit:  # the library's test of the chunk's size after every message
+                cb.num_messages = n
                 self.sync()
                 self._finalize()
+                n = cb.num_messages  # 0 if it finalized the chunk
                 pos = cb.record_writer._buffer.tell()  # a new buffer
                 cb.message_start_time = cb.message_end_time = t  # the next message's, if any: the chunk's first
+        cb.num_messages = n
         self._pos = pos
         if len(parts) > _HELD_PARTS:
             self.sync()
