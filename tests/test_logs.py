@@ -328,7 +328,7 @@ def test_a_finished_writer_is_freed_at_once_with_its_compressor():
 
 
 def test_chunks_hold_the_same_records_at_the_chosen_zstd_level(monkeypatch):
-    """The chunks are zstd at ZSTD_LEVEL, and hold record for record what the library's level-3 chunks hold."""
+    """The chunks are zstd_compressor()'s, and hold record for record what the library's level-3 chunks hold."""
     import zstandard
     from mcap.records import Chunk
 
@@ -343,7 +343,7 @@ def test_chunks_hold_the_same_records_at_the_chosen_zstd_level(monkeypatch):
         recs = StreamReader(io.BytesIO(data), skip_magic=False, emit_chunks=True).records
         return [c for c in recs if isinstance(c, Chunk)]
 
-    level = zstandard.ZstdCompressor(level=writer_mod.ZSTD_LEVEL)
+    level = writer_mod.zstd_compressor()
     mine, theirs = chunks(ours), chunks(library)
     assert len(mine) == len(theirs) > 10
     for a, b in zip(mine, theirs):

@@ -216,17 +216,17 @@ def test_an_independent_reader_decodes_the_export(trips, tmp_path):
 
 
 def test_a_bags_chunks_are_compressed_at_the_logs_zstd_level(trips):
-    """simulate --ros2 writes its bag's chunks as a log's: zstd at writer.ZSTD_LEVEL (the reader above
+    """simulate --ros2 writes its bag's chunks as a log's: zstd by writer.zstd_compressor() (the reader above
     decodes them)."""
     import zstandard
     from mcap.records import Chunk
     from mcap.stream_reader import StreamReader
 
-    from pipeloc_cli.logs.writer import ZSTD_LEVEL
+    from pipeloc_cli.logs.writer import zstd_compressor
 
     with open(trips[SEEDS[0]]["bag"], "rb") as f:
         chunks = [c for c in StreamReader(f, skip_magic=False, emit_chunks=True).records if isinstance(c, Chunk)]
     assert chunks and {c.compression for c in chunks} == {"zstd"}
-    level = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+    level = zstd_compressor()
     for c in chunks:
         assert c.data == level.compress(zstandard.ZstdDecompressor().decompress(c.data))

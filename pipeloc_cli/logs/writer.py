@@ -40,9 +40,17 @@ _HELD_PARTS = 1024  # pieces of records held back before they go into the chunk'
 _OP_MESSAGE = int(Opcode.MESSAGE)  # a plain int: an enum member's lookup costs as much as the record's packing
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, channel, sequence, log and publish times
 # zstd level of the chunks: on a log's chunks level 1 compresses in half the time of the library's level 3
-# and 9 % smaller (docs/benchmarks.md, "Log I/O").
+# and 9 % smaller; with a hash table of 2^12 entries (level 1's has 2^14), whose 16 KiB stay in the
+# processor's first cache, a tenth faster again and 1-3 % smaller (docs/benchmarks.md, "Log I/O").
 ZSTD_LEVEL = 1
+ZSTD_HASH_LOG = 12
 _BIG_ENDIAN = sys.byteorder == "big"
+
+
+def zstd_compressor() -> zstandard.ZstdCompressor:
+    """The compressor of a log's chunks: zstd at ZSTD_LEVEL with a hash table of 2^ZSTD_HASH_LOG entries."""
+    return zstandard.ZstdCompressor(
+        compression_params=zstandard.ZstdCompressionParameters.from_level(ZSTD_LEVEL, hash_log=ZSTD_HASH_LOG))
 
 
 class _FlatIndex(MessageIndex):
@@ -157,7 +165,7 @@ class _Chunks:
     """
 
     def __init__(self, w: Writer, compress=None):
-        """``compress``: zstd at ZSTD_LEVEL unless given."""
+        """``compress``: :func:`zstd_compressor`'s unless given."""
         self.installed = False
         try:
             self._cb = w._Writer__chunk_builder
@@ -176,7 +184,7 @@ class _Chunks:
         except (AttributeError, TypeError):
             ok = False
         if ok:
-            self._compress = compress or zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress
+            self._compress = compress or zstd_compressor().compress
             w._Writer__finalize_chunk = self.finalize  # the writer calls self.__finalize_chunk(): this, first
             self.installed = True
 
