@@ -22,6 +22,7 @@ from typing import Iterator
 from mcap.exceptions import InvalidMagic, RecordLengthLimitExceeded
 from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Metadata, Schema
 from mcap.stream_reader import CRCValidationError
+from orjson import dumps as _oj_dumps, loads as _oj_loads
 
 from .. import jsonio
 from ..errors import InputError, TruncatedLogError
@@ -86,6 +87,19 @@ def _bad_pose(doc: dict) -> str | None:
         return "gy"
     if not _finite(theta):
         return "theta"
+    return None
+
+
+def _usual(data: bytes, t: int, bad_key) -> dict | None:
+    """A step's message read in one call where it is the usual one: a dict of step ``t`` whose fields pass
+    ``bad_key`` and that orjson writes back to the same bytes (:func:`jsonio.loads` takes orjson's reading
+    then). None otherwise: :meth:`LogReader._decode` reads it, or names what is wrong with it."""
+    try:
+        doc = _oj_loads(data)
+    except ValueError:  # orjson's JSONDecodeError is one
+        return None
+    if type(doc) is dict and doc.get("step") == t and bad_key(doc) is None and _oj_dumps(doc) == data:
+        return doc
     return None
 
 
@@ -335,8 +349,10 @@ class LogReader:
                                     cur.encoded[2] = r[MSG_DATA]
                                     continue
                                 if k == _K_TRUTH:
-                                    cur.truth = self._decode(r, ch[1], cur.step, _bad_pose)
-                                    cur.encoded[1] = r[MSG_DATA]
+                                    data = r[MSG_DATA]
+                                    doc = _usual(data, cur.step, _bad_pose)
+                                    cur.truth = self._decode(r, ch[1], cur.step, _bad_pose) if doc is None else doc
+                                    cur.encoded[1] = data
                                     continue
                                 if k != _K_MEAS:
                                     self._add(cur, *ch, r)
@@ -422,8 +438,10 @@ class LogReader:
             self._last_step_no = t
             cur = self._cur = Step(t, time_ns=t * S.NS_PER_STEP)
         if kind == _K_MEAS:
-            cur.measurement = self._decode(rec, topic, t, _bad_measurement)
-            cur.encoded[0] = rec[MSG_DATA]
+            data = rec[MSG_DATA]
+            doc = _usual(data, t, _bad_measurement)
+            cur.measurement = self._decode(rec, topic, t, _bad_measurement) if doc is None else doc
+            cur.encoded[0] = data
         else:
             self._add(cur, kind, topic, arg, rec)
         return done
