@@ -278,6 +278,72 @@ def test_a_flat_message_index_writes_the_librarys_bytes(cid, entries):
     assert a.end() == b.end()
 
 
+def _raw_messages(draw_spec):
+    """RawMessages of generated topics, times and sizes, in time order, for the writer's fast path."""
+    out, t = [], 0
+    for topic, dt, size, fill in draw_spec:
+        t += dt
+        out.append(RawMessage(f"/other/{topic}", "", "", b"", "json", t, bytes([fill]) * size))
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(spec=st.lists(st.tuples(st.integers(0, 5), st.integers(0, 2), st.integers(0, 3000), st.integers(0, 255)),
+                     max_size=120),
+       chunk_size=st.sampled_from([64, 700, 5000, 512 * 1024]), split=st.integers(0, 120))
+def test_held_messages_are_written_as_the_library_writes_them(spec, chunk_size, split):
+    """The fast path's messages, held back and written a batch at a time, are the bytes of mcap's
+    add_message: any topics (channels registered between messages), times (several messages at one time),
+    sizes (a message larger than a chunk, empty ones) and chunk sizes, and with the held messages written
+    at any point (``split``: a batch of at most that many)."""
+    from pipeloc_cli.logs import writer as writer_mod
+
+    raw = _raw_messages(spec)
+    init = writer_mod._Messages.__init__
+
+    def library_only(self, w):
+        init(self, w)
+        assert self.fast  # the layout of the installed mcap is the one the fast path knows
+        self.fast = False
+
+    def write():
+        buf = io.BytesIO()
+        with LogWriter(buf, dict(META), TRUE_BYTES, BELIEVED_BYTES, chunk_size=chunk_size) as w:
+            w.copy_raw(raw)
+        return buf.getvalue()
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(writer_mod, "_HELD_MESSAGES", max(split, 1))
+        fast = write()
+        mp.setattr(writer_mod._Messages, "__init__", library_only)
+        assert write() == fast
+
+
+def test_a_chunk_ends_where_the_library_ends_it_at_every_chunk_size():
+    """Messages of one size, at every chunk size over a record's length: one of them ends exactly at the
+    chunk's size, which the library does not end the chunk at (only past it)."""
+    from pipeloc_cli.logs import writer as writer_mod
+
+    raw = _raw_messages([(i % 2, 1, 100, i) for i in range(40)])  # records of 131 bytes
+    init = writer_mod._Messages.__init__
+
+    def library_only(self, w):
+        init(self, w)
+        self.fast = False
+
+    def write(chunk_size):
+        buf = io.BytesIO()
+        with LogWriter(buf, dict(META), TRUE_BYTES, BELIEVED_BYTES, chunk_size=chunk_size) as w:
+            w.copy_raw(raw)
+        return buf.getvalue()
+
+    sizes = range(2000, 2000 + 132)
+    fast = [write(c) for c in sizes]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(writer_mod._Messages, "__init__", library_only)
+        assert [write(c) for c in sizes] == fast
+
+
 @pytest.mark.parametrize("chunk_size", [512 * 1024, 2000])
 def test_chunks_are_finalized_as_the_mcap_library_does(monkeypatch, chunk_size):
     """LogWriter finalizes the chunks itself (to choose zstd's level); given the library's compressor, its

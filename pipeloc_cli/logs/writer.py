@@ -21,6 +21,7 @@ import sys
 import weakref
 import zlib
 from array import array
+from operator import itemgetter
 from typing import BinaryIO
 
 import numpy as np
@@ -36,9 +37,13 @@ from . import schema as S
 from .foxglove import pose_in_frame_json, poses_in_frame_json, scene_bytes
 
 CHUNK_SIZE = 512 * 1024  # bytes of uncompressed messages per chunk
-_HELD_PARTS = 1024  # pieces of records held back before they go into the chunk's buffer: a few hundred messages
+_HELD_MESSAGES = 1024  # messages held back before they go into the chunk's buffer
 _OP_MESSAGE = int(Opcode.MESSAGE)  # a plain int: an enum member's lookup costs as much as the record's packing
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, channel, sequence, log and publish times
+_MESSAGE_HEAD_DTYPE = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                                ("log_time", "<u8"), ("publish_time", "<u8")])  # the same, packed: 31 bytes
+_HEAD_BYTES = np.dtype(f"V{_MESSAGE_HEAD_DTYPE.itemsize}")  # a head as 31 plain bytes (tolist(): bytes objects)
+_CHANNEL, _DATA = itemgetter(0), itemgetter(1)
 # zstd level of the chunks: on a log's chunks level 1 compresses in half the time of the library's level 3
 # and 9 % smaller; with a hash table of 2^12 entries (level 1's has 2^14), whose 16 KiB stay in the
 # processor's first cache, a tenth faster again and 1-3 % smaller (docs/benchmarks.md, "Log I/O").
@@ -76,12 +81,13 @@ class _FlatIndex(MessageIndex):
 class _Messages:
     """Appends Message records to the mcap Writer's open chunk: the bytes its ``add_message`` writes.
 
-    ``add_message`` builds a record object and writes it field by field, some 15 Python calls a message;
-    this packs each record's head in one call, holds the open chunk's records back as a list of pieces
-    that go into the chunk's buffer in one write, a few hundred messages at a time (and before anything
-    else is written into it: :meth:`sync`), and keeps the same index and statistics. It reaches into
-    the writer's private state, so it checks that state first and, if the library's layout is not the
-    one known here, leaves every message to ``add_message`` (tests/test_logs.py compares the bytes).
+    ``add_message`` builds a record object and writes it field by field, some 15 Python calls a message.
+    This holds the messages back, a thousand or so at a time (and no longer than until anything else is
+    written into the chunk: :meth:`sync`), then writes them together: their sequence numbers, record heads,
+    index entries and chunk boundaries computed over arrays, their records put into the chunk's buffer in
+    one write a chunk, with the statistics and index the library keeps. It reaches into the writer's
+    private state, so it checks that state first and, if the library's layout is not the one known here,
+    leaves every message to ``add_message`` (tests/test_logs.py compares the bytes).
     """
 
     def __init__(self, w: Writer):
@@ -97,19 +103,13 @@ class _Messages:
         except (AttributeError, TypeError):
             ok = False
         self.fast = ok
-        self._parts: list = []  # records of the open chunk not yet in its buffer
-        self._pos = 0  # the open chunk's size with them (the library's chunk_builder.count)
-
-    def sync(self) -> None:
-        """Put the records held back into the open chunk, before the library writes into it."""
-        if self._parts:
-            self._chunk.record_writer._buffer.write(b"".join(self._parts))
-            self._parts.clear()
+        self._held: list = []  # (channel, data) of the messages not yet in the chunk, in order
+        self._times: list = []  # their times: (t, how many of them) for each call of add
 
     def add(self, t: int, items: list) -> None:
         """add_message(channel_id=cid, log_time=t, publish_time=t, data=data, sequence=n) for each (cid, data)
         of ``items`` in order, n counting the channel's messages from 0: messages in time order (LogWriter
-        checks), so the start times are the first message's and the end times t."""
+        checks)."""
         if not self.fast:
             seqs = self._seqs
             for cid, data in items:
@@ -117,42 +117,85 @@ class _Messages:
                 seqs[cid] = seq + 1
                 self._w.add_message(channel_id=cid, log_time=t, data=data, publish_time=t, sequence=seq & 0xFFFFFFFF)
             return
-        st, cb, limit, parts = self._stats, self._chunk, self._chunk_size, self._parts
-        if st.message_count == 0:
-            st.message_start_time = t
-        st.message_end_time = t
-        st.message_count += len(items)
-        counts, indices, head = st.channel_message_counts, cb.message_indices, _MESSAGE_HEAD.pack
-        pos = self._pos if parts else cb.record_writer._buffer.tell()
-        n = cb.num_messages  # the open chunk's messages, written back once
-        if n == 0:
-            cb.message_start_time = t
-        cb.message_end_time = t
-        for cid, data in items:
-            seq = counts[cid]  # the channel's messages so far: its sequence number
-            counts[cid] = seq + 1
-            index = indices.get(cid)
-            if index is None:
-                index = indices[cid] = _FlatIndex(cid)
-            words = index.records
-            words.append(t)
-            words.append(pos)
-            size = len(data)
-            parts.append(head(_OP_MESSAGE, 22 + size, cid, seq & 0xFFFFFFFF, t, t))
-            parts.append(data)
-            pos += 31 + size
-            n += 1
-            if pos > limit:  # the library's test of the chunk's size after every message
-                cb.num_messages = n
-                self.sync()
-                self._finalize()
-                n = cb.num_messages  # 0 if it finalized the chunk
-                pos = cb.record_writer._buffer.tell()  # a new buffer
-                cb.message_start_time = cb.message_end_time = t  # the next message's, if any: the chunk's first
-        cb.num_messages = n
-        self._pos = pos
-        if len(parts) > _HELD_PARTS:
+        if not items:
+            return
+        self._held += items
+        self._times.append((t, len(items)))
+        if len(self._held) >= _HELD_MESSAGES:
             self.sync()
+
+    def sync(self) -> None:
+        """Write the messages held back into the chunk, before the library writes into it."""
+        held = self._held
+        if not held:
+            return
+        n = len(held)
+        cids = np.fromiter(map(_CHANNEL, held), np.int64, n)
+        datas = list(map(_DATA, held))
+        sizes = np.fromiter(map(len, datas), np.int64, n)
+        ts, ks = zip(*self._times)
+        times = np.repeat(np.array(ts, np.uint64), ks)
+        self._held, self._times = [], []
+        st, cb = self._stats, self._chunk
+        if st.message_count == 0:
+            st.message_start_time = ts[0]
+        st.message_end_time = ts[-1]
+        st.message_count += n
+        # Each channel's messages in order (a stable sort), its sequence numbers counting on from the library's.
+        order = np.argsort(cids, kind="stable")
+        by_channel = cids[order]
+        cuts = [0, *(np.flatnonzero(by_channel[1:] != by_channel[:-1]) + 1).tolist(), n]
+        seqs = np.empty(n, np.int64)
+        counts = st.channel_message_counts
+        groups = []
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            cid = int(by_channel[a])
+            seq0 = counts[cid]
+            counts[cid] = seq0 + (b - a)
+            seqs[order[a:b]] = np.arange(seq0, seq0 + (b - a))
+            groups.append((cid, order[a:b]))
+        heads = np.empty(n, _MESSAGE_HEAD_DTYPE)
+        heads["opcode"] = _OP_MESSAGE
+        heads["length"] = sizes + (_MESSAGE_HEAD.size - 9)
+        heads["channel"] = cids
+        heads["sequence"] = seqs & 0xFFFFFFFF
+        heads["log_time"] = times
+        heads["publish_time"] = times
+        step = _MESSAGE_HEAD.size
+        pieces = [b""] * (2 * n)
+        pieces[0::2] = heads.view(_HEAD_BYTES).tolist()  # each head as bytes, in one call
+        pieces[1::2] = datas
+        # Each message's place in its chunk; a chunk ends after the message that takes it past its size.
+        ends = np.cumsum(sizes + step)
+        limit, i = self._chunk_size, 0
+        while i < n:
+            buffer = cb.record_writer._buffer  # a new one after each chunk
+            pos0 = buffer.tell()
+            before = int(ends[i - 1]) if i else 0
+            j = i + int(np.searchsorted(ends[i:], limit - pos0 + before, side="right"))  # the chunk's last
+            last = min(j, n - 1)
+            buffer.write(b"".join(pieces[2 * i : 2 * last + 2]))
+            if cb.num_messages == 0:
+                cb.message_start_time = int(times[i])
+            cb.message_end_time = int(times[last])
+            cb.num_messages += last - i + 1
+            offsets = (ends - (sizes + step)) + (pos0 - before)  # the records' offsets in this chunk
+            indices, here = cb.message_indices, []
+            for cid, at in groups:
+                at = at[(at >= i) & (at <= last)]
+                if len(at):
+                    here.append((int(at[0]), cid, at))
+            for _, cid, at in sorted(here):  # a chunk's indices in the order of their channels' first messages
+                words = np.empty(2 * len(at), np.uint64)
+                words[0::2] = times[at]
+                words[1::2] = offsets[at]
+                index = indices.get(cid)
+                if index is None:
+                    index = indices[cid] = _FlatIndex(cid)
+                index.records.frombytes(words.tobytes())
+            if j <= last:  # the library's test of the chunk's size after every message
+                self._finalize()
+            i = last + 1
 
 
 class _Chunks:
