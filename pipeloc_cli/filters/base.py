@@ -94,25 +94,34 @@ class Estimate:
         by repr, no NaN), several times faster, for the message localize writes every step."""
         x, gx, gy, theta, spread = float(self.x), float(self.gx), float(self.gy), float(self.theta), float(self.spread)
         c, ll = self.confidence, self.log_likelihood
+        el, d, index, step = "node" if self.is_node else "link", int(self.d), int(self.index), int(step)
         if c is not None:
             c = float(c)
-        if ll is not None and not math.isfinite(ll):
-            ll = None  # to_message leaves it out
-        msg = {} if c is None else {"confidence": c}  # the keys in sorted order, as dumps writes them
-        msg["d"], msg["element"], msg["gx"], msg["gy"], msg["index"] = (
-            int(self.d), "node" if self.is_node else "link", gx, gy, int(self.index))
         if ll is not None:
-            msg["log_likelihood"] = ll = float(ll)
-        msg["spread"], msg["step"], msg["theta"], msg["x"] = spread, int(step), theta, x
-        # orjson where every float is jsonio.repr_like (written out: this runs every step).
+            ll = float(ll) if math.isfinite(ll) else None  # to_message leaves a NaN or an infinity out
+        # orjson where every float is jsonio.repr_like (written out: this runs every step), each message's
+        # dict built at once with its keys in sorted order, as dumps writes them.
         if ((1e-4 <= abs(x) < _INF or x == 0.0) and (1e-4 <= abs(gx) < _INF or gx == 0.0)
                 and (1e-4 <= abs(gy) < _INF or gy == 0.0) and (1e-4 <= abs(theta) < _INF or theta == 0.0)
                 and (1e-4 <= abs(spread) < _INF or spread == 0.0)
                 and (c is None or 1e-4 <= abs(c) < _INF or c == 0.0) and (ll is None or 1e-4 <= abs(ll) or ll == 0.0)):
+            if c is not None and ll is not None:
+                msg = {"confidence": c, "d": d, "element": el, "gx": gx, "gy": gy, "index": index,
+                       "log_likelihood": ll, "spread": spread, "step": step, "theta": theta, "x": x}
+            elif c is not None:
+                msg = {"confidence": c, "d": d, "element": el, "gx": gx, "gy": gy, "index": index,
+                       "spread": spread, "step": step, "theta": theta, "x": x}
+            elif ll is not None:
+                msg = {"d": d, "element": el, "gx": gx, "gy": gy, "index": index, "log_likelihood": ll,
+                       "spread": spread, "step": step, "theta": theta, "x": x}
+            else:
+                msg = {"d": d, "element": el, "gx": gx, "gy": gy, "index": index, "spread": spread, "step": step,
+                       "theta": theta, "x": x}
             b = jsonio.dumps_sorted(msg)
             if b is not None:
                 return b
-        return jsonio.dumps(msg).encode()  # raises ValueError for NaN and infinities, as dumps(to_message()) does
+        # raises ValueError for NaN and infinities, as dumps(to_message()) does
+        return jsonio.dumps(self.to_message(step)).encode()
 
 
 def with_likelihood(e: Estimate, log_likelihood: float) -> Estimate:
