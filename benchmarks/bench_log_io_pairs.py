@@ -10,7 +10,9 @@ parts asked for (``bench_log_io.py``'s functions: ``write``, ``stub``,
 ``replay``, ``read``, ``localize``, ``filter``), the best of ``--repeat``
 runs of each, after one untimed run that loads the compiled kernels. The
 report gives each part's best per step for both codes and the median of the
-pairs' differences (now - before), with how many pairs were faster.
+pairs' differences (now - before), with how many pairs were faster; with
+``localize`` and ``filter`` both, also ``log_io``, their difference in each
+process (what the log costs on top of the filter).
 
     python benchmarks/bench_log_io_pairs.py --before c2017ef
     python benchmarks/bench_log_io_pairs.py --before HEAD~3 --pairs 6 --parts write,stub,replay
@@ -60,7 +62,10 @@ def child(tree: str, log: str, parts: list, repeat: int) -> dict:
     for _ in range(repeat):
         for p in parts:
             best[p] = min(best.get(p, float("inf")), run[p]())
-    return {p: v / steps * 1e6 for p, v in best.items()}
+    out = {p: v / steps * 1e6 for p, v in best.items()}
+    if "localize" in out and "filter" in out:  # bench_log_io.py's log_io: the log on top of the filter
+        out["log_io"] = out["localize"] - out["filter"]
+    return out
 
 
 def main(argv=None):
@@ -109,11 +114,11 @@ def main(argv=None):
                         raise SystemExit(r.stderr)
                     runs[name].append(json.loads(r.stdout.strip().splitlines()[-1]))
                 print(f"pair {i + 1}: " + "  ".join(
-                    f"{p} {runs['before'][-1][p]:.2f} -> {runs['now'][-1][p]:.2f}" for p in parts), flush=True)
+                    f"{p} {runs['before'][-1][p]:.2f} -> {runs['now'][-1][p]:.2f}" for p in runs["now"][-1]), flush=True)
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
     summary = {}
-    for p in parts:
+    for p in parts + (["log_io"] if "log_io" in runs["now"][0] else []):
         diffs = [n[p] - b[p] for b, n in zip(runs["before"], runs["now"])]
         summary[p] = {"before_us": statistics.median(r[p] for r in runs["before"]),
                       "now_us": statistics.median(r[p] for r in runs["now"]),

@@ -357,6 +357,18 @@ class LogReader:
                                 if k != _K_MEAS:
                                     self._add(cur, *ch, r)
                                     continue
+                            elif step_clock and cur is not None and ch[0] == _K_MEAS and \
+                                    r[MSG_LOG_TIME] == cur.time_ns + S.NS_PER_STEP:
+                                # The next step's measurement: _group_steps's checks all pass but for the step
+                                # before's completeness (_finish_step's) and the message itself (the usual one).
+                                t, data = cur.step + 1, r[MSG_DATA]
+                                doc = _usual(data, t, _bad_measurement)
+                                if doc is not None:
+                                    done = self._finish_step(cur)
+                                    self._last_step_no = t
+                                    self._cur = Step(t, doc, None, None, None, r[MSG_LOG_TIME], None, [data, None, None])
+                                    yield done
+                                    continue
                             done = group(*ch, r)
                             if done is not None:
                                 yield done
