@@ -43,6 +43,11 @@ def track(
     filters: Mapping[str, Filter], items: Iterable[T], measurement: Callable[[T], Measurement]
 ) -> Iterator[tuple[T, dict[str, Estimate]]]:
     """Step every filter on each item's measurement; yield (item, {filter name: estimate}) per step."""
+    if len(filters) == 1:  # the usual case: one filter, without a comprehension's call a step
+        (name, f), = filters.items()
+        for item in items:
+            yield item, {name: f.step(measurement(item))}
+        return
     for item in items:
         m = measurement(item)
         yield item, {name: f.step(m) for name, f in filters.items()}
