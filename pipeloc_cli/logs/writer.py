@@ -431,7 +431,8 @@ class LogWriter:
             if p_bytes is None:
                 p_bytes = pose_in_frame_json(t, truth["gx"], truth["gy"], truth["theta"], ns if self._stamp else None)
         self._last_step, self._step_ns = t, ns
-        self._at(ns)
+        if ns != self._last_time:  # _at's own test first: an estimate is at its step's time, so no call
+            self._at(ns)
         add, topics = self._pending.append, self._topics  # a channel id is never 0
         add((topics.get(S.TOPIC_MEASUREMENT) or self._topic(S.TOPIC_MEASUREMENT),
              dumps_flat(measurement) if m_bytes is None else m_bytes))
@@ -464,7 +465,8 @@ class LogWriter:
         if names is None:  # the names checked once per filter
             names = self._estimate_topics[filter_name] = (S.estimate_topic(filter_name), S.estimate_pose_topic(filter_name))
         pose = pose_in_frame_json(step, gx, gy, theta, stamp)
-        self._at(ns)
+        if ns != self._last_time:  # _at's own test first: an estimate is at its step's time, so no call
+            self._at(ns)
         add, topics = self._pending.append, self._topics  # a channel id is never 0
         add((topics.get(names[0]) or self._topic(names[0]), data))
         add((topics.get(names[1]) or self._topic(names[1]), pose))
