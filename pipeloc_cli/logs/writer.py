@@ -431,8 +431,7 @@ class LogWriter:
             if p_bytes is None:
                 p_bytes = pose_in_frame_json(t, truth["gx"], truth["gy"], truth["theta"], ns if self._stamp else None)
         self._last_step, self._step_ns = t, ns
-        if ns != self._last_time:  # _at's own test first: an estimate is at its step's time, so no call
-            self._at(ns)
+        self._at(ns)
         add, topics = self._pending.append, self._topics  # a channel id is never 0
         add((topics.get(S.TOPIC_MEASUREMENT) or self._topic(S.TOPIC_MEASUREMENT),
              dumps_flat(measurement) if m_bytes is None else m_bytes))
