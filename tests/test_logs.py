@@ -240,13 +240,11 @@ def test_deterministic_bytes():
     assert a == b
 
 
-@pytest.mark.parametrize("chunk_size", [512 * 1024, 2000])  # 2000: a chunk every few steps
-def test_message_fast_path_writes_the_mcap_librarys_bytes(monkeypatch, chunk_size):
-    """LogWriter appends messages to the chunk itself; the bytes are those of mcap's Writer.add_message."""
+def library_messages_only(mp) -> None:
+    """Every LogWriter made after this (through ``mp``, a MonkeyPatch) leaves its messages to mcap's own
+    Writer.add_message; it checks first that the fast path knows the installed library's layout."""
     from pipeloc_cli.logs import writer as writer_mod
 
-    steps = make_steps(300, np.random.default_rng(9))
-    fast = log_bytes(steps, chunk_size=chunk_size)
     init = writer_mod._Messages.__init__
 
     def library_only(self, w):
@@ -254,7 +252,23 @@ def test_message_fast_path_writes_the_mcap_librarys_bytes(monkeypatch, chunk_siz
         assert self.fast  # the layout of the installed mcap is the one the fast path knows
         self.fast = False
 
-    monkeypatch.setattr(writer_mod._Messages, "__init__", library_only)
+    mp.setattr(writer_mod._Messages, "__init__", library_only)
+
+
+def raw_log_bytes(raw, chunk_size: int) -> bytes:
+    """A log of the RawMessages ``raw`` passed through, at ``chunk_size``."""
+    buf = io.BytesIO()
+    with LogWriter(buf, dict(META), TRUE_BYTES, BELIEVED_BYTES, chunk_size=chunk_size) as w:
+        w.copy_raw(raw)
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("chunk_size", [512 * 1024, 2000])  # 2000: a chunk every few steps
+def test_message_fast_path_writes_the_mcap_librarys_bytes(monkeypatch, chunk_size):
+    """LogWriter appends messages to the chunk itself; the bytes are those of mcap's Writer.add_message."""
+    steps = make_steps(300, np.random.default_rng(9))
+    fast = log_bytes(steps, chunk_size=chunk_size)
+    library_messages_only(monkeypatch)
     assert log_bytes(steps, chunk_size=chunk_size) == fast
 
 
@@ -299,49 +313,22 @@ def test_held_messages_are_written_as_the_library_writes_them(spec, chunk_size, 
     from pipeloc_cli.logs import writer as writer_mod
 
     raw = _raw_messages(spec)
-    init = writer_mod._Messages.__init__
-
-    def library_only(self, w):
-        init(self, w)
-        assert self.fast  # the layout of the installed mcap is the one the fast path knows
-        self.fast = False
-
-    def write():
-        buf = io.BytesIO()
-        with LogWriter(buf, dict(META), TRUE_BYTES, BELIEVED_BYTES, chunk_size=chunk_size) as w:
-            w.copy_raw(raw)
-        return buf.getvalue()
-
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(writer_mod, "_HELD_MESSAGES", max(split, 1))
-        fast = write()
-        mp.setattr(writer_mod._Messages, "__init__", library_only)
-        assert write() == fast
+        fast = raw_log_bytes(raw, chunk_size)
+        library_messages_only(mp)
+        assert raw_log_bytes(raw, chunk_size) == fast
 
 
 def test_a_chunk_ends_where_the_library_ends_it_at_every_chunk_size():
     """Messages of one size, at every chunk size over a record's length: one of them ends exactly at the
     chunk's size, which the library does not end the chunk at (only past it)."""
-    from pipeloc_cli.logs import writer as writer_mod
-
     raw = _raw_messages([(i % 2, 1, 100, i) for i in range(40)])  # records of 131 bytes
-    init = writer_mod._Messages.__init__
-
-    def library_only(self, w):
-        init(self, w)
-        self.fast = False
-
-    def write(chunk_size):
-        buf = io.BytesIO()
-        with LogWriter(buf, dict(META), TRUE_BYTES, BELIEVED_BYTES, chunk_size=chunk_size) as w:
-            w.copy_raw(raw)
-        return buf.getvalue()
-
     sizes = range(2000, 2000 + 132)
-    fast = [write(c) for c in sizes]
+    fast = [raw_log_bytes(raw, c) for c in sizes]
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(writer_mod._Messages, "__init__", library_only)
-        assert [write(c) for c in sizes] == fast
+        library_messages_only(mp)
+        assert [raw_log_bytes(raw, c) for c in sizes] == fast
 
 
 @pytest.mark.parametrize("chunk_size", [512 * 1024, 2000])
