@@ -320,6 +320,18 @@ def test_held_messages_are_written_as_the_library_writes_them(spec, chunk_size, 
         assert raw_log_bytes(raw, chunk_size) == fast
 
 
+def test_the_writer_holds_back_at_most_a_chunk_of_messages_and_one_more():
+    """Large messages are written as they fill a chunk: the writer never holds more than a chunk's size of
+    them and the one that took it past (memory stays a chunk's, however large the messages)."""
+    raw = _raw_messages([(i % 3, 1, 40_000 + 997 * i, i) for i in range(60)])
+    chunk_size, largest = 100_000, max(len(r.data) for r in raw)
+    with LogWriter(io.BytesIO(), dict(META), TRUE_BYTES, BELIEVED_BYTES, chunk_size=chunk_size) as w:
+        for r in raw:
+            w.copy_raw([r])
+            held = w._messages._datas + w._pending_data
+            assert sum(map(len, held)) <= chunk_size + largest
+
+
 def test_a_chunk_ends_where_the_library_ends_it_at_every_chunk_size():
     """Messages of one size, at every chunk size over a record's length: one of them ends exactly at the
     chunk's size, which the library does not end the chunk at (only past it)."""

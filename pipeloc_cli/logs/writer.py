@@ -21,7 +21,6 @@ import sys
 import weakref
 import zlib
 from array import array
-from operator import itemgetter
 from typing import BinaryIO
 
 import numpy as np
@@ -43,7 +42,6 @@ _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # a Message record's opcode, length, c
 _MESSAGE_HEAD_DTYPE = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
                                 ("log_time", "<u8"), ("publish_time", "<u8")])  # the same, packed: 31 bytes
 _HEAD_BYTES = np.dtype(f"V{_MESSAGE_HEAD_DTYPE.itemsize}")  # a head as 31 plain bytes (tolist(): bytes objects)
-_CHANNEL, _DATA = itemgetter(0), itemgetter(1)
 # zstd level of the chunks: on a log's chunks level 1 compresses in half the time of the library's level 3
 # and 9 % smaller; with a hash table of 2^12 entries (level 1's has 2^14), whose 16 KiB stay in the
 # processor's first cache, a tenth faster again and 1-3 % smaller (docs/benchmarks.md, "Log I/O").
@@ -82,8 +80,8 @@ class _Messages:
     """Appends Message records to the mcap Writer's open chunk: the bytes its ``add_message`` writes.
 
     ``add_message`` builds a record object and writes it field by field, some 15 Python calls a message.
-    This holds the messages back, a thousand or so at a time (and no longer than until anything else is
-    written into the chunk: :meth:`sync`), then writes them together: their sequence numbers, record heads,
+    This holds the messages back, a thousand or so at a time or a chunk's worth of bytes (and no longer
+    than until anything else is written into the chunk: :meth:`sync`), then writes them together: their sequence numbers, record heads,
     index entries and chunk boundaries computed over arrays, their records put into the chunk's buffer in
     one write a chunk, with the statistics and index the library keeps. It reaches into the writer's
     private state, so it checks that state first and, if the library's layout is not the one known here,
@@ -103,39 +101,43 @@ class _Messages:
         except (AttributeError, TypeError):
             ok = False
         self.fast = ok
-        self._held: list = []  # (channel, data) of the messages not yet in the chunk, in order
+        self._cids: list = []  # the channels of the messages not yet in the chunk, in order
+        self._datas: list = []  # their data
         self._times: list = []  # their times: (t, how many of them) for each call of add
+        self._held_bytes = 0  # the size of their data
 
-    def add(self, t: int, items: list) -> None:
-        """add_message(channel_id=cid, log_time=t, publish_time=t, data=data, sequence=n) for each (cid, data)
-        of ``items`` in order, n counting the channel's messages from 0: messages in time order (LogWriter
-        checks)."""
+    def add(self, t: int, cids: list, datas: list) -> None:
+        """add_message(channel_id=cid, log_time=t, publish_time=t, data=data, sequence=n) for each cid and data
+        of ``cids`` and ``datas`` in order, n counting the channel's messages from 0: messages in time order
+        (LogWriter checks)."""
         if not self.fast:
             seqs = self._seqs
-            for cid, data in items:
+            for cid, data in zip(cids, datas):
                 seq = seqs.get(cid, 0)
                 seqs[cid] = seq + 1
                 self._w.add_message(channel_id=cid, log_time=t, data=data, publish_time=t, sequence=seq & 0xFFFFFFFF)
             return
-        if not items:
+        if not cids:
             return
-        self._held += items
-        self._times.append((t, len(items)))
-        if len(self._held) >= _HELD_MESSAGES:
+        self._cids += cids
+        self._datas += datas
+        self._times.append((t, len(cids)))
+        self._held_bytes += sum(map(len, datas))
+        # At most a chunk's worth of bytes held (large messages: a chunk ends at each), or _HELD_MESSAGES
+        if len(self._cids) >= _HELD_MESSAGES or self._held_bytes > self._chunk_size:
             self.sync()
 
     def sync(self) -> None:
         """Write the messages held back into the chunk, before the library writes into it."""
-        held = self._held
-        if not held:
+        datas = self._datas
+        if not datas:
             return
-        n = len(held)
-        cids = np.fromiter(map(_CHANNEL, held), np.int64, n)
-        datas = list(map(_DATA, held))
+        n = len(datas)
+        cids = np.array(self._cids, np.int64)
         sizes = np.fromiter(map(len, datas), np.int64, n)
         ts, ks = zip(*self._times)
         times = np.repeat(np.array(ts, np.uint64), ks)
-        self._held, self._times = [], []
+        self._cids, self._datas, self._times, self._held_bytes = [], [], [], 0
         st, cb = self._stats, self._chunk
         if st.message_count == 0:
             st.message_start_time = ts[0]
@@ -350,7 +352,8 @@ class LogWriter:
         self._channels: dict[tuple, int] = {}
         self._topics: dict[str, int] = {}  # the channel of each of pipeloc's own topics
         self._estimate_topics: dict[str, tuple] = {}
-        self._pending: list = []  # (cid, data) of the messages at time _last_time not yet written
+        self._pending_cids: list = []  # the channels of the messages at time _last_time not yet written
+        self._pending_data: list = []  # their data
         self._last_time = 0
         self._last_step = 0
         self._step_ns = 0
@@ -391,12 +394,15 @@ class LogWriter:
     def _add(self, topic: str, log_time: int, data: bytes, cid: int | None = None) -> None:
         """Queue a message; the messages of one time are written together when a later time begins."""
         self._at(log_time)
-        self._pending.append((self._topic(topic) if cid is None else cid, data))
+        cid = self._topic(topic) if cid is None else cid  # first: registering a channel writes what is pending
+        self._pending_cids.append(cid)
+        self._pending_data.append(data)
 
     def _flush(self) -> None:
-        if self._pending:
-            self._messages.add(self._last_time, self._pending)
-            self._pending.clear()  # the same list: a caller may hold its append
+        if self._pending_cids:
+            self._messages.add(self._last_time, self._pending_cids, self._pending_data)
+            self._pending_cids.clear()  # the same lists: a caller may hold their appends
+            self._pending_data.clear()
 
     # ------------------------------------------------------------- public
     def write_step(self, measurement: dict, truth: dict | None = None, time_ns: int | None = None,
@@ -432,12 +438,15 @@ class LogWriter:
                 p_bytes = pose_in_frame_json(t, truth["gx"], truth["gy"], truth["theta"], ns if self._stamp else None)
         self._last_step, self._step_ns = t, ns
         self._at(ns)
-        add, topics = self._pending.append, self._topics  # a channel id is never 0
-        add((topics.get(S.TOPIC_MEASUREMENT) or self._topic(S.TOPIC_MEASUREMENT),
-             dumps_flat(measurement) if m_bytes is None else m_bytes))
+        # Each channel found before its message is queued: registering one writes what is pending.
+        topics, cids, datas = self._topics, self._pending_cids, self._pending_data  # a channel id is never 0
+        cids.append(topics.get(S.TOPIC_MEASUREMENT) or self._topic(S.TOPIC_MEASUREMENT))
+        datas.append(dumps_flat(measurement) if m_bytes is None else m_bytes)
         if truth is not None:
-            add((topics.get(S.TOPIC_TRUTH) or self._topic(S.TOPIC_TRUTH), t_bytes))
-            add((topics.get(S.TOPIC_TRUTH_POSE) or self._topic(S.TOPIC_TRUTH_POSE), p_bytes))
+            cids.append(topics.get(S.TOPIC_TRUTH) or self._topic(S.TOPIC_TRUTH))
+            datas.append(t_bytes)
+            cids.append(topics.get(S.TOPIC_TRUTH_POSE) or self._topic(S.TOPIC_TRUTH_POSE))
+            datas.append(p_bytes)
 
     def _time_of(self, step, what: str) -> int:
         """The log time of something about step ``step``: on a recording's clock, the last step's."""
@@ -466,11 +475,14 @@ class LogWriter:
         pose = pose_in_frame_json(step, gx, gy, theta, stamp)
         if ns != self._last_time:  # _at's own test first: an estimate is at its step's time, so no call
             self._at(ns)
-        add, topics = self._pending.append, self._topics  # a channel id is never 0
-        add((topics.get(names[0]) or self._topic(names[0]), data))
-        add((topics.get(names[1]) or self._topic(names[1]), pose))
+        topics, cids, datas = self._topics, self._pending_cids, self._pending_data  # a channel id is never 0
+        cids.append(topics.get(names[0]) or self._topic(names[0]))
+        datas.append(data)
+        cids.append(topics.get(names[1]) or self._topic(names[1]))
+        datas.append(pose)
         if particles_xyt is not None:
-            add((self._topic(S.estimate_particles_topic(filter_name)), poses_in_frame_json(step, particles_xyt, stamp)))
+            cids.append(self._topic(S.estimate_particles_topic(filter_name)))
+            datas.append(poses_in_frame_json(step, particles_xyt, stamp))
 
     def write_event(self, filter_name: str, step: int, kind: str, detail: dict) -> None:
         """A filter's event (pipeloc.Event), and the same as a foxglove.Log line for Foxglove's log panel."""
