@@ -133,10 +133,10 @@ class _Messages:
         if not datas:
             return
         n = len(datas)
-        cids = np.array(self._cids, np.int64)
+        cids = np.array(self._cids, np.uint16)  # MCAP's channel ids: 16 bits, which numpy sorts by radix
         sizes = np.fromiter(map(len, datas), np.int64, n)
         ts, ks = zip(*self._times)
-        times = np.repeat(np.array(ts, np.uint64), ks)
+        times = np.array(ts, np.uint64).repeat(ks)
         self._cids, self._datas, self._times, self._held_bytes = [], [], [], 0
         st, cb = self._stats, self._chunk
         if st.message_count == 0:
@@ -144,7 +144,7 @@ class _Messages:
         st.message_end_time = ts[-1]
         st.message_count += n
         # Each channel's messages in order (a stable sort), its sequence numbers counting on from the library's.
-        order = np.argsort(cids, kind="stable")
+        order = cids.argsort(kind="stable")
         by_channel = cids[order]
         cuts = [0, *(np.flatnonzero(by_channel[1:] != by_channel[:-1]) + 1).tolist(), n]
         seqs = np.empty(n, np.int64)
@@ -168,13 +168,13 @@ class _Messages:
         pieces[0::2] = heads.view(_HEAD_BYTES).tolist()  # each head as bytes, in one call
         pieces[1::2] = datas
         # Each message's place in its chunk; a chunk ends after the message that takes it past its size.
-        ends = np.cumsum(sizes + step)
+        ends = (sizes + step).cumsum()
         limit, i = self._chunk_size, 0
         while i < n:
             buffer = cb.record_writer._buffer  # a new one after each chunk
             pos0 = buffer.tell()
             before = int(ends[i - 1]) if i else 0
-            j = i + int(np.searchsorted(ends[i:], limit - pos0 + before, side="right"))  # the chunk's last
+            j = i + int(ends[i:].searchsorted(limit - pos0 + before, side="right"))  # the chunk's last
             last = min(j, n - 1)
             buffer.write(b"".join(pieces[2 * i : 2 * last + 2]))
             if cb.num_messages == 0:
