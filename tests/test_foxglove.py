@@ -137,6 +137,26 @@ def test_poses_in_frame_valid(small):
         pose_in_frame_json(1, 0.0, float("inf"), 0.0)
 
 
+@settings(max_examples=80, deadline=None)
+@given(n=st.integers(0, 40), seed=st.integers(0, 2**32 - 1), small=st.booleans(), step=st.integers(1, 10**6),
+       stamp=st.none() | st.integers(0, 2**63 - 1))
+def test_poses_in_frame_are_the_encoders_bytes(n, seed, small, step, stamp):
+    """Any number of particles, any values (some whose orjson text is not repr's), either clock: the bytes
+    the standard encoder writes of the message's dicts."""
+    rng = np.random.default_rng(seed)
+    xyt = rng.normal(size=(n, 3)) * rng.choice([1e-6, 1.0, 100.0, 1e6], size=(n, 3)) * [1, 1, 3]
+    if small and n:
+        xyt[rng.integers(0, n)] = [3e-5, -0.0, 2e-6]
+    h = 0.5 * xyt[:, 2]
+    w, z = np.cos(h), np.sin(h)  # the quaternion as poses_in_frame_json computes it, over the array
+    poses = [{"position": {"x": float(x), "y": float(y), "z": 0.0},
+              "orientation": {"x": 0.0, "y": 0.0, "z": float(zz), "w": float(ww)}}
+             for (x, y, _), ww, zz in zip(xyt, w, z)]
+    ts = {"sec": step, "nsec": 0} if stamp is None else {"sec": stamp // 10**9, "nsec": stamp % 10**9}
+    want = S.dumps({"frame_id": "map", "poses": poses, "timestamp": ts}).encode()
+    assert poses_in_frame_json(step, xyt, stamp) == want
+
+
 def test_every_foxglove_message_of_a_log_validates():
     m = curved_map()
     b = map_to_bytes(m)

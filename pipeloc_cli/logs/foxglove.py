@@ -14,6 +14,7 @@ import math
 from functools import lru_cache
 
 import numpy as np
+import orjson
 
 from .. import jsonio
 from ..network.mapfile import map_from_bytes, map_hash
@@ -71,6 +72,14 @@ def pose_in_frame_json(step: int, gx: float, gy: float, theta: float, stamp_ns: 
     ).encode()
 
 
+# A pose of foxglove.PosesInFrame's JSON, around its floats w, z, x and y (dumps' text, keys sorted), the
+# text between one pose's y and the next one's w, and the frame's name as JSON.
+_POSE_TEXT = (b'{"orientation":{"w":', b',"x":0.0,"y":0.0,"z":', b'},"position":{"x":', b',"y":', b',"z":0.0}}')
+_POSE_NEXT = b"," + _POSE_TEXT[0]
+_POSE_CYCLE = [*_POSE_TEXT[1:4], _POSE_TEXT[4] + _POSE_NEXT]
+_FRAME_JSON = jsonio.dumps(S.FRAME_ID).encode()
+
+
 def poses_in_frame_json(step: int, xyt: np.ndarray, stamp_ns: int | None = None) -> bytes:
     """A foxglove.PosesInFrame of particles (M, 3) [x, y, theta]: the bytes of dumps() of its dicts.
 
@@ -80,18 +89,26 @@ def poses_in_frame_json(step: int, xyt: np.ndarray, stamp_ns: int | None = None)
     if not np.all(np.isfinite(xyt)):
         raise ValueError("non-finite particle pose")
     h = 0.5 * xyt[:, 2]
-    xywz = np.stack([xyt[:, 0], xyt[:, 1], np.cos(h), np.sin(h)])
-    cols = list(zip(*xywz.tolist()))
+    wzxy = np.stack([np.cos(h), np.sin(h), xyt[:, 0], xyt[:, 1]], axis=1)  # each pose's floats in the text's order
     ts = _stamp(step, stamp_ns)
-    a = np.abs(xywz)
-    if np.all((a >= 1e-4) | (a == 0.0)):  # jsonio.repr_like, every float
-        b = jsonio.dumps_sorted({
-            "frame_id": S.FRAME_ID,
-            "poses": [{"orientation": {"w": w, "x": 0.0, "y": 0.0, "z": z}, "position": {"x": x, "y": y, "z": 0.0}}
-                      for x, y, w, z in cols],
-            "timestamp": {"nsec": ts["nsec"], "sec": ts["sec"]}})
-        if b is not None:
-            return b
+    a = np.abs(wzxy)
+    text = None
+    if len(wzxy) and np.all((a >= 1e-4) | (a == 0.0)):  # jsonio.repr_like, every float
+        # orjson writes a float64 array's floats as it writes Python's floats, so as repr (each repr_like), and
+        # all of them in one call: their text, its brackets dropped, split at the commas, is each float's.
+        try:
+            text = orjson.dumps(wzxy, option=orjson.OPT_SERIALIZE_NUMPY)
+        except orjson.JSONEncodeError:  # an orjson that cannot write this numpy's arrays: the text below
+            pass
+    if text is not None:
+        tokens = text.replace(b"[", b"").replace(b"]", b"").split(b",")
+        pieces = [b""] * (2 * len(tokens))
+        pieces[0::2] = tokens
+        pieces[1::2] = _POSE_CYCLE * len(wzxy)
+        poses = _POSE_TEXT[0] + b"".join(pieces)[: -len(_POSE_NEXT)]  # less the start of a pose after the last
+        return b'{"frame_id":%b,"poses":[%b],"timestamp":{"nsec":%d,"sec":%d}}' % (_FRAME_JSON, poses, ts["nsec"],
+                                                                                     ts["sec"])
+    cols = wzxy[:, [2, 3, 0, 1]].tolist()  # x, y, w, z of each pose
     poses = ",".join(
         f'{{"orientation":{{"w":{w!r},"x":0.0,"y":0.0,"z":{z!r}}},"position":{{"x":{x!r},"y":{y!r},"z":0.0}}}}'
         for x, y, w, z in cols
