@@ -91,17 +91,20 @@ def poses_in_frame_json(step: int, xyt: np.ndarray, stamp_ns: int | None = None)
     h = 0.5 * xyt[:, 2]
     wzxy = np.stack([np.cos(h), np.sin(h), xyt[:, 0], xyt[:, 1]], axis=1)  # each pose's floats in the text's order
     ts = _stamp(step, stamp_ns)
-    a = np.abs(wzxy)
     text = None
-    if len(wzxy) and np.all((a >= 1e-4) | (a == 0.0)):  # jsonio.repr_like, every float
-        # orjson writes a float64 array's floats as it writes Python's floats, so as repr (each repr_like), and
-        # all of them in one call: their text, its brackets dropped, split at the commas, is each float's.
+    if len(wzxy):
+        # orjson writes a float64 array's floats as it writes Python's floats, and all of them in one call: their
+        # text, its brackets dropped, split at the commas, is each float's; repr's where the float is
+        # jsonio.repr_like, and the few that are not (a heading's sine near 0 among thousands) are written again.
         try:
             text = orjson.dumps(wzxy, option=orjson.OPT_SERIALIZE_NUMPY)
         except orjson.JSONEncodeError:  # an orjson that cannot write this numpy's arrays: the text below
             pass
     if text is not None:
         tokens = text.replace(b"[", b"").replace(b"]", b"").split(b",")
+        a = np.abs(wzxy).ravel()
+        for i in np.flatnonzero((a < 1e-4) & (a != 0.0)).tolist():
+            tokens[i] = repr(float(wzxy.flat[i])).encode()
         pieces = [b""] * (2 * len(tokens))
         pieces[0::2] = tokens
         pieces[1::2] = _POSE_CYCLE * len(wzxy)
