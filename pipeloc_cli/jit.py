@@ -17,11 +17,14 @@ expressions it replaced, so seeded results do not change
 - the random numbers are numpy's generator's: drawn by numpy, or in a kernel
   in the order numpy drew them, PCG64 stepped there and any other generator
   by its own C functions (:mod:`pipeloc_cli.draws`);
-- a kernel's ``exp``, ``sin`` and ``cos`` are libm's: numba would replace
-  them in a vectorised loop by Intel's SVML where its LLVM is built for it and
-  ``icc_rt`` is installed (conda's numba), whose last bits differ from libm's
-  (D25). ``NUMBA_DISABLE_INTEL_SVML`` is set here, before numba is imported,
-  unless the environment sets it.
+- a kernel's ``exp``, ``sin`` and ``cos`` are libm's, but in the continuous
+  step's loops over particles, which take :mod:`pipeloc_cli.elementary`'s
+  (fdlibm's algorithms in IEEE operations: vectorised, and the same bits on
+  every host and C library, D26). numba would replace libm's in a vectorised
+  loop by Intel's SVML where its LLVM is built for it and ``icc_rt`` is
+  installed (conda's numba), whose last bits differ from libm's (D25).
+  ``NUMBA_DISABLE_INTEL_SVML`` is set here, before numba is imported, unless
+  the environment sets it.
 
 A kernel called once per element of a loop should take no arrays: numba
 counts references to each array argument at every call, which costs more

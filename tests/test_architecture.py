@@ -13,7 +13,8 @@ import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "pipeloc_cli"
 
-BASE = {"errors", "values", "io", "noise", "seeds", "jit", "exact", "draws", "_ziggurat", "jsonio", "__init__"}
+BASE = {"errors", "values", "io", "noise", "seeds", "jit", "exact", "elementary", "draws", "_ziggurat", "jsonio",
+        "__init__"}
 # layer -> the top-level parts of pipeloc_cli it may import (besides itself)
 ALLOWED = {
     "base": BASE,

@@ -323,7 +323,7 @@ class ContinuousFilter:
             sd_omega, cos_half_bend = self._straight
         else:
             sd_omega = float(noise.heading_std(self.sigma_omega, self.sigma_omega_min, (bend, turn), self.std_reading))
-            cos_half_bend = math.cos(0.5 * bend)  # libm, as the kernels: numpy's SIMD cos differs by an ulp on some CPUs (D25)
+            cos_half_bend = math.cos(0.5 * bend)  # libm: numpy's SIMD cos differs by an ulp on some CPUs (D25)
         grid, sigma = (self._dist.nodes, self.sigma_n) if z_node else (self._dist.links, self.sigma_l)
         scale = noise.std(self.sigma_psi, abs(dx), self.std_reading)
         return z_node, grid, sigma, (scale, dx, cos_half_bend, 0.5 * bend, bend + turn, sd_omega)

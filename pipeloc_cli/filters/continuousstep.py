@@ -19,6 +19,7 @@ from ..exact import pairwise_sum, select_pair
 from ..jit import jit
 from ..network.candidates import _nearest, _on_link
 from ..network.model import TWO_PI
+from ..elementary import exp_shifted, reduced, sincos
 from .median import median_in_kernel
 from .resampling import _multinomial_runs
 
@@ -27,12 +28,24 @@ from .resampling import _multinomial_runs
 def _move(u, scale, dx, cos_half_bend, half_bend, heading_change, omega, sd_omega, xy, theta, theta_out):
     """Eq. 13-14 with the bend mid-step (module docstring): the move ``dx + scale u`` along the heading
     half-way through the bend, then the heading ``theta + bend + turn + sd_omega omega`` wrapped to
-    [-pi, pi] (``theta - 2 pi rint(theta / 2 pi)``, cheaper than a modulo)."""
-    for i in range(len(u)):
+    [-pi, pi] (``theta - 2 pi rint(theta / 2 pi)``, cheaper than a modulo). The heading's sine and cosine
+    are :func:`~pipeloc_cli.elementary.sincos` (vectorised, the same bits on every host; D26), libm's for a cloud
+    whose headings it does not reduce (a bend of more than half a million radians, a NaN)."""
+    m = len(u)
+    cos_sin = np.empty(2 * m)  # in a loop of their own: the move's loop, with xy's rows, is not vectorised
+    c, s = cos_sin[:m], cos_sin[m:]
+    if reduced(theta, half_bend):
+        for i in range(m):
+            s[i], c[i] = sincos(theta[i] + half_bend)
+    else:
+        for i in range(m):
+            heading = theta[i] + half_bend
+            c[i], s[i] = math.cos(heading), math.sin(heading)
+    for i in range(m):
         advance = (dx + u[i] * scale) * cos_half_bend
-        heading = theta[i] + half_bend
-        xy[i, 0] += advance * math.cos(heading)
-        xy[i, 1] += advance * math.sin(heading)
+        xy[i, 0] += advance * c[i]
+        xy[i, 1] += advance * s[i]
+    for i in range(m):
         t = theta[i] + heading_change
         t += sd_omega * omega[i]
         theta_out[i] = t - TWO_PI * np.rint(t * (1.0 / TWO_PI))
@@ -73,8 +86,7 @@ def _eq16(d2, sigma, logw, w):
             top = v
     if not top > -np.inf:  # every particle impossible, or a NaN
         return top, 0.0
-    for i in range(n):
-        w[i] = math.exp(logw[i] - top)
+    exp_shifted(logw, top, w)  # fdlibm's exp, vectorised: the same bits on every host (D26)
     return top, pairwise_sum(w)
 
 
