@@ -93,7 +93,7 @@ def sincos(x):
     return s, c
 
 
-@jit(inline=True)
+@jit
 def reduced(x, shift):
     """Whether :func:`sincos` is good for every ``x[i] + shift``: all of them finite and at most REDUCED_BELOW
     in magnitude (a pass with no branch, cheaper than a bound checked in the loop that needs it)."""
@@ -104,7 +104,7 @@ def reduced(x, shift):
     return out == 0 and bound >= 0.0
 
 
-@jit(inline=True)
+@jit
 def exp_shifted(x, shift, out):
     """``out[i] = exp(x[i] - shift)`` for every ``x[i] - shift <= 0`` (-inf gives 0), each within an ulp."""
     n = len(x)

@@ -24,7 +24,7 @@ from .median import median_in_kernel
 from .resampling import _multinomial_runs
 
 
-@jit(inline=True)
+@jit
 def _move(u, scale, dx, cos_half_bend, half_bend, heading_change, omega, sd_omega, xy, theta, theta_out):
     """Eq. 13-14 with the bend mid-step (module docstring): the move ``dx + scale u`` along the heading
     half-way through the bend, then the heading ``theta + bend + turn + sd_omega omega`` wrapped to
