@@ -92,31 +92,23 @@ def main(argv=None):
     import bench_log_io
     import record
 
-    rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", a.before + "^{commit}"],
-                         capture_output=True, text=True)
-    if rev.returncode != 0:
+    before_sha = record.commit_of(ROOT, a.before)
+    if before_sha is None:
         ap.error(f"--before: {a.before!r} is not a commit of this repository")
-    before_sha = rev.stdout.strip()
-    with tempfile.TemporaryDirectory() as tmp:
-        tree = Path(tmp) / "before"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), before_sha], check=True,
-                       capture_output=True)
-        try:
-            log = Path(tmp) / "run.mcap"
-            bench_log_io.simulate_log(log, a.steps)
-            codes = {"before": str(tree), "now": str(ROOT)}
-            runs: dict = {"before": [], "now": []}
-            for i in range(a.pairs):
-                for name in (("before", "now") if i % 2 == 0 else ("now", "before")):
-                    r = subprocess.run([sys.executable, __file__, "--child", codes[name], str(log), "--parts",
-                                        ",".join(parts), "--repeat", str(a.repeat)], capture_output=True, text=True)
-                    if r.returncode != 0:
-                        raise SystemExit(r.stderr)
-                    runs[name].append(json.loads(r.stdout.strip().splitlines()[-1]))
-                print(f"pair {i + 1}: " + "  ".join(
-                    f"{p} {runs['before'][-1][p]:.2f} -> {runs['now'][-1][p]:.2f}" for p in runs["now"][-1]), flush=True)
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
+    with tempfile.TemporaryDirectory() as tmp, record.worktree(ROOT, before_sha, tmp) as tree:
+        log = Path(tmp) / "run.mcap"
+        bench_log_io.simulate_log(log, a.steps)
+        codes = {"before": str(tree), "now": str(ROOT)}
+        runs: dict = {"before": [], "now": []}
+        for i in range(a.pairs):
+            for name in (("before", "now") if i % 2 == 0 else ("now", "before")):
+                r = subprocess.run([sys.executable, __file__, "--child", codes[name], str(log), "--parts",
+                                    ",".join(parts), "--repeat", str(a.repeat)], capture_output=True, text=True)
+                if r.returncode != 0:
+                    raise SystemExit(r.stderr)
+                runs[name].append(json.loads(r.stdout.strip().splitlines()[-1]))
+            print(f"pair {i + 1}: " + "  ".join(
+                f"{p} {runs['before'][-1][p]:.2f} -> {runs['now'][-1][p]:.2f}" for p in runs["now"][-1]), flush=True)
     summary = {}
     for p in parts + (["log_io"] if "log_io" in runs["now"][0] else []):
         diffs = [n[p] - b[p] for b, n in zip(runs["before"], runs["now"])]

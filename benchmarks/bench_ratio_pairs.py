@@ -55,26 +55,18 @@ def main(argv=None):
     sys.path.insert(0, str(HERE))
     import record
 
-    rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", a.before + "^{commit}"],
-                         capture_output=True, text=True)
-    if rev.returncode != 0:
+    before_sha = record.commit_of(ROOT, a.before)
+    if before_sha is None:
         ap.error(f"--before: {a.before!r} is not a commit of this repository")
-    before_sha = rev.stdout.strip()
     runs: dict = {"before": [], "now": []}
-    with tempfile.TemporaryDirectory() as tmp:
-        tree = Path(tmp) / "before"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), before_sha], check=True,
-                       capture_output=True)
-        try:
-            codes = {"before": tree, "now": ROOT}
-            for i in range(a.pairs):
-                for name in (("before", "now") if i % 2 == 0 else ("now", "before")):
-                    runs[name].append(run(codes[name], a.particles, a.steps, Path(tmp) / f"{name}.json"))
-                print(f"pair {i + 1}: " + "  ".join(
-                    f"M={m} {runs['before'][-1][m][0] / runs['before'][-1][m][1]:.2f} -> "
-                    f"{runs['now'][-1][m][0] / runs['now'][-1][m][1]:.2f}" for m in a.particles), flush=True)
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
+    with tempfile.TemporaryDirectory() as tmp, record.worktree(ROOT, before_sha, tmp) as tree:
+        codes = {"before": tree, "now": ROOT}
+        for i in range(a.pairs):
+            for name in (("before", "now") if i % 2 == 0 else ("now", "before")):
+                runs[name].append(run(codes[name], a.particles, a.steps, Path(tmp) / f"{name}.json"))
+            print(f"pair {i + 1}: " + "  ".join(
+                f"M={m} {runs['before'][-1][m][0] / runs['before'][-1][m][1]:.2f} -> "
+                f"{runs['now'][-1][m][0] / runs['now'][-1][m][1]:.2f}" for m in a.particles), flush=True)
     summary = {}
     for m in a.particles:
         s = {}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import platform
@@ -63,3 +64,22 @@ def child(cmd, stdin=None, stdout=subprocess.DEVNULL, cwd=None, env=None) -> tup
     if rc != 0:
         raise SystemExit(f"{' '.join(map(str, cmd))} failed with status {rc}")
     return wall, kb / 1024.0, out
+
+
+def commit_of(root, rev: str) -> str | None:
+    """The full hash of commit ``rev`` of the repository at ``root``, None where it names no commit."""
+    r = subprocess.run(["git", "-C", str(root), "rev-parse", "--verify", rev + "^{commit}"], capture_output=True,
+                       text=True)
+    return r.stdout.strip() if r.returncode == 0 else None
+
+
+@contextlib.contextmanager
+def worktree(root, sha: str, parent):
+    """A detached worktree of commit ``sha`` in ``parent``/before for the block, removed after it."""
+    tree = Path(parent) / "before"
+    subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(tree), sha], check=True,
+                   capture_output=True)
+    try:
+        yield tree
+    finally:
+        subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], capture_output=True)
