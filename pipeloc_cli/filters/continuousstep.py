@@ -15,11 +15,11 @@ import math
 import numpy as np
 
 from ..draws import fill_uniform
+from ..elementary import exp_shifted, reduced, sincos
 from ..exact import pairwise_sum, select_pair
 from ..jit import jit
 from ..network.candidates import _nearest, _on_link
 from ..network.model import TWO_PI
-from ..elementary import exp_shifted, reduced, sincos
 from .median import median_in_kernel
 from .resampling import _multinomial_runs
 
