@@ -39,8 +39,9 @@ from pipeloc_cli.filters import run as filtering  # noqa: E402
 from pipeloc_cli.filters.median import median_in_kernel  # noqa: E402
 from pipeloc_cli.flows.simulate import simulate_in_memory  # noqa: E402
 from pipeloc_cli.jit import import_numba  # noqa: E402
+from pipeloc_cli.jit import part as jit_part  # noqa: E402
 from pipeloc_cli.network.bundled import bundled_map  # noqa: E402
-from pipeloc_cli.network.candidates import _nearest, _on_link  # noqa: E402
+from pipeloc_cli.network.candidates import _nearest, _on_link, unpack_grid  # noqa: E402
 from pipeloc_cli.network.mapfile import read_map  # noqa: E402
 from pipeloc_cli.scenario import filter_params, load_scenario  # noqa: E402
 
@@ -71,15 +72,18 @@ def instrumented_kernel():
     fill_uniform, nearest, on_link = compiled(draws.fill_uniform), compiled(_nearest), compiled(_on_link)
     move, eq16, ancestors = compiled(CS._move), compiled(CS._eq16), compiled(CS._multinomial_runs)
     spread_near, median = compiled(CS._spread_near), compiled(median_in_kernel)
+    views, unpack, part = compiled(CS._scratch_views), compiled(unpack_grid), compiled(jit_part)
+    log_tiny = CS.LOG_TINY
 
     # _step_estimate's body (continuousstep.py), its parts between cycle stamps; st[1..9] the parts, st[10] steps.
     @numba.njit
-    def step(st, gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
-             frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w, log_tiny, u,
-             count, su, a, xy_out, theta_next, first, counts, parent, distinct, brute_below, radius,
-             lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, link_table):
-        c0 = cycles()
+    def step(st, gen, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, grid_f, grid_i,
+             cand, sigma, scratch_f, scratch_i, logw, w, a, xy_out, theta_next, est_f, est_i, lcand, radius):
         m = len(theta)
+        (normals, t, d2, theta_out, u, su, counts, distinct), (elem, cell, count, first, parent) = views(
+            scratch_f, scratch_i, m)
+        frame, nx, ny, cellmap, ptr, direct, seg = unpack(grid_f, grid_i)
+        c0 = cycles()
         move(normals[:m], scale, dx, cos_half_bend, half_bend, heading_change, normals[m:], sd_omega, xy, theta,
              theta_out)
         c1 = cycles()
@@ -107,17 +111,19 @@ def instrumented_kernel():
             j = parent[r]
             distinct[r, 0], distinct[r, 1] = xy[j, 0], xy[j, 1]
         c6 = cycles()
-        i = median(distinct[:k], counts[:k], brute_below)
+        i = median(distinct[:k], counts[:k], part(est_i, 3)[0])
         c7 = cycles()
         if i < 0:
             return top, total, 0, k, -1, 0.0, 0, -1, 0.0, 0.0
         j = first[i]
-        spread, near = spread_near(xy_out, j, radius)
+        spread, near = spread_near(distinct[:k], counts[:k], i, radius)
         c8 = cycles()
+        lframe, lnx, lny, lcellmap, lptr, ldirect, lseg = unpack(est_f, est_i)
         if nearest(xy_out[j : j + 1], lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, elem[:1], t[:1], d2[:1],
                    cell[:1]):
             return top, total, 0, k, j, spread, near, -1, 0.0, 0.0
-        link, x, heading = on_link(link_table, elem[0], t[0])
+        link_table = part(est_f, 2)
+        link, x, heading = on_link(link_table.reshape((len(link_table) // 6, 6)), elem[0], t[0])
         c9 = cycles()
         # Only a step that ran every part counts, in every part: the rest return early.
         st[1] += c1 - c0
@@ -169,7 +175,7 @@ def main(argv=None):
     timed = filtering.start(filtering.make("continuous", hmap, params, np.random.default_rng(a.seed + 1)), "known", start)
     real = filtering.start(filtering.make("continuous", hmap, params, np.random.default_rng(a.seed + 1)), "known", start)
     step, cycles = instrumented_kernel()
-    kernel, shim = C._step_estimate, Timed()
+    kernel, shim = CS._step_estimate, Timed()
     st = np.zeros(11, dtype=np.int64)
     warm = min(300, a.steps // 4)
 
@@ -186,11 +192,11 @@ def main(argv=None):
             st[:] = 0
             shim.spent, shim.calls = 0.0, 0
             c_start, t_start = now(), time.perf_counter()
-        C._step_estimate, C.draws = with_parts, shim
+        CS._step_estimate, C.draws = with_parts, shim
         try:
             e = timed.step(m)
         finally:
-            C._step_estimate, C.draws = kernel, draws
+            CS._step_estimate, C.draws = kernel, draws
         if e != real.step(m):
             raise SystemExit(f"the timed copy's estimate differs from the kernel's at step {i + 1}")
     rate = (now() - c_start) / (time.perf_counter() - t_start)  # cycles a second

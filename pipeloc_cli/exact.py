@@ -246,16 +246,7 @@ def select_pair(a, k, top):
     count = np.zeros(nb, dtype=np.int64)
     for i in range(n):
         count[min(max(np.int64(a[i] * scale), 0), nb - 1)] += 1
-    lo_rank = k - 1 if k > 0 else 0
-    run, b = 0, 0
-    while run + count[b] <= lo_rank:
-        run += count[b]
-        b += 1
-    b_lo, start = b, run  # the rank of the first value of bucket b_lo
-    while run + count[b] <= k:
-        run += count[b]
-        b += 1
-    b_hi = b
+    b_lo, start, b_hi = _bucket_span(count, k)
     c = np.empty(n)
     m = 0
     for i in range(n):  # no branch: each value written, kept if its bucket is one of them
@@ -263,6 +254,51 @@ def select_pair(a, k, top):
         c[m] = a[i]
         m += b_lo <= b and b <= b_hi
     return _select_below(c[:m], k - start)
+
+
+@jit(inline=True)
+def select_pair_counted(a, copies, k, top):
+    """:func:`select_pair` of the values ``a`` each taken ``copies`` times (whole numbers, as floats; k counts
+    them): the same pair as select_pair of the values repeated, the buckets counting each value's copies and
+    only the values of the two ranks' buckets repeated, in order: the same values to quickselect, in the same
+    order, as select_pair's of the values repeated, so the same pair where values tie too. A filter's resampled
+    particles are a few hundred distinct ones with their copies: each distance is computed once."""
+    n = len(a)
+    nb = min(n, _SELECT_BUCKETS)
+    finite = top < np.inf  # else (NaN or inf) quickselect on every copy: one bucket
+    scale = nb / top if finite and top > 0.0 else 0.0
+    count = np.zeros(nb, dtype=np.int64)
+    for i in range(n):
+        count[min(max(np.int64(a[i] * scale), 0), nb - 1) if finite else 0] += np.int64(copies[i])
+    b_lo, start, b_hi = _bucket_span(count, k)
+    kept = 0
+    for b in range(b_lo, b_hi + 1):
+        kept += count[b]
+    c = np.empty(kept)
+    m = 0
+    for i in range(n):
+        b = min(max(np.int64(a[i] * scale), 0), nb - 1) if finite else 0
+        if b_lo <= b and b <= b_hi:
+            for _ in range(np.int64(copies[i])):
+                c[m] = a[i]
+                m += 1
+    return _select_below(c, k - start)
+
+
+@jit(inline=True)
+def _bucket_span(count, k):
+    """(the bucket of rank k - 1 (rank 0 for k = 0), the rank of its first value, the bucket of rank k) of
+    values counted in buckets in order."""
+    lo_rank = k - 1 if k > 0 else 0
+    run, b = 0, 0
+    while run + count[b] <= lo_rank:
+        run += count[b]
+        b += 1
+    b_lo, start = b, run
+    while run + count[b] <= k:
+        run += count[b]
+        b += 1
+    return b_lo, start, b
 
 
 @jit(inline=True)

@@ -120,16 +120,21 @@ def test_step_likelihood_is_the_mean_of_eq_16_alpha():
 
 
 def test_spread_and_confidence_are_the_median_distance_and_the_share_within_the_radius():
+    """The spread over the distinct particles with their copy counts is numpy.median of every particle's
+    distance, bit for bit, and the count within the radius every particle's."""
     from pipeloc_cli.filters.continuousstep import _spread_near
 
     rng = np.random.default_rng(9)
     for m in (1, 2, 5, 400, 1001):
         xy = rng.normal(0, 20, (m, 2)) + 2000.0
         xy[rng.integers(0, m, m // 3)] = xy[0]  # copies: equal distances
+        xy[rng.integers(0, m, m // 5)] = xy[m // 2]
+        distinct, first, copies = np.unique(xy, axis=0, return_index=True, return_counts=True)
         for k in (0, m - 1):
-            dist = np.hypot(*(xy - xy[k]).T)
-            spread, near = _spread_near(xy, k, 25.0)
-            assert spread == pytest.approx(float(np.median(dist)), rel=1e-15, abs=1e-12)
+            dist = np.sqrt(np.sum(np.square(xy - xy[k]), axis=1))
+            i = int(np.flatnonzero(first == k)[0]) if k in first else int(np.flatnonzero((distinct == xy[k]).all(1))[0])
+            spread, near = _spread_near(distinct, copies.astype(np.float64), i, 25.0)
+            assert spread == float(np.median(dist))
             assert near == int(np.sum(dist <= 25.0))
 
 
@@ -551,7 +556,7 @@ def test_the_kernels_estimate_on_the_links_is_locate_points():
     moved = MapDistance(far)
     p = cparams(dict(motion="gaussian"), 300)
     a, b = (ContinuousFilter(hmap, p, np.random.default_rng(9)) for _ in range(2))
-    b._estimate_args = (*b._estimate_args[:-9], *moved.links.tables, moved.link_table)
+    b._estimate_args = (*moved.links.packed_with([moved.link_table.ravel()], [[BRUTE_BELOW]]), b.radius)
     located = {a: [], b: []}
     for f in (a, b):
         f._pose_estimate = lambda *args, _f=f._pose_estimate, _n=located[f]: _n.append(1) or _f(*args)

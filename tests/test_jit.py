@@ -77,6 +77,41 @@ def test_select_pair_is_the_sorted_pair(n, seed, kind):
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.one_of(st.integers(1, 600), st.integers(2040, 2060), st.integers(5000, 9000)), st.integers(0, 2**32 - 1),
+       st.sampled_from(["spread", "ties", "zeros", "outlier", "inf", "nan"]), st.integers(1, 6))
+def test_select_pair_counted_is_the_sorted_pair_of_the_copies(n, seed, kind, most):
+    """select_pair_counted of values with whole copy counts (0 to ``most``, one at least 1) is select_pair of the
+    values repeated: the sorted pair of the copies, the NaN case quickselect's, and the values left as they
+    were."""
+    from pipeloc_cli.exact import select_pair_counted
+
+    rng = np.random.default_rng(seed)
+    if kind == "spread":
+        v = np.abs(rng.normal(0, 10, n))
+    elif kind == "ties":
+        v = np.abs(np.round(rng.normal(0, 3, n), 0))
+    elif kind == "zeros":
+        v = np.zeros(n)
+    else:
+        v = np.abs(rng.normal(0, 10, n))
+        v[rng.integers(0, n)] = {"outlier": 1e9, "inf": np.inf, "nan": np.nan}[kind]
+    copies = rng.integers(0, most + 1, n).astype(np.float64)
+    copies[rng.integers(0, n)] = max(1.0, copies.max())
+    before = v.copy()
+    rep = np.repeat(v, copies.astype(np.int64))
+    k = int(rng.integers(0, len(rep)))
+    top = np.nan if kind == "nan" else float(v[copies > 0].max())
+    got = select_pair_counted(v, copies, k, top)
+    np.testing.assert_array_equal(v, before)
+    if kind == "nan":
+        want = select_pair(rep, k, np.nan)
+        assert all(a == b or (np.isnan(a) and np.isnan(b)) for a, b in zip(got, want))
+        return
+    s = np.sort(rep)
+    assert got == (s[max(k - 1, 0)], s[k])
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.integers(1, 3000), st.integers(0, 2**32 - 1), st.sampled_from(["counts", "floats", "zeros"]))
 def test_weighted_median_is_numpys_cumulative_sum_in_stable_order(n, seed, kind):
     """Counts take the selection, float weights the sort; values rounded so that many are equal."""

@@ -91,12 +91,10 @@ from ..network.candidates import map_distance
 from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
 from ..values import Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within
-from .continuousstep import _eq16, _gather_runs, _move, _move_weigh, _runs, _spread_near, _step_estimate
+from . import continuousstep as CS
+from .continuousstep import LOG_TINY, scratch_views  # the kernels as CS.name: numba's own, once compiled
 from .hybrid import MOTIONS
 from .resampling import SCHEMES, multinomial
-
-# Below this log-likelihood exp() underflows to zero in double precision.
-LOG_TINY = float(np.log(np.finfo(np.float64).tiny))
 
 
 @dataclass(frozen=True)
@@ -174,15 +172,15 @@ class ContinuousFilter:
         self._resample = SCHEMES[self.resampling]
         self._dist = map_distance(hmap)
         self._median = median_particle
-        # The kernel's estimate: when the median computes every total, the confidence's radius, the link grid and
-        # its table (the estimate's nearest point of the links).
-        self._estimate_args = (BRUTE_BELOW, self.radius, *self._dist.links.tables, self._dist.link_table)
+        # The kernel's estimate (CS._step_estimate): the link grid with its table (the estimate's nearest point of
+        # the links) and when the median computes every total, packed; the confidence's radius.
+        self._estimate_args = (*self._dist.links.packed_with([self._dist.link_table.ravel()], [[BRUTE_BELOW]]),
+                               self.radius)
         self.xy = np.zeros((0, 2))
         self.theta = np.zeros(0)
         self.log_weights = np.zeros(0)  # eq. 16 log-likelihoods of the last step (before resampling)
         self.weights = np.zeros(0)  # their normalised weights, the eq. 17 resampling distribution
-        self._scratch = None  # _predict_weigh's buffers, made with the particles
-        self._runs_scratch = None  # _step_estimate's
+        self._scratch = None  # _step_estimate's buffers (and _predict_weigh's), made with the particles
         self.events: list = []  # (kind, detail) of the last step (this filter reports none)
         self.n_recoveries = 0  # steps whose weights collapsed and were replaced by uniform weights
         self.last_estimate: Estimate | None = None
@@ -236,13 +234,10 @@ class ContinuousFilter:
 
     def _reset_weights(self):
         m = self.n_particles
-        # _predict_weigh's buffers: the normals, and the nearest element, its t and the cell of each particle
-        self._scratch = (np.empty(2 * m), np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=np.int64))
-        # _step_estimate's: the moved headings, the squared distances, the uniforms, their buckets and in bucket
-        # order, the runs (first copy, count, ancestor, position)
-        self._runs_scratch = (np.empty(m), np.empty(m), np.empty(m), np.empty(m + 2, dtype=np.int64),
-                              np.empty(m + 3), np.empty(m, dtype=np.int64), np.empty(m), np.empty(m, dtype=np.int64),
-                              np.empty((m, 2)))
+        # _step_estimate's scratch, one array of floats and one of ints, and their views (scratch_views);
+        # _predict_weigh takes the normals, the nearest element, its t and the cell of each particle from them
+        floats, ints = np.empty(10 * m + 3), np.empty(5 * m + 2, dtype=np.int64)
+        self._scratch = (floats, ints, *scratch_views(floats, ints, m))
         self.b = np.zeros(m)  # the robot's drift starts at v_0 = 0 (eq. 4)
         self.log_weights = np.zeros(m)
         self.weights = np.full(m, 1.0 / m)
@@ -267,7 +262,7 @@ class ContinuousFilter:
         else:
             u, scale = psi, noise.std(self.sigma_psi, abs(dx), self.std_reading)
         theta = np.empty(m)
-        _move(u, scale, dx, math.cos(0.5 * bend), 0.5 * bend, bend + turn, omega, float(sd_omega), self.xy,
+        CS._move(u, scale, dx, math.cos(0.5 * bend), 0.5 * bend, bend + turn, omega, float(sd_omega), self.xy,
               self.theta, theta)
         self.theta = theta
 
@@ -282,7 +277,7 @@ class ContinuousFilter:
         else:
             d2, sigma = self._dist.link_sq(self.xy), self.sigma_l
         logw, w = np.empty(len(d2)), np.empty(len(d2))
-        top, total = _eq16(d2, sigma, logw, w)
+        top, total = CS._eq16(d2, sigma, logw, w)
         return logw, w, top, total
 
     def weigh(self, z_node: bool) -> np.ndarray:
@@ -302,11 +297,11 @@ class ContinuousFilter:
             self.predict(m.dx, m.bend, m.turn)
             return self._weigh(z_node)
         n = self.n_particles
-        normals, elem, t, cell = self._scratch
+        _, _, (normals, t, _, _, _, _, _, _), (elem, cell, _, _, _) = self._scratch
         draws.fill_normal(self._gen.of(self.rng), normals)  # predict()'s, first: a kernel of its own, compiled once
         theta, d2, logw, w = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        top, total, n_off = _move_weigh(normals, *move, self.xy, self.theta, theta,
-                                        *grid.tables, elem, t, d2, cell, sigma, logw, w)
+        top, total, n_off = CS._move_weigh(normals, *move, self.xy, self.theta, theta,
+                                           *grid.tables, elem, t, d2, cell, sigma, logw, w)
         self.theta = theta
         if n_off:
             return self._off_grid(z_node, d2, sigma, logw, w)
@@ -333,7 +328,7 @@ class ContinuousFilter:
         distances from the KD-tree, then eq. 16 again."""
         off = d2 < 0
         d2[off] = (self._dist._far_node_sq if z_node else self._dist._far_link_sq)(self.xy[off])
-        return self._normalise(z_node, logw, w, *_eq16(d2, sigma, logw, w))
+        return self._normalise(z_node, logw, w, *CS._eq16(d2, sigma, logw, w))
 
     def _normalise(self, z_node: bool, logw, w, top, total) -> float:
         self.log_weights = logw
@@ -391,15 +386,14 @@ class ContinuousFilter:
         if grid is None or self._scratch is None:
             return self._predict_weigh(m)
         n = self.n_particles
-        normals, elem, t, cell = self._scratch
+        floats, ints, (normals, _, d2, theta, _, _, counts, distinct), (_, _, _, first, _) = self._scratch
         gen = self._gen.of(self.rng)
         draws.fill_normal(gen, normals)  # predict()'s, first: a kernel of its own, compiled once
-        theta, d2, u, count, su, first, counts, parent, distinct = self._runs_scratch
         logw, w, a = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
         xy, theta_next = np.empty((n, 2)), np.empty(n)
-        top, total, n_off, k, j, spread, near, link, x, heading = _step_estimate(
-            gen, normals, *move, self.xy, self.theta, theta, *grid.tables, elem, t, d2, cell, sigma,
-            logw, w, LOG_TINY, u, count, su, a, xy, theta_next, first, counts, parent, distinct, *self._estimate_args)
+        top, total, n_off, k, j, spread, near, link, x, heading = CS._step_estimate(
+            gen, *move, self.xy, self.theta, *grid.packed, sigma, floats, ints, logw, w, a, xy, theta_next,
+            *self._estimate_args)
         if n_off:
             self.theta = theta.copy()  # theta is scratch
             return self._off_grid(z_node, d2, sigma, logw, w)
@@ -428,7 +422,7 @@ class ContinuousFilter:
         counts = np.empty(n)
         xy, theta, distinct = np.empty((n, 2)), np.empty(n), np.empty((n, 2))
         b = np.empty(n) if self.drift else self.b[:0]
-        k = _gather_runs(u, self.weights, self.xy, self.theta, self.b, np.empty(n + 2, dtype=np.int64),
+        k = CS._gather_runs(u, self.weights, self.xy, self.theta, self.b, np.empty(n + 2, dtype=np.int64),
                          np.empty(n + 3), a, xy, theta, b, first, counts, parent, distinct)
         self.xy, self.theta = xy, theta
         if self.drift:
@@ -445,7 +439,7 @@ class ContinuousFilter:
         # Copies of one ancestor are identical: the total distance runs over distinct ancestors with counts.
         a = np.ascontiguousarray(ancestors, dtype=np.int64)
         first, counts = np.empty(len(a), dtype=np.int64), np.empty(len(a))
-        n = _runs(a, first, counts)
+        n = CS._runs(a, first, counts)
         if n < 0:  # not sorted (multinomial resampling returns sorted ancestors)
             _, first, counts = np.unique(a, return_index=True, return_counts=True)
         else:
@@ -456,12 +450,13 @@ class ContinuousFilter:
                        distinct=None, cuts: int | None = None) -> Estimate:
         """The estimate at the median particle of the distinct particles ``first`` with their copy counts;
         ``cuts``: median_particle's (0 where the step's kernel found that its tangent planes give way)."""
+        xy = np.take(self.xy, first, axis=0) if distinct is None else distinct
+        counts = np.ascontiguousarray(counts, dtype=np.float64)
+        i = 0
         if len(first) > 1:
-            xy = np.take(self.xy, first, axis=0) if distinct is None else distinct
-            k = first[self._median(xy, counts) if cuts is None else self._median(xy, counts, cuts=cuts)]
-        else:
-            k = first[0]
-        spread, near = _spread_near(self.xy, int(k), self.radius)
+            i = self._median(xy, counts) if cuts is None else self._median(xy, counts, cuts=cuts)
+        k = first[i]
+        spread, near = CS._spread_near(xy, counts, int(i), self.radius)
         return self._pose_estimate(self.xy[k, 0], self.xy[k, 1], self.theta[k], spread, near / len(self.xy),
                                    log_likelihood)
 

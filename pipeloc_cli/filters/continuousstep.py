@@ -16,12 +16,15 @@ import numpy as np
 
 from ..draws import fill_uniform
 from ..elementary import exp_shifted, reduced, sincos
-from ..exact import pairwise_sum, select_pair
-from ..jit import jit
-from ..network.candidates import _nearest, _on_link
+from ..exact import pairwise_sum, select_pair_counted
+from ..jit import jit, part
+from ..network.candidates import _nearest, _on_link, unpack_grid
 from ..network.model import TWO_PI
 from .median import median_in_kernel
 from .resampling import _multinomial_runs
+
+# Below this log-likelihood exp() underflows to zero in double precision.
+LOG_TINY = float(np.log(np.finfo(np.float64).tiny))
 
 
 @jit
@@ -124,30 +127,51 @@ def _runs(a, first, counts):
     return n
 
 
+def scratch_views(floats, ints, m):
+    """The step's scratch for ``m`` particles (:func:`_step_estimate`'s), views of one array of ``10 m + 3`` floats
+    and one of ``5 m + 2`` ints: (the normals of predict(), 2 m; the moved particles' t along their element, their
+    squared distances and headings; the uniforms of eq. 17, and their buckets' sums, m + 3; the runs' counts;
+    the distinct particles, (m, 2)), then (the nearest element and the cell of each particle; the buckets'
+    counts, m + 2; the runs' first copy and ancestor). Python takes the same views (:mod:`.continuous`)."""
+    f, i = floats, ints
+    return ((f[: 2 * m], f[2 * m : 3 * m], f[3 * m : 4 * m], f[4 * m : 5 * m], f[5 * m : 6 * m], f[6 * m : 7 * m + 3],
+             f[7 * m + 3 : 8 * m + 3], f[8 * m + 3 : 10 * m + 3].reshape((m, 2))),
+            (i[:m], i[m : 2 * m], i[2 * m : 3 * m + 2], i[3 * m + 2 : 4 * m + 2], i[4 * m + 2 : 5 * m + 2]))
+
+
+_scratch_views = jit(scratch_views, inline=True)
+
+
 @jit
-def _step_estimate(gen, normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, theta_out,
-                   frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2, cell, sigma, logw, w, log_tiny, u,
-                   count, su, a, xy_out, theta_next, first, counts, parent, distinct, brute_below, radius,
-                   lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, link_table):
-    """A step without drift in one call: :func:`_move_weigh`; the weights normalised (uniform where none is
-    above ``log_tiny``: the collapse); multinomial resampling's uniforms (``rng.random(n)``) and
+def _step_estimate(gen, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, grid_f, grid_i,
+                   cand, sigma, scratch_f, scratch_i, logw, w, a, xy_out, theta_next, est_f, est_i, lcand, radius):
+    """A step without drift in one call: :func:`_move_weigh` with the normals in the scratch (:func:`scratch_views`)
+    on the measured element's grid (``grid_f``, ``grid_i``, ``cand``: :meth:`CandidateGrid.packed_with
+    <pipeloc_cli.network.candidates.CandidateGrid.packed_with>`); the weights normalised (uniform where none is
+    above :data:`LOG_TINY`: the collapse); multinomial resampling's uniforms (``rng.random(n)``) and
     :func:`_gather_runs` into ``xy_out``, ``theta_next``; then section III-4's estimate of the resampled
     particles: the median particle of the distinct ones with their copy counts
-    (:func:`~pipeloc_cli.filters.median.median_in_kernel`), its spread and the particles near it
-    (:func:`_spread_near`), and its nearest point of the links (the link grid ``lframe ... lseg`` and its
-    ``link_table``, :func:`~pipeloc_cli.network.candidates._on_link`).
+    (:func:`~pipeloc_cli.filters.median.median_in_kernel`, every total computed below the ints' table 3 of
+    ``est_i``), its spread and the particles within ``radius`` of it (:func:`_spread_near`), and its nearest point
+    of the links (the link grid packed with its ``link_table`` as the floats' table 2, ``est_f``, ``est_i``,
+    ``lcand``; :func:`~pipeloc_cli.network.candidates._on_link`). Its arguments are few, and packed: numba
+    unboxes each array argument at every call, a tenth of a microsecond.
 
     Returns (top, sum, particles off the grid, runs, the median particle's index in ``xy_out``, spread, near,
     link, x along it, the heading there). Where particles are off the grid, it returns right after the move
     and distances, as _move_weigh, with index -1; the index is -1 too where the median particle is the
     caller's to find (median_in_kernel), and the link -1 where the median particle is off the link grid."""
+    m = len(theta)
+    (normals, t, d2, theta_out, u, su, counts, distinct), (elem, cell, count, first, parent) = _scratch_views(
+        scratch_f, scratch_i, m)
+    frame, nx, ny, cellmap, ptr, direct, seg = unpack_grid(grid_f, grid_i)
     top, total, n_off = _move_weigh(normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy,
                                     theta, theta_out, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2,
                                     cell, sigma, logw, w)
     if n_off:
         return top, total, n_off, 0, -1, 0.0, 0, -1, 0.0, 0.0
     n = len(w)
-    if not top >= log_tiny:  # also NaN and -inf: ContinuousFilter._normalise
+    if not top >= LOG_TINY:  # also NaN and -inf: ContinuousFilter._normalise
         for q in range(n):
             w[q] = 1.0 / n
     else:
@@ -157,41 +181,47 @@ def _step_estimate(gen, normals, scale, dx, cos_half_bend, half_bend, heading_ch
     none = theta_next[:0]  # no drift to gather; 1-D 'C' as the Python caller's, so _gather_runs compiles once
     k = _gather_runs(u, w, xy, theta_out, none, count, su, a, xy_out, theta_next, none, first, counts, parent,
                      distinct)
-    i = median_in_kernel(distinct[:k], counts[:k], brute_below)
+    i = median_in_kernel(distinct[:k], counts[:k], part(est_i, 3)[0])
     if i < 0:
         return top, total, 0, k, -1, 0.0, 0, -1, 0.0, 0.0
     j = first[i]
-    spread, near = _spread_near(xy_out, j, radius)
+    spread, near = _spread_near(distinct[:k], counts[:k], i, radius)
+    lframe, lnx, lny, lcellmap, lptr, ldirect, lseg = unpack_grid(est_f, est_i)
     if _nearest(xy_out[j : j + 1], lframe, lnx, lny, lcellmap, lptr, lcand, ldirect, lseg, elem[:1], t[:1], d2[:1],
                 cell[:1]):
         return top, total, 0, k, j, spread, near, -1, 0.0, 0.0
-    link, x, heading = _on_link(link_table, elem[0], t[0])
+    link_table = part(est_f, 2)
+    link, x, heading = _on_link(link_table.reshape((len(link_table) // 6, 6)), elem[0], t[0])
     return top, total, 0, k, j, spread, near, link, x, heading
 
 
 @jit
-def _spread_near(xy, k, radius):
+def _spread_near(xy, copies, k, radius):
     """The median distance of the particles to particle ``k`` (numpy.median: the mean of the middle two of
-    an even count, :func:`~pipeloc_cli.exact.select_pair`), and how many are within ``radius`` of it.
+    an even count), and how many are within ``radius`` of it, the particles the distinct ones ``xy`` each
+    taken ``copies`` times (:func:`~pipeloc_cli.exact.select_pair_counted`): each distance computed once.
     ``sqrt(dx^2 + dy^2)``: a quarter of the cost of libm's hypot, which it matches within an ulp."""
-    m = len(xy)
-    dist = np.empty(m)
-    near = 0
+    n = len(xy)
+    dist = np.empty(n)
+    near = 0.0
     top = 0.0
     nan = False
+    total = 0.0
     x, y = xy[k, 0], xy[k, 1]
-    for i in range(m):
+    for i in range(n):
         dx, dy = xy[i, 0] - x, xy[i, 1] - y
         dist[i] = math.sqrt(dx * dx + dy * dy)
-    for i in range(m):
+    for i in range(n):
         d = dist[i]
-        near += d <= radius
+        near += copies[i] if d <= radius else 0.0
         top = max(top, d)
         nan = nan or d != d
+        total += copies[i]
     if nan:
         top = np.nan
+    m = np.int64(total)
     half = m // 2
-    below, mid = select_pair(dist, half, top)
+    below, mid = select_pair_counted(dist, copies, half, top)
     if m % 2:
-        return mid, near
-    return 0.5 * (below + mid), near
+        return mid, np.int64(near)
+    return 0.5 * (below + mid), np.int64(near)

@@ -56,7 +56,7 @@ import weakref
 
 import numpy as np
 
-from ..jit import jit
+from ..jit import jit, pack, part
 from .geometry import NodeIndex, inverse_sq_length, segment_projection
 
 CELLS_PER_ELEMENT = 64
@@ -177,9 +177,23 @@ class CandidateGrid:
         self._direct = len(self.cand) <= _DIRECT_MAX
         self._seg = np.ascontiguousarray(seg[self.cand] if self._direct else seg)
         self._frame = np.array([self.origin[0], self.origin[1], self._inv_cell])
+        # The grid packed (pipeloc_cli.jit.pack) for a kernel that takes many arrays, each of which numba unboxes
+        # at every call: the floats, the ints and ``cand`` as it is (int32 on most maps, as _nearest is compiled
+        # for); :func:`unpack_grid` reads them back. The tables below are views of the packs, not copies.
+        self.packed = self.packed_with()
+        floats, ints = self.packed[0], self.packed[1]
+        self._frame, self._seg = _part(floats, 0), _part(floats, 1).reshape(-1, 6)
+        self._cellmap, self.ptr = _part(ints, 0), _part(ints, 1)
         # _nearest's arguments that describe the grid, in order: for kernels that call it themselves
         self.tables = (self._frame, self._nx, self._ny, self._cellmap, self.ptr, self.cand, self._direct, self._seg)
         self._local = threading.local()  # nearest_point's buffers, one set per thread (the kernel drops the GIL)
+
+    def packed_with(self, floats=(), ints=()) -> tuple:
+        """(floats, ints, cand): the grid's tables packed, :func:`pipeloc_cli.jit.pack`'s tables 0 and 1 of the
+        floats ``frame`` and ``seg`` (its rows in turn), of the ints ``cellmap`` and ``ptr``, the ints' table 2
+        ``(nx, ny, direct)``; then the tables ``floats`` and ``ints`` given, from 2 and 3 on."""
+        return (pack([self._frame, self._seg.ravel(), *floats], np.float64),
+                pack([self._cellmap, self.ptr, [self._nx, self._ny, int(self._direct)], *ints], np.int64), self.cand)
 
     @staticmethod
     def _choose_cell(a, b, span, seg_len) -> float:
@@ -247,6 +261,20 @@ class CandidateGrid:
                     self._seg, e, t, d2, cell):
             return None
         return int(e[0]), float(t[0]), math.sqrt(float(d2[0]))
+
+
+def _part(packed, i):
+    """Table ``i`` of a :func:`pipeloc_cli.jit.pack`, a view (:func:`pipeloc_cli.jit.part` in Python)."""
+    return packed[int(packed[i]) : int(packed[i + 1])]
+
+
+@jit(inline=True)
+def unpack_grid(floats, ints):
+    """A :meth:`CandidateGrid.packed_with`'s floats and ints as _nearest's arguments but ``cand``: (frame, nx,
+    ny, cellmap, ptr, direct, seg), views."""
+    sizes = part(ints, 2)
+    seg = part(floats, 1)
+    return part(floats, 0), sizes[0], sizes[1], part(ints, 0), part(ints, 1), sizes[2] != 0, seg.reshape((len(seg) // 6, 6))
 
 
 @jit
