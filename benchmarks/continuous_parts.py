@@ -5,9 +5,8 @@ what the real sequence of steps costs them (caches, the cloud moving over
 the distance grid). This runs the filter over a simulated L-Town trajectory
 with its step kernel replaced by a copy of ``continuousstep._step_estimate``
 that reads the processor's time-stamp counter (``llvm.readcyclecounter``,
-x86-64) between its parts and adds up each part's counts over the steps that
-run every part; ``draws.fill_normal``,
-which the filter calls before the kernel, is timed around its call. A
+x86-64) between its parts, its normals (``draws.fill_normal``) among them,
+and adds up each part's counts over the steps that run every part. A
 second filter, built alike, runs the real kernel on the same measurements,
 and the two filters' estimates are checked equal at every step, so the copy
 cannot drift from the kernel it measures without this failing. The cycles
@@ -33,7 +32,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import record  # noqa: E402  (benchmarks/record.py)
 
 from pipeloc_cli import draws  # noqa: E402
-from pipeloc_cli.filters import continuous as C  # noqa: E402
 from pipeloc_cli.filters import continuousstep as CS  # noqa: E402
 from pipeloc_cli.filters import run as filtering  # noqa: E402
 from pipeloc_cli.filters.median import median_in_kernel  # noqa: E402
@@ -45,7 +43,7 @@ from pipeloc_cli.network.candidates import _nearest, _on_link, unpack_grid  # no
 from pipeloc_cli.network.mapfile import read_map  # noqa: E402
 from pipeloc_cli.scenario import filter_params, load_scenario  # noqa: E402
 
-PARTS = ("normals (fill_normal, with its call)", "move: eq. 13-14 (sincos)", "distances to the grid (eq. 7)",
+PARTS = ("normals (fill_normal)", "move: eq. 13-14 (sincos)", "distances to the grid (eq. 7)",
          "eq. 16 and the normalisation", "resampling's uniforms", "eq. 17's ancestors (by buckets)",
          "the gather of the survivors",
          "median particle (section III-4)", "its spread", "its point on the links")
@@ -70,20 +68,23 @@ def instrumented_kernel():
         return types.int64(), codegen
 
     fill_uniform, nearest, on_link = compiled(draws.fill_uniform), compiled(_nearest), compiled(_on_link)
+    fill_normal = compiled(draws.fill_normal)
     move, eq16, ancestors = compiled(CS._move), compiled(CS._eq16), compiled(CS._multinomial_runs)
     spread_near, median = compiled(CS._spread_near), compiled(median_in_kernel)
     views, unpack, part = compiled(CS._scratch_views), compiled(unpack_grid), compiled(jit_part)
     log_tiny = CS.LOG_TINY
 
-    # _step_estimate's body (continuousstep.py), its parts between cycle stamps; st[1..9] the parts, st[10] steps.
+    # _step_estimate's body (continuousstep.py), its parts between cycle stamps; st[0..9] the parts, st[10] steps.
     @numba.njit
     def step(st, gen, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, grid_f, grid_i,
              cand, sigma, scratch_f, scratch_i, logw, w, a, xy_out, theta_next, est_f, est_i, lcand, radius):
         m = len(theta)
         (normals, t, d2, theta_out, u, su, counts, distinct), (elem, cell, count, first, parent) = views(
             scratch_f, scratch_i, m)
-        frame, nx, ny, cellmap, ptr, direct, seg = unpack(grid_f, grid_i)
+        c00 = cycles()
+        fill_normal(gen, normals)
         c0 = cycles()
+        frame, nx, ny, cellmap, ptr, direct, seg = unpack(grid_f, grid_i)
         move(normals[:m], scale, dx, cos_half_bend, half_bend, heading_change, normals[m:], sd_omega, xy, theta,
              theta_out)
         c1 = cycles()
@@ -126,6 +127,7 @@ def instrumented_kernel():
         link, x, heading = on_link(link_table.reshape((len(link_table) // 6, 6)), elem[0], t[0])
         c9 = cycles()
         # Only a step that ran every part counts, in every part: the rest return early.
+        st[0] += c0 - c00
         st[1] += c1 - c0
         st[2] += c2 - c1
         st[3] += c3 - c2
@@ -139,23 +141,6 @@ def instrumented_kernel():
         return top, total, 0, k, j, spread, near, link, x, heading
 
     return step, cycles
-
-
-class Timed:
-    """The filter module's ``draws`` with fill_normal timed around its call (in seconds, into ``spent``)."""
-
-    def __init__(self):
-        self.spent, self.calls = 0.0, 0
-        self._fill = draws.fill_normal
-
-    def fill_normal(self, gen, out):
-        t = time.perf_counter()
-        self._fill(gen, out)
-        self.spent += time.perf_counter() - t
-        self.calls += 1
-
-    def __getattr__(self, name):
-        return getattr(draws, name)
 
 
 def main(argv=None):
@@ -175,7 +160,7 @@ def main(argv=None):
     timed = filtering.start(filtering.make("continuous", hmap, params, np.random.default_rng(a.seed + 1)), "known", start)
     real = filtering.start(filtering.make("continuous", hmap, params, np.random.default_rng(a.seed + 1)), "known", start)
     step, cycles = instrumented_kernel()
-    kernel, shim = CS._step_estimate, Timed()
+    kernel = CS._step_estimate
     st = np.zeros(11, dtype=np.int64)
     warm = min(300, a.steps // 4)
 
@@ -190,22 +175,21 @@ def main(argv=None):
     for i, m in enumerate(meas):
         if i == warm:  # the first steps compile and settle: left out
             st[:] = 0
-            shim.spent, shim.calls = 0.0, 0
             c_start, t_start = now(), time.perf_counter()
-        CS._step_estimate, C.draws = with_parts, shim
+        CS._step_estimate = with_parts
         try:
             e = timed.step(m)
         finally:
-            CS._step_estimate, C.draws = kernel, draws
+            CS._step_estimate = kernel
         if e != real.step(m):
             raise SystemExit(f"the timed copy's estimate differs from the kernel's at step {i + 1}")
     rate = (now() - c_start) / (time.perf_counter() - t_start)  # cycles a second
     steps = int(st[10])
-    us = [1e6 * shim.spent / max(shim.calls, 1)] + [1e6 * float(v) / rate / steps for v in st[1:10]]
+    us = [1e6 * float(v) / rate / steps for v in st[:10]]
     total = sum(us)
     for name, v in zip(PARTS, us):
         print(f"  {name:40s} {v:7.1f} us  {100 * v / total:5.1f} %")
-    print(f"  {'the kernel parts and the normals':40s} {total:7.1f} us  ({steps} steps timed of {len(meas) - warm})")
+    print(f"  {'the kernel parts in all':40s} {total:7.1f} us  ({steps} steps timed of {len(meas) - warm})")
     record.write(a.out, {"machine": record.machine(), "particles": a.particles, "steps_timed": steps,
                          "parts_us": dict(zip(PARTS, us)), "counter_hz": rate})
 

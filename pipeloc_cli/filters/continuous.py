@@ -386,14 +386,12 @@ class ContinuousFilter:
         if grid is None or self._scratch is None:
             return self._predict_weigh(m)
         n = self.n_particles
-        floats, ints, (normals, _, d2, theta, _, _, counts, distinct), (_, _, _, first, _) = self._scratch
-        gen = self._gen.of(self.rng)
-        draws.fill_normal(gen, normals)  # predict()'s, first: a kernel of its own, compiled once
+        floats, ints, (_, _, d2, theta, _, _, counts, distinct), (_, _, _, first, _) = self._scratch
         logw, w, a = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
         xy, theta_next = np.empty((n, 2)), np.empty(n)
         top, total, n_off, k, j, spread, near, link, x, heading = CS._step_estimate(
-            gen, *move, self.xy, self.theta, *grid.packed, sigma, floats, ints, logw, w, a, xy, theta_next,
-            *self._estimate_args)
+            self._gen.of(self.rng), *move, self.xy, self.theta, *grid.packed, sigma, floats, ints, logw, w, a, xy,
+            theta_next, *self._estimate_args)
         if n_off:
             self.theta = theta.copy()  # theta is scratch
             return self._off_grid(z_node, d2, sigma, logw, w)

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ..draws import fill_uniform
+from ..draws import fill_normal, fill_uniform
 from ..elementary import exp_shifted, reduced, sincos
 from ..exact import pairwise_sum, select_pair_counted
 from ..jit import jit, part
@@ -145,9 +145,9 @@ _scratch_views = jit(scratch_views, inline=True)
 @jit
 def _step_estimate(gen, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy, theta, grid_f, grid_i,
                    cand, sigma, scratch_f, scratch_i, logw, w, a, xy_out, theta_next, est_f, est_i, lcand, radius):
-    """A step without drift in one call: :func:`_move_weigh` with the normals in the scratch (:func:`scratch_views`)
-    on the measured element's grid (``grid_f``, ``grid_i``, ``cand``: :meth:`CandidateGrid.packed_with
-    <pipeloc_cli.network.candidates.CandidateGrid.packed_with>`); the weights normalised (uniform where none is
+    """A step without drift in one call: predict()'s normals drawn into the scratch (:func:`scratch_views`), then
+    :func:`_move_weigh` on the measured element's grid (``grid_f``, ``grid_i``, ``cand``:
+    :meth:`~pipeloc_cli.network.candidates.CandidateGrid.packed_with`); the weights normalised (uniform where none is
     above :data:`LOG_TINY`: the collapse); multinomial resampling's uniforms (``rng.random(n)``) and
     :func:`_gather_runs` into ``xy_out``, ``theta_next``; then section III-4's estimate of the resampled
     particles: the median particle of the distinct ones with their copy counts
@@ -164,6 +164,7 @@ def _step_estimate(gen, scale, dx, cos_half_bend, half_bend, heading_change, sd_
     m = len(theta)
     (normals, t, d2, theta_out, u, su, counts, distinct), (elem, cell, count, first, parent) = _scratch_views(
         scratch_f, scratch_i, m)
+    fill_normal(gen, normals)  # predict()'s: rng.standard_normal((2, m))
     frame, nx, ny, cellmap, ptr, direct, seg = unpack_grid(grid_f, grid_i)
     top, total, n_off = _move_weigh(normals, scale, dx, cos_half_bend, half_bend, heading_change, sd_omega, xy,
                                     theta, theta_out, frame, nx, ny, cellmap, ptr, cand, direct, seg, elem, t, d2,

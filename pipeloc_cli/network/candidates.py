@@ -274,7 +274,8 @@ def unpack_grid(floats, ints):
     ny, cellmap, ptr, direct, seg), views."""
     sizes = part(ints, 2)
     seg = part(floats, 1)
-    return part(floats, 0), sizes[0], sizes[1], part(ints, 0), part(ints, 1), sizes[2] != 0, seg.reshape((len(seg) // 6, 6))
+    frame, cellmap, ptr = part(floats, 0), part(ints, 0), part(ints, 1)
+    return frame, sizes[0], sizes[1], cellmap, ptr, sizes[2] != 0, seg.reshape((len(seg) // 6, 6))
 
 
 @jit
