@@ -2,7 +2,8 @@
 
 Each run is a fresh process with an empty ``NUMBA_CACHE_DIR`` that imports ``pipeloc_cli`` from one checkout,
 builds the filter on L-Town from the known start, compiles ``fill_normal`` first (a kernel of its own, which
-the step calls before its kernel) and then times the first ``step``: the step's kernels compiled. The
+the hybrid steps compile too, and the step's kernel links) and then times the first ``step``: the step's
+kernels compiled. The
 checkouts run in turn, ``--runs`` times each, and each one's median and range are reported. The demo
 (``trace_demo_compile.py``, ``bench_pairs.py --fresh-cache -- demo --quick``) has the whole picture; this
 isolates one filter's step.

@@ -13,6 +13,10 @@ or an array layout of one caller: numba compiles the kernel again), and
 each process's total.
 
     python benchmarks/trace_demo_compile.py     # writes benchmarks/results/demo_compile.json
+    python benchmarks/trace_demo_compile.py --code /tmp/old --out /tmp/old.json    # another checkout's code
+
+``--code``: the checkout whose ``pipeloc_cli`` the demo runs (first on the child's path: an editable install
+would otherwise supply this one's to a child in any directory).
 
 A fresh install's demo is mostly compiling (benchmarks/bench_jit.py times it
 whole); this says which kernels, in which worker, and what both compiled.
@@ -34,6 +38,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = r"""
 import os, sys, time
+if os.environ.get("TRACE_CODE"):
+    sys.path.insert(0, os.environ["TRACE_CODE"])
 T0 = float(os.environ["TRACE_T0"])
 OUT = os.environ["TRACE_DIR"]
 import numba
@@ -59,12 +65,12 @@ main()
 """
 
 
-def trace(work: Path) -> dict:
+def trace(work: Path, code: str = "") -> dict:
     cache, events = work / "cache", work / "events"
     cache.mkdir()
     events.mkdir()
     t0 = time.time()
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), TRACE_T0=repr(t0), TRACE_DIR=str(events))
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), TRACE_T0=repr(t0), TRACE_DIR=str(events), TRACE_CODE=code)
     r = subprocess.run([sys.executable, "-c", CHILD], env=env, cwd=work, capture_output=True, text=True)
     wall = time.time() - t0
     if r.returncode != 0:
@@ -86,10 +92,11 @@ def trace(work: Path) -> dict:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--code", default=str(ROOT), help="the checkout whose code runs (default: this one)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "demo_compile.json"))
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        res = trace(Path(tmp))
+        res = trace(Path(tmp), str(Path(a.code).resolve()))
     by_kernel: dict[str, list[str]] = {}
     for i, (pid, rows) in enumerate(sorted(res["processes"].items(), key=lambda kv: kv[1][0]["start_s"])):
         total = sum(r["end_s"] - r["start_s"] for r in rows)
@@ -102,7 +109,7 @@ def main(argv=None):
     several = sorted({q for m in res["several_signatures"].values() for q in m})
     print("compiled for more than one signature in a process: " + (", ".join(several) if several else "none"))
     print(f"pipeloc demo --quick from an empty cache: {res['wall_s']:.1f} s")
-    doc = {"command": "python benchmarks/trace_demo_compile.py",
+    doc = {"command": "python benchmarks/trace_demo_compile.py", "code": record.commit_of(Path(a.code), "HEAD"),
            "machine": record.machine(),
            "at": time.strftime("%Y-%m-%d"), **res, "compiled_more_than_once": twice}
     record.write(a.out, doc)

@@ -46,8 +46,8 @@ def _paths(out_dir: Path, j: int) -> tuple[Path, Path]:
 # order: each worker's parts take about half the compiling (docs/benchmarks.md, "The demo's warm-up: parts by
 # worker"). A part that runs another's kernels waits for that part (_NEEDS), which the other worker runs first,
 # so that no kernel is compiled by both.
-_PARTS = ("hybrid steps", "continuous", "hybrid estimate", "hybrid detections")
-_ORDERS = (("hybrid estimate", "hybrid detections"), ("hybrid steps", "continuous"))
+_PARTS = ("hybrid steps", "continuous", "hybrid estimate", "hybrid detections", "median particle")
+_ORDERS = (("hybrid estimate", "hybrid detections", "median particle"), ("hybrid steps", "continuous"))
 _NEEDS = {"hybrid detections": "hybrid steps"}  # the detections' steps run the steps' kernels
 _WAIT_S = 300.0  # at most, for another worker's part: a worker that fails stops the demo anyway
 
@@ -119,13 +119,11 @@ def _compile_first(ctx: _Context) -> None:
         for m in ms:
             f.step(m)
 
-    def continuous():
-        steps("continuous", meas)
-        median_particle(np.zeros((2, 2)))  # a few distinct particles' median, whole: the steps may not reach it
-
     run = {
         "hybrid steps": lambda: steps("hybrid", [Measurement(m.dx, m.bend) for m in meas], estimate=False),
-        "continuous": continuous,
+        "continuous": lambda: steps("continuous", meas),
+        # a few distinct particles' median, whole (its every total): the continuous steps may not reach it
+        "median particle": lambda: median_particle(np.zeros((2, 2))),
         "hybrid estimate": lambda: started("hybrid").estimate(),
         "hybrid detections": lambda: steps("hybrid", meas, estimate=False),
     }
