@@ -92,7 +92,7 @@ from ..network.model import TWO_PI, HybridMap, HybridPose, wrap_angle
 from ..values import Integer, Number, OneOf, bounded
 from .base import Estimate, Measurement, from_scenario, param, share_within
 from . import continuousstep as CS
-from .continuousstep import LOG_TINY, scratch_views  # the kernels as CS.name: numba's own, once compiled
+from .continuousstep import LOG_TINY, scratch_views  # kernels as CS.name: numba's dispatcher once compiled
 from .hybrid import MOTIONS
 from .resampling import SCHEMES, multinomial
 
@@ -263,7 +263,7 @@ class ContinuousFilter:
             u, scale = psi, noise.std(self.sigma_psi, abs(dx), self.std_reading)
         theta = np.empty(m)
         CS._move(u, scale, dx, math.cos(0.5 * bend), 0.5 * bend, bend + turn, omega, float(sd_omega), self.xy,
-              self.theta, theta)
+                 self.theta, theta)
         self.theta = theta
 
     def log_likelihood(self, z_node: bool) -> np.ndarray:
@@ -421,7 +421,7 @@ class ContinuousFilter:
         xy, theta, distinct = np.empty((n, 2)), np.empty(n), np.empty((n, 2))
         b = np.empty(n) if self.drift else self.b[:0]
         k = CS._gather_runs(u, self.weights, self.xy, self.theta, self.b, np.empty(n + 2, dtype=np.int64),
-                         np.empty(n + 3), a, xy, theta, b, first, counts, parent, distinct)
+                            np.empty(n + 3), a, xy, theta, b, first, counts, parent, distinct)
         self.xy, self.theta = xy, theta
         if self.drift:
             self.b = b

@@ -155,7 +155,7 @@ def _step_estimate(gen, scale, dx, cos_half_bend, half_bend, heading_change, sd_
     ``est_i``), its spread and the particles within ``radius`` of it (:func:`_spread_near`), and its nearest point
     of the links (the link grid packed with its ``link_table`` as the floats' table 2, ``est_f``, ``est_i``,
     ``lcand``; :func:`~pipeloc_cli.network.candidates._on_link`). Its arguments are few, and packed: numba
-    unboxes each array argument at every call, a tenth of a microsecond.
+    unboxes each array argument at every call, 0.06-0.13 microseconds each (``benchmarks/bench_dispatch.py``).
 
     Returns (top, sum, particles off the grid, runs, the median particle's index in ``xy_out``, spread, near,
     link, x along it, the heading there). Where particles are off the grid, it returns right after the move
@@ -198,9 +198,9 @@ def _step_estimate(gen, scale, dx, cos_half_bend, half_bend, heading_change, sd_
 
 @jit
 def _spread_near(xy, copies, k, radius):
-    """The median distance of the particles to particle ``k`` (numpy.median: the mean of the middle two of
-    an even count), and how many are within ``radius`` of it, the particles the distinct ones ``xy`` each
-    taken ``copies`` times (:func:`~pipeloc_cli.exact.select_pair_counted`): each distance computed once.
+    """The median distance of the particles to the distinct particle ``xy[k]`` (numpy.median: the mean of the
+    middle two of an even count), and how many are within ``radius`` of it, the particles the distinct ones
+    ``xy`` each taken ``copies`` times (:func:`~pipeloc_cli.exact.select_pair_counted`): each distance computed once.
     ``sqrt(dx^2 + dy^2)``: a quarter of the cost of libm's hypot, which it matches within an ulp."""
     n = len(xy)
     dist = np.empty(n)
