@@ -13,6 +13,17 @@ import pytest
 from click.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parents[1]
+MAX_WORKERS = 4  # pytest-xdist's -n auto at most: each worker compiles the kernels its files need, ~300 MB each
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto``: a worker a core, at most MAX_WORKERS (on two cores two workers take three quarters of one
+    process's time: docs/benchmarks.md, "The test suite in parallel")."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, MAX_WORKERS))
 
 
 @pytest.fixture(autouse=True, scope="session")
