@@ -46,6 +46,20 @@ def test_stable_order_and_kth_smallest_are_numpys(n, seed, span):
         assert kth_smallest(v, k) == np.partition(v, k)[k]
 
 
+def distances(rng, n, kind):
+    """n non-negative values of a kind: spread, ties (copies of the same particle: equal distances), zeros,
+    or spread with one far outlier, infinity or NaN."""
+    if kind == "spread":
+        return np.abs(rng.normal(0, 10, n))
+    if kind == "ties":
+        return np.abs(np.round(rng.normal(0, 3, n), 0))
+    if kind == "zeros":
+        return np.zeros(n)
+    v = np.abs(rng.normal(0, 10, n))
+    v[rng.integers(0, n)] = {"outlier": 1e9, "inf": np.inf, "nan": np.nan}[kind]
+    return v
+
+
 @settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.one_of(st.integers(1, 600), st.integers(2040, 2060), st.integers(5000, 9000)), st.integers(0, 2**32 - 1),
        st.sampled_from(["spread", "ties", "zeros", "outlier", "inf", "nan"]))
@@ -54,15 +68,7 @@ def test_select_pair_is_the_sorted_pair(n, seed, kind):
     beyond 2048): those of numpy's sort, with many equal values, all zeros, a far outlier that crowds the
     rest into the first bucket, and an infinite top; with a NaN, the quickselect's of every value."""
     rng = np.random.default_rng(seed)
-    if kind == "spread":
-        v = np.abs(rng.normal(0, 10, n))
-    elif kind == "ties":  # copies of the same particle: equal distances
-        v = np.abs(np.round(rng.normal(0, 3, n), 0))
-    elif kind == "zeros":
-        v = np.zeros(n)
-    else:
-        v = np.abs(rng.normal(0, 10, n))
-        v[rng.integers(0, n)] = {"outlier": 1e9, "inf": np.inf, "nan": np.nan}[kind]
+    v = distances(rng, n, kind)
     before = v.copy()
     k = int(rng.integers(0, n))
     top = np.nan if kind == "nan" else float(v.max())
@@ -86,15 +92,7 @@ def test_select_pair_counted_is_the_sorted_pair_of_the_copies(n, seed, kind, mos
     from pipeloc_cli.exact import select_pair_counted
 
     rng = np.random.default_rng(seed)
-    if kind == "spread":
-        v = np.abs(rng.normal(0, 10, n))
-    elif kind == "ties":
-        v = np.abs(np.round(rng.normal(0, 3, n), 0))
-    elif kind == "zeros":
-        v = np.zeros(n)
-    else:
-        v = np.abs(rng.normal(0, 10, n))
-        v[rng.integers(0, n)] = {"outlier": 1e9, "inf": np.inf, "nan": np.nan}[kind]
+    v = distances(rng, n, kind)
     copies = rng.integers(0, most + 1, n).astype(np.float64)
     copies[rng.integers(0, n)] = max(1.0, copies.max())
     before = v.copy()
