@@ -13,12 +13,12 @@ import pytest
 from click.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parents[1]
-MAX_WORKERS = 4  # pytest-xdist's -n auto at most: each worker compiles the kernels its files need, ~300 MB each
+MAX_WORKERS = 4  # pytest-xdist's -n auto at most: each worker compiles the kernels its files need (300 MB at a peak)
 
 
 def pytest_xdist_auto_num_workers(config):
-    """``-n auto``: a worker a core, at most MAX_WORKERS (on two cores two workers take three quarters of one
-    process's time: docs/benchmarks.md, "The test suite in parallel")."""
+    """``-n auto``: a worker a core, at most MAX_WORKERS (on two cores two workers take two thirds to three quarters
+    of one process's time: docs/benchmarks.md, "The test suite in parallel")."""
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
