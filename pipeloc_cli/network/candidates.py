@@ -181,9 +181,9 @@ class CandidateGrid:
         # at every call: the floats, the ints and ``cand`` as it is (int32 on most maps, as _nearest is compiled
         # for); :func:`unpack_grid` reads them back. The tables below are views of the packs, not copies.
         self.packed = self.packed_with()
-        floats, ints = self.packed[0], self.packed[1]
-        self._frame, self._seg = _part(floats, 0), _part(floats, 1).reshape(-1, 6)
-        self._cellmap, self.ptr = _part(ints, 0), _part(ints, 1)
+        floats, ints, view = self.packed[0], self.packed[1], part.__wrapped__  # jit.part, run as Python
+        self._frame, self._seg = view(floats, 0), view(floats, 1).reshape(-1, 6)
+        self._cellmap, self.ptr = view(ints, 0), view(ints, 1)
         # _nearest's arguments that describe the grid, in order: for kernels that call it themselves
         self.tables = (self._frame, self._nx, self._ny, self._cellmap, self.ptr, self.cand, self._direct, self._seg)
         self._local = threading.local()  # nearest_point's buffers, one set per thread (the kernel drops the GIL)
@@ -261,11 +261,6 @@ class CandidateGrid:
                     self._seg, e, t, d2, cell):
             return None
         return int(e[0]), float(t[0]), math.sqrt(float(d2[0]))
-
-
-def _part(packed, i):
-    """Table ``i`` of a :func:`pipeloc_cli.jit.pack`, a view (:func:`pipeloc_cli.jit.part` in Python)."""
-    return packed[int(packed[i]) : int(packed[i + 1])]
 
 
 @jit(inline=True)
