@@ -46,8 +46,11 @@ rather than running a callee's old code (or crashing, where its arguments
 changed). Numba cannot load a recursive function from its cache (the process
 crashes), so no kernel recurses; tests/test_jit.py runs the cached kernels in
 a second process. Each compile runs with the garbage collector paused
-(:func:`_collector_paused_listener`) and from a frame that leaves room on
-CPython's frame stack (:func:`_in_room`): both only make compiling quicker.
+(:func:`_collector_paused_listener`), from a frame that leaves room on
+CPython's frame stack (:func:`_in_room`) and with numba's inliner copying a
+callee's scope once (:func:`_share_scope_copies`); no kernel has a C-callable
+wrapper (``no_cfunc_wrapper``). All of these only make compiling quicker: each
+kernel's own code is the same.
 """
 
 from __future__ import annotations
@@ -73,7 +76,8 @@ def import_numba():
     (tests/test_jit.py), so the registries are loaded here, by numba's own ``refresh`` and in its order,
     with ``scipy.linalg`` unimportable for the moment; numba's own linear algebra still imports scipy when a
     kernel uses it, and every other importer finds it as ever. It also registers, once, the listener that
-    pauses the garbage collector while a kernel compiles (:func:`_collector_paused_listener`).
+    pauses the garbage collector while a kernel compiles (:func:`_collector_paused_listener`), and makes
+    numba's inliner copy a callee's scope once while one does (:func:`_share_scope_copies`).
     """
     import sys
 
@@ -92,6 +96,7 @@ def import_numba():
 
         _PAUSE.append(_collector_paused_listener(event.Listener)())
         event.register("numba:compile", _PAUSE[0])
+        _share_scope_copies(lambda: _PAUSE[0].ours)
     return numba
 
 
@@ -116,22 +121,81 @@ def _collector_paused_listener(base):
     class Paused(base):
         def __init__(self):
             self.depth = 0
+            self.ours = False  # a compile of pipeloc's is under way (the outermost one, callees' nested in it)
             self.paused = False
 
         def on_start(self, event):
-            if self.depth == 0 and gc.isenabled() and _ours(event):
-                gc.disable()
-                self.paused = True
+            if self.depth == 0:
+                self.ours = _ours(event)
+                if self.ours and gc.isenabled():
+                    gc.disable()
+                    self.paused = True
             self.depth += 1
 
         def on_end(self, event):
             self.depth -= 1
-            if self.depth == 0 and self.paused:
-                self.paused = False
-                gc.collect(0)
-                gc.enable()
+            if self.depth == 0:
+                self.ours = False
+                if self.paused:
+                    self.paused = False
+                    gc.collect(0)
+                    gc.enable()
 
     return Paused
+
+
+def _share_scope_copies(active) -> None:
+    """Make numba's inliner copy a callee's scope once, not once for each of its blocks, while ``active()``.
+
+    numba inlines a call to an ``inline="always"`` kernel by copying the callee's IR
+    (``InlineWorker.inline_ir``), twice, each block by a ``copy.deepcopy`` of its own. Every block refers to the
+    callee's scope, which holds every variable of the callee, so each block's copy copies all of them again: the
+    cost is the callee's blocks times its variables. The copies of the mode's kernel
+    (:func:`~pipeloc_cli.filters.mode._mode`), a large one, and of its callees were about a tenth of the hybrid
+    filter's first compile (docs/benchmarks.md, "A fresh install's compiling, by stage"). Here, while one of pipeloc's kernels compiles (``active``: the
+    listener of :func:`import_numba`), the blocks that share a scope share one ``deepcopy`` memo within an
+    inlining: one copy of the scope and its variables, which numba then renames into the caller and drops,
+    as before. The blocks' copies are otherwise the same, and the code numba emits is the same, byte for byte
+    (tests/test_jit.py). Any other compile, and a numba whose inliner is not laid out as this expects, are left
+    as numba makes them."""
+    import copy
+
+    try:
+        from numba.core import inline_closurecall as ic
+        from numba.core import ir
+    except ImportError:  # pragma: no cover - another numba's layout
+        return
+    worker = getattr(ic, "InlineWorker", None)
+    inline_ir = getattr(worker, "inline_ir", None)
+    if inline_ir is None or getattr(inline_ir, "shares_scope", False) or getattr(ic, "copy", None) is not copy:
+        return
+
+    class BlockCopies:
+        """The ``copy`` module as inline_ir sees it: a block's deepcopy with the memo of its scope's blocks."""
+
+        def __init__(self):
+            self.memos = {}
+
+        def deepcopy(self, x, memo=None):
+            if memo is None and isinstance(x, ir.Block):
+                memo = self.memos.setdefault(id(x.scope), {})
+            return copy.deepcopy(x, memo)
+
+        def __getattr__(self, name):
+            return getattr(copy, name)
+
+    @functools.wraps(inline_ir)
+    def shared(self, *args, **kwargs):
+        if not active():
+            return inline_ir(self, *args, **kwargs)
+        ic.copy = BlockCopies()  # inline_ir's module global: its two copies of the callee, and nothing else
+        try:
+            return inline_ir(self, *args, **kwargs)
+        finally:
+            ic.copy = copy
+
+    shared.shares_scope = True
+    worker.inline_ir = shared
 
 
 def _ours(event) -> bool:
@@ -166,10 +230,13 @@ class _Kernel(Lazy):
             for name in self.fn.__code__.co_names:  # the kernels it calls must be numba's before it is typed
                 if isinstance(g.get(name), Lazy):
                     g[name] = g[name].compiled()
+            # no_cfunc_wrapper: no C-callable wrapper (for ctypes or a first-class function, neither used here) to
+            # lower, optimize and emit with every kernel: 1.3-2.8 % of a filter's first compile
+            options = {"nogil": True, "no_cfunc_wrapper": True, **self.options}
             try:
-                self.dispatcher = numba.njit(cache=True, nogil=True, **self.options)(self.fn)
+                self.dispatcher = numba.njit(cache=True, **options)(self.fn)
             except RuntimeError:  # "cannot cache function ...: no locator available": compile in every process
-                self.dispatcher = numba.njit(nogil=True, **self.options)(self.fn)
+                self.dispatcher = numba.njit(**options)(self.fn)
             else:
                 _key_by_kernels(self.dispatcher)
             _give_room(self.dispatcher)

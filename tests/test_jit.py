@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -280,6 +281,52 @@ def test_every_compile_of_a_kernel_runs_with_room_on_the_frame_stack(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-3000:]
+
+
+_INLINED = textwrap.dedent("""
+    import hashlib, json, sys
+    import numpy as np
+    from numba.core import inline_closurecall as ic, ir
+    from pipeloc_cli import jit
+    if sys.argv[1] == "numba":
+        jit._share_scope_copies = lambda active: None  # the inliner as numba makes it
+    jit.import_numba()
+    assert getattr(ic.InlineWorker.inline_ir, "shares_scope", False) == (sys.argv[1] == "shared")
+    counts = {"scopes": 0, "inlines": 0}
+    reduce = ir.Scope.__reduce_ex__
+    def scope_copied(self, protocol):  # how copy.deepcopy copies a Scope: a callee's, and the scope above it
+        counts["scopes"] += self.has_parent
+        return reduce(self, protocol)
+    ir.Scope.__reduce_ex__ = scope_copied
+    inline_ir = ic.InlineWorker.inline_ir
+    def inlined(self, *args, **kwargs):
+        counts["inlines"] += 1
+        return inline_ir(self, *args, **kwargs)
+    ic.InlineWorker.inline_ir = inlined
+    from pipeloc_cli.exact import select_pair  # a kernel of its own from Python, its loops' callees inlined in it
+    a = np.arange(300.0)[::-1].copy()
+    assert select_pair(a, 120, 299.0) == (119.0, 120.0)
+    llvm = select_pair.compiled().inspect_llvm()  # the name imported before the compile is jit's lazy kernel
+    code = "".join(t for _, t in sorted((str(k), t) for k, t in llvm.items()))
+    print(json.dumps({**counts, "llvm": hashlib.sha256(code.encode()).hexdigest()}))
+""")
+
+
+def test_the_inliner_copies_a_callees_scope_once_and_emits_the_same_code(tmp_path):
+    """numba's inliner, while one of pipeloc's kernels compiles (jit._share_scope_copies): each copy of a callee
+    copies its scope once, where numba's own copies it once for each block, and the kernel's LLVM IR is the same
+    byte for byte; in two fresh processes from empty caches, one with the inliner as numba makes it."""
+    runs = {}
+    for kind in ("shared", "numba"):
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / kind), PYTHONHASHSEED="0")
+        r = subprocess.run([sys.executable, "-c", _INLINED, kind], env=env, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr[-3000:]
+        runs[kind] = json.loads(r.stdout.strip().splitlines()[-1])
+    shared, numba_own = runs["shared"], runs["numba"]
+    assert shared["inlines"] == numba_own["inlines"] >= 2
+    assert shared["scopes"] == 2 * shared["inlines"]  # inline_ir copies the callee twice: its scope once each
+    assert numba_own["scopes"] > 2 * shared["scopes"]  # once a block: the callees have loops, so blocks
+    assert shared["llvm"] == numba_own["llvm"]
 
 
 def test_a_kernels_cache_is_kept_only_with_the_modules_it_was_compiled_from(tmp_path):
