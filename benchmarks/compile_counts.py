@@ -12,10 +12,9 @@ depend on what else the machine runs.
     git worktree add /tmp/old e100d67
     python benchmarks/compile_counts.py --code /tmp/old . --filter hybrid continuous
 
-A run of the same code twice gives the same count to within a few parts in 10 000 (numba's and LLVM's own
-hash tables of pointers); what it reports as a change is a change in the work. It counts work, not time: a
-saving in LLVM's machine code and one in numba's Python weigh alike here, and a cycle may take more than one
-instruction or less. Writes ``benchmarks/results/compile_counts.json`` (``--out``).
+Runs of the same code counted within 0.05-0.2 % of each other (three pairs measured, docs/benchmarks.md), so
+a change of a percent or more is a change in the work. It counts work, not time: a saving in LLVM's machine
+code and one in numba's Python weigh alike here, and an instruction's cost in cycles varies. Writes ``benchmarks/results/compile_counts.json`` (``--out``).
 """
 
 from __future__ import annotations
