@@ -294,7 +294,7 @@ _INLINED = textwrap.dedent("""
     assert getattr(ic.InlineWorker.inline_ir, "shares_scope", False) == (sys.argv[1] == "shared")
     counts = {"scopes": 0, "inlines": 0}
     reduce = ir.Scope.__reduce_ex__
-    def scope_copied(self, protocol):  # how copy.deepcopy copies a Scope: a callee's, and the scope above it
+    def scope_copied(self, protocol):  # how copy.deepcopy copies a Scope; counted: a callee's, not the one above it
         counts["scopes"] += self.has_parent
         return reduce(self, protocol)
     ir.Scope.__reduce_ex__ = scope_copied
