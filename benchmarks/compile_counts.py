@@ -14,7 +14,9 @@ depend on what else the machine runs.
 
 Runs of the same code counted within 0.05-0.2 % of each other (three pairs measured, docs/benchmarks.md), so
 a change of a percent or more is a change in the work. It counts work, not time: a saving in LLVM's machine
-code and one in numba's Python weigh alike here, and an instruction's cost in cycles varies. Writes ``benchmarks/results/compile_counts.json`` (``--out``).
+code and one in numba's Python weigh alike here, and an instruction's cost in cycles varies.
+
+Writes ``benchmarks/results/compile_counts.json`` (``--out``).
 """
 
 from __future__ import annotations

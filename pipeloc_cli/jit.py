@@ -152,12 +152,12 @@ def _share_scope_copies(active) -> None:
     callee's scope, which holds every variable of the callee, so each block's copy copies all of them again: the
     cost is the callee's blocks times its variables. The copies of the mode's kernel
     (:func:`~pipeloc_cli.filters.mode._mode`), a large one, and of its callees were about a tenth of the hybrid
-    filter's first compile (docs/benchmarks.md, "A fresh install's compiling, by stage"). Here, while one of pipeloc's kernels compiles (``active``: the
-    listener of :func:`import_numba`), the blocks that share a scope share one ``deepcopy`` memo within an
-    inlining: one copy of the scope and its variables, which numba then renames into the caller and drops,
-    as before. The blocks' copies are otherwise the same, and the code numba emits is the same, byte for byte
-    (tests/test_jit.py). Any other compile, and a numba whose inliner is not laid out as this expects, are left
-    as numba makes them."""
+    filter's first compile (docs/benchmarks.md, "A fresh install's compiling, by stage"). Here, while one of
+    pipeloc's kernels compiles (``active``: the listener of :func:`import_numba`), the blocks that share a scope
+    share one ``deepcopy`` memo within an inlining: one copy of the scope and its variables, which numba then
+    renames into the caller and drops, as before. The blocks' copies are otherwise the same, and the code numba
+    emits is the same, byte for byte (tests/test_jit.py). Any other compile, and a numba whose inliner is not
+    laid out as this expects, are left as numba makes them."""
     import copy
 
     try:
