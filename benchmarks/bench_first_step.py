@@ -27,12 +27,14 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-_CHILD = """
-import dataclasses, json, sys, time
+# A child's filter: ``f`` built on L-Town from the known start, with ``meas`` to step it by, from the checkout
+# sys.argv[1] (first on the path) and the filter named sys.argv[2]. compile_stages.py and compile_counts.py
+# build theirs with it too.
+FILTER_ON_LTOWN = """
+import dataclasses, sys
 sys.path.insert(0, sys.argv[1])
 import numpy as np
 import pipeloc_cli
-from pipeloc_cli import draws
 from pipeloc_cli.filters import run as filtering
 from pipeloc_cli.flows.simulate import simulate_in_memory
 from pipeloc_cli.network.bundled import bundled_map
@@ -42,6 +44,11 @@ hmap, sc = read_map(bundled_map()), load_scenario(None)
 start, meas, _ = simulate_in_memory(hmap, sc, np.random.default_rng(1), 5)
 params = dataclasses.replace(filter_params(sc, sys.argv[2]), particles=200)
 f = filtering.start(filtering.make(sys.argv[2], hmap, params, np.random.default_rng(2)), "known", start)
+"""
+
+_CHILD = FILTER_ON_LTOWN + """
+import json, time
+from pipeloc_cli import draws
 draws.fill_normal(draws.Handles().of(np.random.default_rng(3)), np.empty(4))
 t = time.process_time()
 f.step(meas[0])

@@ -33,34 +33,21 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-_CHILD = """
-import dataclasses, sys
-sys.path.insert(0, sys.argv[1])
-import numpy as np
-import pipeloc_cli
-from pipeloc_cli.filters import run as filtering
-from pipeloc_cli.flows.simulate import simulate_in_memory
-from pipeloc_cli.network.bundled import bundled_map
-from pipeloc_cli.network.mapfile import read_map
-from pipeloc_cli.scenario import filter_params, load_scenario
+_CHECK_AND_STEP = """
 if not pipeloc_cli.__file__.startswith(sys.argv[1]):
     raise SystemExit(f"pipeloc_cli imported from {pipeloc_cli.__file__}")
-hmap, sc = read_map(bundled_map()), load_scenario(None)
-start, meas, _ = simulate_in_memory(hmap, sc, np.random.default_rng(1), 5)
-params = dataclasses.replace(filter_params(sc, sys.argv[2]), particles=200)
-f = filtering.start(filtering.make(sys.argv[2], hmap, params, np.random.default_rng(2)), "known", start)
 if sys.argv[3] == "step":
     f.step(meas[0])
 """
 
 
-def count(code: str, name: str, step: bool) -> int:
+def count(child: str, code: str, name: str, step: bool) -> int:
     """Instructions executed by the child, with or without the filter's first step."""
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "cachegrind.out")
         env = {**os.environ, "NUMBA_CACHE_DIR": os.path.join(tmp, "cache"), "PYTHONHASHSEED": "0"}
         r = subprocess.run(["valgrind", "--tool=cachegrind", "--cache-sim=no", f"--cachegrind-out-file={out}",
-                            sys.executable, "-c", _CHILD, code, name, "step" if step else "none"],
+                            sys.executable, "-c", child, code, name, "step" if step else "none"],
                            capture_output=True, text=True, cwd=tmp, env=env)
         if r.returncode != 0:
             raise SystemExit(f"{code} {name}: {r.stderr[-2000:]}")
@@ -80,11 +67,14 @@ def main(argv=None):
         raise SystemExit("compile_counts.py needs valgrind (apt-get install valgrind)")
     sys.path.insert(0, str(HERE))
     import record
+    from bench_first_step import FILTER_ON_LTOWN
+
+    child = FILTER_ON_LTOWN + _CHECK_AND_STEP
 
     codes = [str(Path(c).resolve()) for c in a.code]
     jobs = [(c, None, False) for c in codes] + [(c, n, True) for c in codes for n in a.filter]
     with ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as pool:
-        got = list(pool.map(lambda j: count(j[0], j[1] or a.filter[0], j[2]), jobs))
+        got = list(pool.map(lambda j: count(child, j[0], j[1] or a.filter[0], j[2]), jobs))
     counts = dict(zip([(c, n or "none") for c, n, _ in jobs], got))
     results = {}
     for c in codes:

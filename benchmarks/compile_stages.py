@@ -27,11 +27,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-_CHILD = r"""
-import collections, dataclasses, json, sys, time
+_TIMERS = r"""
+import collections, json, sys, time
 sys.path.insert(0, sys.argv[1])
-import numpy as np
-import pipeloc_cli
 from pipeloc_cli.jit import import_numba
 import_numba()
 from numba.core import caching, codegen, dispatcher, inline_closurecall, lowering, typeinfer, untyped_passes
@@ -78,17 +76,9 @@ timed(codegen.CPUCodeLibrary, "add_ir_module", "LLVM IR: llvmlite's text, parsed
 timed(caching.Cache, "save_overload", "cache writes")
 timed(dispatcher.Dispatcher, "compile", "the rest (numba's other passes, bookkeeping)")
 
-from pipeloc_cli import draws
-from pipeloc_cli.filters import run as filtering
-from pipeloc_cli.flows.simulate import simulate_in_memory
-from pipeloc_cli.network.bundled import bundled_map
-from pipeloc_cli.network.mapfile import read_map
-from pipeloc_cli.scenario import filter_params, load_scenario
+"""
 
-hmap, sc = read_map(bundled_map()), load_scenario(None)
-start, meas, _ = simulate_in_memory(hmap, sc, np.random.default_rng(1), 5)
-params = dataclasses.replace(filter_params(sc, sys.argv[2]), particles=200)
-f = filtering.start(filtering.make(sys.argv[2], hmap, params, np.random.default_rng(2)), "known", start)
+_STEP = """
 c0, t0 = time.process_time(), time.perf_counter()
 f.step(meas[0])
 print(json.dumps({"cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0, "stages": dict(own),
@@ -107,13 +97,15 @@ def main(argv=None):
         ap.error("--runs must be at least 1")
     sys.path.insert(0, str(HERE))
     import record
+    from bench_first_step import FILTER_ON_LTOWN
 
+    child = _TIMERS + FILTER_ON_LTOWN + _STEP  # the timers in place before any kernel compiles
     code = str(Path(a.code).resolve())
     runs: dict = {name: [] for name in a.filter}
     for _ in range(a.runs):
         for name in a.filter:
             with tempfile.TemporaryDirectory() as cache:
-                r = subprocess.run([sys.executable, "-c", _CHILD, code, name], capture_output=True, text=True,
+                r = subprocess.run([sys.executable, "-c", child, code, name], capture_output=True, text=True,
                                    cwd=cache, env={**os.environ, "NUMBA_CACHE_DIR": cache})
             if r.returncode != 0:
                 raise SystemExit(f"{name}: {r.stderr}")
